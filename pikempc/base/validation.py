@@ -1,0 +1,86 @@
+"""Input validation: canonical float64 arrays of shape (n_samples, n_dim), or a clear error."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .errors import NonFiniteError, ShapeError, ValidationError
+
+__all__ = ["as_samples", "as_point", "check_positive", "check_nonnegative", "check_kwargs_empty"]
+
+
+def as_samples(
+    value: Any,
+    name: str,
+    n_dim: int | None = None,
+    n_samples: int | None = None,
+    allow_1d: str = "rows",
+) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of shape (n_samples, n_dim).
+
+    Parameters
+    ----------
+    value : array_like
+        Samples as rows. A 1-D array is read as one column per entry when
+        ``allow_1d == "rows"`` and ``n_dim == 1`` or as one sample when
+        ``allow_1d == "point"``.
+    name : str
+        Argument name used in error messages.
+    n_dim, n_samples : int, optional
+        Required number of columns / rows.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValidationError(f"{name}: expected a numeric array, got {type(value).__name__} ({exc})") from None
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1:
+        if allow_1d == "point" or (n_dim is not None and n_dim == arr.shape[0] and n_dim != 1):
+            arr = arr.reshape(1, -1)
+        else:
+            arr = arr.reshape(-1, 1)
+    elif arr.ndim != 2:
+        raise ShapeError(f"{name}: expected a 2-D array of shape (n_samples, n_dim), got {arr.ndim}-D shape {arr.shape}")
+    if n_dim is not None and arr.shape[1] != n_dim:
+        raise ShapeError(f"{name}: expected {n_dim} columns, got shape {arr.shape}")
+    if n_samples is not None and arr.shape[0] != n_samples:
+        raise ShapeError(f"{name}: expected {n_samples} rows (one per sample), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise NonFiniteError(f"{name}: expected finite values, got {arr[tuple(bad)]} at row {bad[0]}, column {bad[1]}")
+    return arr
+
+
+def as_point(value: Any, name: str, n_dim: int) -> np.ndarray:
+    """Return one point as a finite float64 vector of shape (n_dim,)."""
+    arr = as_samples(value, name, n_dim=n_dim, n_samples=1, allow_1d="point")
+    return arr[0]
+
+
+def check_positive(value: Any, name: str) -> np.ndarray:
+    """Return ``value`` as a float array, raising unless every entry is finite and > 0."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size == 0 or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValidationError(f"{name}: expected positive finite values, got {value!r}")
+    return arr
+
+
+def check_nonnegative(value: Any, name: str) -> float:
+    """Return ``value`` as a float, raising unless it is finite and >= 0."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValidationError(f"{name}: expected a non-negative number, got {value!r}") from None
+    if not np.isfinite(out) or out < 0:
+        raise ValidationError(f"{name}: expected a non-negative finite number, got {value!r}")
+    return out
+
+
+def check_kwargs_empty(kwargs: dict, where: str) -> None:
+    """Raise ``TypeError`` naming any unexpected keyword arguments."""
+    if kwargs:
+        names = ", ".join(sorted(kwargs))
+        raise TypeError(f"{where} got unexpected keyword argument(s): {names}")

@@ -1,0 +1,132 @@
+"""Kernels evaluated on numpy arrays (Gram matrices) and on CasADi symbols, by the same object."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.validation import as_samples, check_positive
+
+__all__ = ["Kernel", "GaussianKernel", "ProductKernel"]
+
+
+class Kernel(ABC):
+    """A positive-definite kernel on R^d.
+
+    Numeric evaluation takes arrays of shape (n_samples, d) (samples are rows);
+    symbolic evaluation takes numeric centres and one CasADi column vector.
+    """
+
+    @abstractmethod
+    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        """Cross-Gram matrix ``k(a_i, b_j)`` of shape (n_a, n_b); ``b=None`` gives the Gram of ``a``."""
+
+    @abstractmethod
+    def symbolic(self, centres: np.ndarray, z: Any) -> Any:
+        """Column ``k(centres_i, z)`` of shape (n_centres, 1) for a CasADi column ``z`` (SX or MX)."""
+
+    def gram(self, a: np.ndarray) -> np.ndarray:
+        """Gram matrix of ``a``, shape (n, n): symmetric (to rounding) and positive semi-definite."""
+        return self(a)
+
+
+class GaussianKernel(Kernel):
+    """Gaussian (RBF) kernel ``exp(-||(a - b) / ell||^2 / 2)``.
+
+    Parameters
+    ----------
+    length_scale : float or array_like of shape (d,)
+        The bandwidth sigma, one for all dimensions or one per dimension.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> k = GaussianKernel(0.5)
+    >>> k(np.zeros((1, 2)), np.ones((1, 2))).round(4)
+    array([[0.0183]])
+    """
+
+    def __init__(self, length_scale: float | np.ndarray = 1.0) -> None:
+        self.length_scale = check_positive(length_scale, "length_scale")
+        if self.length_scale.ndim > 1:
+            raise ValueError(
+                f"length_scale: expected a scalar or a 1-D array, got shape {self.length_scale.shape}"
+            )
+
+    def __repr__(self) -> str:
+        ell = self.length_scale
+        return f"GaussianKernel(length_scale={ell.item() if ell.ndim == 0 else ell.tolist()})"
+
+    def _scale(self, a: np.ndarray) -> np.ndarray:
+        ell = self.length_scale
+        if ell.ndim == 1 and ell.shape[0] != a.shape[1]:
+            raise ValueError(f"length_scale: expected {a.shape[1]} entries (one per dimension), got {ell.shape[0]}")
+        return a / ell
+
+    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        a = as_samples(a, "a")
+        b = a if b is None else as_samples(b, "b", n_dim=a.shape[1])
+        sa, sb = self._scale(a), self._scale(b)
+        na = np.einsum("ij,ij->i", sa, sa)
+        nb = na if b is a else np.einsum("ij,ij->i", sb, sb)
+        # One matrix product gives ||a_i||^2 + ||b_j||^2 - 2 a_i.b_j: no (n_a, n_b, d) temporary
+        # and a single (n_a, n_b) buffer, transformed in place.
+        left = np.column_stack([sa, na, np.ones_like(na)])
+        right = np.column_stack([-2.0 * sb, np.ones_like(nb), nb])
+        out = left @ right.T
+        np.maximum(out, 0.0, out=out)
+        out *= -0.5
+        return np.exp(out, out=out)
+
+    def symbolic(self, centres: np.ndarray, z: Any) -> Any:
+        centres = as_samples(centres, "centres")
+        n, d = centres.shape
+        if z.shape != (d, 1):
+            raise ValueError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
+        ell = np.broadcast_to(self.length_scale, (d,))
+        scaled_centres = ca.DM(np.ascontiguousarray((centres / ell).T))  # (d, n)
+        scaled_z = z / ca.DM(ell)
+        diff = scaled_centres - ca.repmat(scaled_z, 1, n)
+        return ca.exp(-0.5 * ca.sum1(diff**2)).T
+
+
+class ProductKernel(Kernel):
+    """Product ``k(a[:split], b[:split]) * l(a[split:], b[split:])`` of a state and an input kernel.
+
+    Parameters
+    ----------
+    first, second : Kernel
+        Kernels on the leading ``split`` columns and on the remaining ones.
+    split : int
+        Number of leading columns handled by ``first``.
+    """
+
+    def __init__(self, first: Kernel, second: Kernel, split: int) -> None:
+        if not isinstance(first, Kernel) or not isinstance(second, Kernel):
+            raise TypeError(f"first, second: expected Kernel instances, got {type(first).__name__}, {type(second).__name__}")
+        if int(split) != split or split < 1:
+            raise ValueError(f"split: expected a positive integer, got {split!r}")
+        self.first, self.second, self.split = first, second, int(split)
+
+    def __repr__(self) -> str:
+        return f"ProductKernel({self.first!r}, {self.second!r}, split={self.split})"
+
+    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        a = as_samples(a, "a")
+        s = self.split
+        if b is None:
+            out = self.first(a[:, :s])
+            out *= self.second(a[:, s:])
+            return out
+        b = as_samples(b, "b", n_dim=a.shape[1])
+        out = self.first(a[:, :s], b[:, :s])
+        out *= self.second(a[:, s:], b[:, s:])
+        return out
+
+    def symbolic(self, centres: np.ndarray, z: Any) -> Any:
+        centres = as_samples(centres, "centres")
+        s = self.split
+        return self.first.symbolic(centres[:, :s], z[:s]) * self.second.symbolic(centres[:, s:], z[s:])

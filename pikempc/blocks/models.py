@@ -1,0 +1,203 @@
+"""Continuous-time models: named states, inputs and parameters around a CasADi right-hand side."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["ContinuousModel", "Signature", "parameter_defaults", "symbols"]
+
+
+def _names(value: int | Sequence[str], prefix: str, what: str) -> tuple[str, ...]:
+    if isinstance(value, int):
+        if value < 0:
+            raise ValueError(f"{what}: expected a non-negative count or a list of names, got {value}")
+        return tuple(f"{prefix}{i}" for i in range(value))
+    names = tuple(str(n) for n in value)
+    if len(set(names)) != len(names):
+        raise ValueError(f"{what}: expected unique names, got {list(names)}")
+    return names
+
+
+def parameter_defaults(parameters: Mapping[str, float] | None) -> dict[str, float]:
+    """Validate a mapping ``name -> default value`` of scalar parameters."""
+    out: dict[str, float] = {}
+    for name, value in (parameters or {}).items():
+        try:
+            out[str(name)] = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameters[{name!r}]: expected a number, got {value!r}") from None
+    return out
+
+
+class Signature:
+    """Names of the states, inputs and parameters of a model, with parameter defaults."""
+
+    def __init__(
+        self,
+        states: int | Sequence[str],
+        inputs: int | Sequence[str] = (),
+        parameters: Mapping[str, float] | None = None,
+    ) -> None:
+        self.state_names = _names(states, "x", "states")
+        self.input_names = _names(inputs, "u", "inputs")
+        self.parameters = parameter_defaults(parameters)
+        if not self.state_names:
+            raise ValueError("states: expected at least one state, got none")
+
+    @property
+    def n_states(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(self.parameters)
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.parameters)
+
+    def parameter_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+        """Parameter values in declaration order, shape (n_parameters,), with ``overrides`` applied."""
+        values = dict(self.parameters)
+        for name, value in (overrides or {}).items():
+            if name not in values:
+                raise KeyError(f"unknown parameter {name!r}; the model has {list(values)}")
+            values[name] = float(value)
+        return np.array(list(values.values()), dtype=np.float64)
+
+    def with_parameters(self, overrides: Mapping[str, float]) -> "Signature":
+        """A copy whose parameter defaults are replaced by ``overrides``."""
+        values = self.parameter_vector(overrides)
+        return Signature(self.state_names, self.input_names, dict(zip(self.parameter_names, values)))
+
+
+def symbols(signature: Signature, kind: type = ca.SX) -> tuple[Any, Any, Any, dict[str, Any]]:
+    """Symbols ``(x, u, p, named)`` for a signature; ``named`` maps parameter names to entries of p."""
+    x = kind.sym("x", signature.n_states)
+    u = kind.sym("u", signature.n_inputs)
+    p = kind.sym("p", signature.n_parameters)
+    named = {name: p[i] for i, name in enumerate(signature.parameter_names)}
+    return x, u, p, named
+
+
+class ContinuousModel:
+    """A continuous-time model ``xdot = f(t, x, u, p)`` with named states, inputs and parameters.
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, x, u, p) -> xdot``, called once with CasADi SX symbols: ``x`` and ``u`` are
+        column vectors, ``p`` is a dict mapping parameter names to scalar symbols. It must
+        return an expression of shape (n_states, 1) (a list of expressions is accepted).
+    states : int or sequence of str
+        State names (or their number).
+    inputs : int or sequence of str, default ()
+        Input names; empty for an autonomous model.
+    parameters : mapping of str to float, optional
+        Parameter names and their default values.
+    name : str
+        Name of the model and of its CasADi functions.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> oscillator = ContinuousModel(
+    ...     lambda t, x, u, p: ca.vertcat(x[1], -p["k"] * x[0]),
+    ...     states=["q", "v"], parameters={"k": 1.0})
+    >>> float(oscillator.function(0, [1, 0], [], [4.0])[1])
+    -4.0
+    """
+
+    def __init__(
+        self,
+        rhs: Callable[..., Any],
+        states: int | Sequence[str],
+        inputs: int | Sequence[str] = (),
+        parameters: Mapping[str, float] | None = None,
+        name: str = "model",
+    ) -> None:
+        if not callable(rhs):
+            raise TypeError(f"rhs: expected a callable (t, x, u, p) -> xdot, got {type(rhs).__name__}")
+        self.signature = Signature(states, inputs, parameters)
+        self.name = str(name)
+        t = ca.SX.sym("t")
+        x, u, p, named = symbols(self.signature)
+        xdot = _as_column(rhs(t, x, u, named), self.signature.n_states, "rhs")
+        self.function = ca.Function(
+            f"{self.name}_rhs", [t, x, u, p], [xdot], ["t", "x", "u", "p"], ["xdot"]
+        )
+
+    @classmethod
+    def from_expression(
+        cls,
+        xdot: Any,
+        x: Any,
+        u: Any = None,
+        p: Any = None,
+        t: Any = None,
+        states: Sequence[str] | None = None,
+        inputs: Sequence[str] | None = None,
+        parameters: Mapping[str, float] | None = None,
+        name: str = "model",
+    ) -> "ContinuousModel":
+        """Build a model from a CasADi expression ``xdot`` of the symbols ``t, x, u, p``.
+
+        ``parameters`` gives the names and defaults of the entries of ``p`` in order.
+        """
+        u = ca.SX(0, 1) if u is None else u
+        p = ca.SX(0, 1) if p is None else p
+        t = ca.SX.sym("t_unused") if t is None else t
+        defaults = parameter_defaults(parameters)
+        if len(defaults) != p.numel():
+            raise ValueError(f"parameters: expected {p.numel()} defaults (one per entry of p), got {len(defaults)}")
+        f = ca.Function("rhs", [t, x, u, p], [xdot])
+        return cls(
+            lambda tt, xx, uu, pp: f(tt, xx, uu, ca.vertcat(*pp.values()) if pp else ca.SX(0, 1)),
+            states=states if states is not None else x.numel(),
+            inputs=inputs if inputs is not None else u.numel(),
+            parameters=defaults,
+            name=name,
+        )
+
+    # Named-dimension accessors -------------------------------------------------------
+    state_names = property(lambda self: self.signature.state_names)
+    input_names = property(lambda self: self.signature.input_names)
+    parameter_names = property(lambda self: self.signature.parameter_names)
+    parameters = property(lambda self: dict(self.signature.parameters))
+    n_states = property(lambda self: self.signature.n_states)
+    n_inputs = property(lambda self: self.signature.n_inputs)
+    n_parameters = property(lambda self: self.signature.n_parameters)
+
+    def __repr__(self) -> str:
+        return (
+            f"ContinuousModel({self.name!r}, states={list(self.state_names)}, "
+            f"inputs={list(self.input_names)}, parameters={self.parameters})"
+        )
+
+    def with_parameters(self, **overrides: float) -> "ContinuousModel":
+        """The same right-hand side with other parameter defaults (e.g. a wrong prior)."""
+        new = object.__new__(ContinuousModel)
+        new.signature = self.signature.with_parameters(overrides)
+        new.name, new.function = self.name, self.function
+        return new
+
+
+def _as_column(expr: Any, n: int, what: str) -> Any:
+    if isinstance(expr, (list, tuple)):
+        expr = ca.vertcat(*expr)
+    if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
+        try:
+            expr = ca.SX(expr)
+        except (NotImplementedError, TypeError, RuntimeError):
+            raise TypeError(f"{what}: expected a CasADi expression, got {type(expr).__name__}") from None
+    if expr.numel() != n:
+        raise ValueError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
+    return ca.reshape(expr, n, 1)

@@ -1,0 +1,86 @@
+"""Input spaces: a continuous input box and a finite action set inside it."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..base.errors import ShapeError, ValidationError
+from ..base.validation import as_samples
+
+__all__ = ["InputBox", "ActionSet"]
+
+
+class InputBox:
+    """Box ``low <= u <= high`` of shape (n_inputs,).
+
+    Examples
+    --------
+    >>> box = InputBox([0.2, -10.1], [1.5, 10.1])
+    >>> box.contains([[1.0, 0.0]])
+    array([ True])
+    """
+
+    def __init__(self, low: Sequence[float], high: Sequence[float]) -> None:
+        low_arr = as_samples(low, "low", allow_1d="point")[0]
+        high_arr = as_samples(high, "high", n_dim=low_arr.shape[0], allow_1d="point")[0]
+        if np.any(low_arr > high_arr):
+            i = int(np.argmax(low_arr > high_arr))
+            raise ValidationError(
+                f"low, high: expected low <= high in every dimension, got low[{i}]={low_arr[i]} > high[{i}]={high_arr[i]}"
+            )
+        self.low, self.high = low_arr, high_arr
+
+    @property
+    def n_inputs(self) -> int:
+        return self.low.shape[0]
+
+    def __repr__(self) -> str:
+        return f"InputBox(low={self.low.tolist()}, high={self.high.tolist()})"
+
+    def contains(self, u: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+        """Boolean array of shape (n,) telling which rows of ``u`` lie in the box."""
+        u = as_samples(u, "u", n_dim=self.n_inputs, allow_1d="point")
+        return np.all((u >= self.low - tol) & (u <= self.high + tol), axis=1)
+
+    def sample(self, n: int, rng: int | np.random.Generator | None = None) -> np.ndarray:
+        """``n`` inputs drawn uniformly from the box, shape (n, n_inputs)."""
+        return np.random.default_rng(rng).uniform(self.low, self.high, size=(int(n), self.n_inputs))
+
+    def grid(self, counts: Sequence[int], low: Sequence[float] | None = None, high: Sequence[float] | None = None) -> "ActionSet":
+        """A regular grid of actions, ``counts[i]`` points per dimension, over the box or a sub-box."""
+        lo = self.low if low is None else np.asarray(low, dtype=float)
+        hi = self.high if high is None else np.asarray(high, dtype=float)
+        if len(counts) != self.n_inputs:
+            raise ShapeError(f"counts: expected {self.n_inputs} entries, got {len(counts)}")
+        axes = [np.linspace(lo[i], hi[i], int(c)) for i, c in enumerate(counts)]
+        return ActionSet(np.array(list(itertools.product(*axes))), box=self)
+
+
+class ActionSet:
+    """A finite set of P actions, array of shape (P, n_inputs), optionally checked against a box."""
+
+    def __init__(self, actions: np.ndarray, box: InputBox | None = None) -> None:
+        actions = as_samples(actions, "actions", n_dim=None if box is None else box.n_inputs)
+        if actions.shape[0] == 0:
+            raise ShapeError("actions: expected at least one action, got an empty set")
+        if box is not None and not np.all(box.contains(actions)):
+            bad = actions[~box.contains(actions)][0]
+            raise ValidationError(f"actions: expected every action inside {box!r}, got {bad.tolist()}")
+        self.actions, self.box = actions, box
+
+    @property
+    def n_actions(self) -> int:
+        return self.actions.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.actions.shape[1]
+
+    def __len__(self) -> int:
+        return self.n_actions
+
+    def __repr__(self) -> str:
+        return f"ActionSet(n_actions={self.n_actions}, n_inputs={self.n_inputs})"

@@ -1,0 +1,298 @@
+"""The kernel embedding estimator: data-driven without a prior, physics-informed with one."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ..base.errors import NonFiniteError, NotFittedError, ShapeError, SingularGramError, ValidationError
+from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive
+from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
+from ..tools.discrete_model import _input_sequence
+from .prior import Prior, as_prior
+from .selection import LeaveOneOutResult, select_by_loo
+
+__all__ = ["KernelEmbedding"]
+
+DEFAULT_REGULARIZATION_GRID = np.logspace(-10, 0, 21)
+
+
+class KernelEmbedding:
+    r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
+
+    With samples :math:`(x_i, u_i, y_i)`, prior :math:`\tilde f`, Gram matrix
+    :math:`G_{ij} = k(x_i, x_j)\, l(u_i, u_j)`, :math:`W = (G + \lambda I)^{-1}` (lambda
+    **unscaled**: not multiplied by the number of samples) and feature vector
+    :math:`K(x, u)_i = k(x_i, x)\, l(u_i, u)`, the expected cost of the next state is
+
+    .. math:: \mathbb E[c(y) \mid x, u] \approx (\mathbf c - \tilde{\mathbf c})^\top W K(x, u) + c(\tilde f(x, u))
+
+    with :math:`\mathbf c_i = c(y_i)` and :math:`\tilde{\mathbf c}_i = c(\tilde f(x_i, u_i))`.
+    Without a prior both prior terms vanish (the data-driven embedding).
+
+    Parameters
+    ----------
+    prior : DiscreteModel, casadi.Function, callable or None
+        The approximate model ``f~(x, u)``. A callable is called on numpy batches
+        ``prior(X, U) -> (n, n_outputs)`` (U has 0 columns for autonomous systems); only a
+        DiscreteModel or a casadi.Function also gives the symbolic forms.
+    kernel : Kernel, default GaussianKernel(1.0)
+        Kernel k on the states (or inputs of the regression).
+    input_kernel : Kernel, optional
+        Kernel l on the control inputs; defaults to ``kernel`` with its length scale.
+    regularization : float or "loo", default 1e-3
+        lambda >= 0, or ``"loo"`` to select it (and the length scale) by leave-one-out.
+    standardize : bool, default False
+        Divide every state and input dimension by its standard deviation over the sample
+        before applying the kernels (for dimensions of very different magnitudes).
+    regularization_grid : sequence of float, optional
+        lambda values searched when ``regularization="loo"``; default ``logspace(-10, 0, 21)``.
+    length_scale_grid : sequence of float, optional
+        Length scales searched when ``regularization="loo"`` (Gaussian kernels only; the value
+        replaces the length scale of both kernels). Default: keep the given kernels.
+
+    Attributes
+    ----------
+    n_samples_ : int
+    coef_ : ndarray of shape (n_samples, n_outputs)
+        ``W (Y - F~)``, so that the mean prediction is ``f~(x, u) + K(x, u)^T coef_``.
+    regularization_ : float
+        The lambda in use (selected, if ``"loo"``).
+    kernel_ : Kernel
+        The joint kernel on ``[x, u] / feature_scale_``.
+    feature_scale_ : ndarray of shape (n_states + n_inputs,)
+    selection_ : LeaveOneOutResult or None
+    """
+
+    def __init__(
+        self,
+        prior: Any = None,
+        kernel: Kernel | None = None,
+        input_kernel: Kernel | None = None,
+        regularization: float | str = 1e-3,
+        standardize: bool = False,
+        regularization_grid: Sequence[float] | None = None,
+        length_scale_grid: Sequence[float] | None = None,
+    ) -> None:
+        self.prior = prior
+        self.kernel = kernel
+        self.input_kernel = input_kernel
+        self.regularization = regularization
+        self.standardize = standardize
+        self.regularization_grid = regularization_grid
+        self.length_scale_grid = length_scale_grid
+
+    def __repr__(self) -> str:
+        kind = "physics-informed" if self.prior is not None else "data-driven"
+        return f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r})"
+
+    # ------------------------------------------------------------------------------ fit
+    def fit(self, X: Any, U: Any = None, Y: Any = None, **kwargs: Any) -> "KernelEmbedding":
+        """Fit to samples ``y_i ~ Q(. | x_i, u_i)``.
+
+        Parameters
+        ----------
+        X : array_like of shape (M, n_states)
+        U : array_like of shape (M, n_inputs), optional
+            None for an autonomous system.
+        Y : array_like of shape (M, n_outputs)
+            Observed next states (or any output, e.g. flattened trajectories).
+
+        Returns
+        -------
+        self
+        """
+        check_kwargs_empty(kwargs, "KernelEmbedding.fit()")
+        if Y is None:
+            raise TypeError("KernelEmbedding.fit() missing the targets Y: call fit(X, U, Y) or fit(X, Y=Y)")
+        prior = as_prior(self.prior)
+        lam = self._check_regularization()
+        X = as_samples(X, "X")
+        M = X.shape[0]
+        U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
+        Y = as_samples(Y, "Y", n_samples=M)
+        prior_Y = prior(X, U, Y.shape[1]) if (prior is not None and M) else np.zeros_like(Y)
+        targets = Y - prior_Y
+        self._forget()
+        self.n_states_, self.n_inputs_, self.n_outputs_ = X.shape[1], U.shape[1], Y.shape[1]
+        self.n_samples_ = M
+        self.prior_ = prior
+        self.X_, self.U_, self.Y_, self.prior_Y_ = X, U, Y, (prior_Y if prior is not None else None)
+        self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
+        self.Z_ = np.hstack([X, U]) / self.feature_scale_
+        kernels = self._base_kernels()
+        self.selection_: LeaveOneOutResult | None = None
+        if lam == "loo" and M > 1:
+            self.selection_ = self._select(kernels, targets)
+            kernels = self._kernels_with_length_scale(kernels, self.selection_.length_scale)
+            lam = self.selection_.regularization
+        elif lam == "loo":
+            lam = float(DEFAULT_REGULARIZATION_GRID[-1])
+        self.kernel_ = kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
+        self.regularization_ = float(lam)
+        self.cholesky_ = self._factor(self.regularization_)
+        self.coef_ = self._solve(targets)
+        return self
+
+    def _check_regularization(self) -> float | str:
+        if isinstance(self.regularization, str):
+            if self.regularization != "loo":
+                raise ValidationError(f"regularization: expected a number >= 0 or 'loo', got {self.regularization!r}")
+            return "loo"
+        return check_nonnegative(self.regularization, "regularization")
+
+    def _base_kernels(self) -> tuple[Kernel, Kernel]:
+        kernel = GaussianKernel(1.0) if self.kernel is None else self.kernel
+        input_kernel = kernel if self.input_kernel is None else self.input_kernel
+        for name, k in (("kernel", kernel), ("input_kernel", input_kernel)):
+            if not isinstance(k, Kernel):
+                raise TypeError(f"{name}: expected a pikempc Kernel, got {type(k).__name__}")
+        return kernel, input_kernel
+
+    def _kernels_with_length_scale(self, kernels: tuple[Kernel, Kernel], ell: float) -> tuple[Kernel, Kernel]:
+        if not all(isinstance(k, GaussianKernel) for k in kernels):
+            raise TypeError("length_scale_grid: searching length scales needs Gaussian kernels")
+        return GaussianKernel(ell), GaussianKernel(ell)
+
+    def _select(self, kernels: tuple[Kernel, Kernel], targets: np.ndarray) -> LeaveOneOutResult:
+        lams = DEFAULT_REGULARIZATION_GRID if self.regularization_grid is None else self.regularization_grid
+        lams = check_positive(lams, "regularization_grid").ravel()
+        if self.length_scale_grid is None:
+            return select_by_loo(lambda _: self._joint(kernels).gram(self.Z_), targets, [np.nan], lams)
+        ells = check_positive(self.length_scale_grid, "length_scale_grid").ravel()
+        return select_by_loo(
+            lambda ell: self._joint(self._kernels_with_length_scale(kernels, ell)).gram(self.Z_), targets, ells, lams
+        )
+
+    def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
+        return kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
+
+    def _factor(self, lam: float) -> tuple[np.ndarray, bool]:
+        if self.n_samples_ == 0:
+            return np.zeros((0, 0)), True
+        gram = self.kernel_.gram(self.Z_)
+        gram.flat[:: self.n_samples_ + 1] += lam
+        try:
+            return scipy.linalg.cho_factor(gram, lower=True, overwrite_a=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            suggestion = max(10.0 * lam, 1e-8)
+            raise SingularGramError(
+                f"the regularised Gram matrix G + lambda I is not numerically positive definite for "
+                f"regularization={lam:g} ({self.n_samples_} samples, kernel {self.kernel_!r}); try "
+                f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
+            ) from None
+
+    def _solve(self, rhs: np.ndarray) -> np.ndarray:
+        """``W rhs`` for rhs of shape (M, k) through the Cholesky factor."""
+        if self.n_samples_ == 0:
+            return np.zeros_like(rhs)
+        return scipy.linalg.cho_solve(self.cholesky_, rhs, check_finite=False)
+
+    def _forget(self) -> None:
+        for name in [n for n in vars(self) if n.endswith("_") and not n.startswith("_")]:
+            delattr(self, name)
+
+    # ------------------------------------------------------------------------- queries
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "coef_"):
+            raise NotFittedError("this KernelEmbedding is not fitted yet: call fit(X, U, Y) first")
+
+    def _inputs(self, X: Any, U: Any) -> tuple[np.ndarray, np.ndarray]:
+        self._check_fitted()
+        X = as_samples(X, "X", n_dim=self.n_states_, allow_1d="point")
+        if U is None:
+            if self.n_inputs_:
+                raise ShapeError(f"U: expected inputs of shape ({X.shape[0]}, {self.n_inputs_}), got None")
+            return X, np.zeros((X.shape[0], 0))
+        U = as_samples(U, "U", n_dim=self.n_inputs_, allow_1d="point")
+        if U.shape[0] == 1 and X.shape[0] > 1:
+            U = np.repeat(U, X.shape[0], axis=0)
+        if U.shape[0] != X.shape[0]:
+            raise ShapeError(f"U: expected {X.shape[0]} rows (one per row of X), got shape {U.shape}")
+        return X, U
+
+    def features(self, X: Any, U: Any = None) -> np.ndarray:
+        """Feature vectors ``K(x, u)``, array of shape (n, n_samples)."""
+        X, U = self._inputs(X, U)
+        return self._features(X, U)
+
+    def _features(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        if self.n_samples_ == 0:
+            return np.zeros((X.shape[0], 0))
+        return self.kernel_(np.hstack([X, U]) / self.feature_scale_, self.Z_)
+
+    def weights(self, X: Any, U: Any = None) -> np.ndarray:
+        """The weights ``beta(x, u) = W K(x, u)`` over the samples, array of shape (n, n_samples)."""
+        X, U = self._inputs(X, U)
+        return self._solve(self._features(X, U).T).T
+
+    def _prior(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
+        return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
+
+    def predict(self, X: Any, U: Any = None) -> np.ndarray:
+        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs)."""
+        X, U = self._inputs(X, U)
+        mean = self._features(X, U) @ self.coef_
+        prior = self._prior(X, U)
+        return mean if prior is None else mean + prior
+
+    def expectation(self, cost: Callable[[np.ndarray], Any], X: Any, U: Any = None) -> np.ndarray:
+        """Embedded expectation ``E[c(y) | x, u]`` of a vectorised cost, array of shape (n,).
+
+        ``cost(Y)`` maps an array of shape (n, n_outputs) to one value per row (shape (n,)).
+        Any cost works: indicators give probabilities, squared distances give tracking costs.
+        """
+        X, U = self._inputs(X, U)
+        sample_cost = _evaluate_cost(cost, self.Y_)
+        prior = self._prior(X, U)
+        if prior is not None:
+            sample_cost = sample_cost - _evaluate_cost(cost, self.prior_Y_)
+        value = self._features(X, U) @ self._solve(sample_cost)
+        return value if prior is None else value + _evaluate_cost(cost, prior)
+
+    def rollout(self, x0: Any, n_steps: int | None = None, inputs: Any = None) -> np.ndarray:
+        """Roll the mean prediction forward: array of shape (n, n_steps + 1, n_states).
+
+        ``inputs`` has shape (n_steps, n_inputs) or (n, n_steps, n_inputs); autonomous
+        embeddings take ``n_steps``. Needs outputs that are next states.
+        """
+        self._check_fitted()
+        if self.n_outputs_ != self.n_states_:
+            raise ShapeError(
+                f"rollout needs outputs that are next states ({self.n_states_} columns), got {self.n_outputs_} outputs"
+            )
+        x = as_samples(x0, "x0", n_dim=self.n_states_, allow_1d="point")
+        traj = [x]
+        for u in _input_sequence(inputs, x.shape[0], self.n_inputs_, n_steps):
+            traj.append(self.predict(traj[-1], u))
+        return np.stack(traj, axis=1)
+
+    def embedded_cost(self, cost: Any, n_params: int = 0) -> Any:
+        """The embedded expected cost of a CasADi cost ``cost(y, theta)``; see :class:`EmbeddedCost`."""
+        from .symbolic import EmbeddedCost
+
+        return EmbeddedCost(self, cost, n_params)
+
+
+def _feature_scale(Z: np.ndarray) -> np.ndarray:
+    scale = Z.std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
+    return np.where(scale > 0, scale, 1.0)
+
+
+def _evaluate_cost(cost: Callable[[np.ndarray], Any], Y: np.ndarray) -> np.ndarray:
+    if not callable(cost):
+        raise TypeError(f"cost: expected a callable cost(Y) -> (n,), got {type(cost).__name__}")
+    values = np.asarray(cost(Y), dtype=np.float64)
+    n = Y.shape[0]
+    if values.shape not in ((n,), (n, 1)):
+        raise ShapeError(
+            f"cost: expected one value per row of Y, shape ({n},), got shape {values.shape}; "
+            "make the cost vectorised over rows, e.g. lambda Y: np.sum(Y**2, axis=1)"
+        )
+    values = values.reshape(n)
+    if not np.all(np.isfinite(values)):
+        raise NonFiniteError("cost: expected finite values, got NaN or inf")
+    return values

@@ -1,0 +1,85 @@
+"""Adapter giving every kind of prior model one numeric and one symbolic interface."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_dm, to_numpy
+from ..base.errors import NonFiniteError, ShapeError, ValidationError
+from ..tools.discrete_model import DiscreteModel
+
+__all__ = ["Prior", "as_prior"]
+
+
+class Prior:
+    """A prior ``f~(x, u)`` evaluated on numpy batches and, where possible, on CasADi symbols.
+
+    Parameters
+    ----------
+    numeric : callable
+        ``numeric(X, U) -> array of shape (n, n_outputs)`` for X (n, n_states), U (n, n_inputs).
+    symbolic : callable, optional
+        ``symbolic(x, u) -> CasADi column``; None when the prior is numeric only.
+    """
+
+    def __init__(self, numeric: Callable[[np.ndarray, np.ndarray], Any], symbolic: Callable[[Any, Any], Any] | None = None):
+        self._numeric = numeric
+        self._symbolic = symbolic
+
+    @property
+    def has_symbolic(self) -> bool:
+        return self._symbolic is not None
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, n_outputs: int | None = None) -> np.ndarray:
+        """Validated prior predictions, array of shape (n, n_outputs)."""
+        n = x.shape[0]
+        try:
+            raw = self._numeric(x, u)
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ValidationError(f"prior: calling it on X of shape {x.shape} and U of shape {u.shape} failed: {exc}") from exc
+        out = np.asarray(raw, dtype=np.float64)
+        if out.ndim == 1 and n_outputs is not None and out.shape[0] == n * n_outputs:
+            out = out.reshape(n, n_outputs)
+        if out.ndim != 2 or out.shape[0] != n or (n_outputs is not None and out.shape[1] != n_outputs):
+            want = f"({n}, {n_outputs})" if n_outputs is not None else f"({n}, n_outputs)"
+            raise ShapeError(f"prior: expected predictions of shape {want}, got shape {out.shape}")
+        if not np.all(np.isfinite(out)):
+            row = int(np.argwhere(~np.isfinite(out))[0, 0])
+            raise NonFiniteError(f"prior: returned non-finite values at row {row} (x={x[row].tolist()})")
+        return out
+
+    def symbolic(self, x: Any, u: Any) -> Any:
+        """The prior on CasADi columns ``x`` and ``u``."""
+        if self._symbolic is None:
+            raise TypeError(
+                "prior: a symbolic form is needed here; pass a DiscreteModel or a casadi.Function "
+                "(x, u) -> y as the prior instead of a plain numeric callable"
+            )
+        return self._symbolic(x, u)
+
+
+def as_prior(prior: Any) -> Prior | None:
+    """Wrap a DiscreteModel, a ``casadi.Function`` (x, u) -> y, or a numeric callable."""
+    if prior is None or isinstance(prior, Prior):
+        return prior
+    if isinstance(prior, DiscreteModel):
+        return Prior(lambda x, u: prior(x, u), prior.symbolic)
+    if isinstance(prior, ca.Function):
+        if prior.n_in() not in (1, 2):
+            raise TypeError(f"prior: expected a casadi.Function of (x, u) or (x,), got one with {prior.n_in()} inputs")
+        mapped: dict[int, ca.Function] = {}
+
+        def numeric(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            n = x.shape[0]
+            f = mapped.setdefault(n, prior.map(n))
+            args = [to_dm(x)] if prior.n_in() == 1 else [to_dm(x), to_dm(u)]
+            return to_numpy(f(*args))
+
+        return Prior(numeric, lambda x, u: prior(x) if prior.n_in() == 1 else prior(x, u))
+    if callable(prior):
+        return Prior(prior)
+    raise TypeError(f"prior: expected None, a DiscreteModel, a casadi.Function or a callable, got {type(prior).__name__}")

@@ -1,0 +1,86 @@
+"""Closed-form leave-one-out selection of the regularisation (and length scale) of kernel ridge regression."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+__all__ = ["LeaveOneOutResult", "loo_errors", "select_by_loo"]
+
+
+@dataclass(frozen=True)
+class LeaveOneOutResult:
+    """Outcome of a leave-one-out search.
+
+    Attributes
+    ----------
+    length_scale : float
+        Selected length scale.
+    regularization : float
+        Selected lambda.
+    scores : ndarray of shape (n_length_scales, n_regularizations)
+        Mean squared leave-one-out error of every pair of the grid.
+    length_scales, regularizations : ndarray
+        The grid.
+    """
+
+    length_scale: float
+    regularization: float
+    scores: np.ndarray
+    length_scales: np.ndarray
+    regularizations: np.ndarray
+
+
+def loo_errors(gram: np.ndarray, targets: np.ndarray, regularizations: Sequence[float]) -> np.ndarray:
+    """Mean squared leave-one-out error of ridge regression for every lambda.
+
+    One eigendecomposition ``G = Q diag(s) Q^T`` serves the whole grid: with
+    ``H = G (G + lambda I)^{-1}``, the leave-one-out residual of sample i is
+    ``(t_i - (H T)_i) / (1 - H_ii)``.
+
+    Parameters
+    ----------
+    gram : ndarray of shape (M, M)
+    targets : ndarray of shape (M, n_outputs)
+    regularizations : sequence of float (each > 0)
+
+    Returns
+    -------
+    ndarray of shape (n_regularizations,)
+    """
+    s, q = scipy.linalg.eigh(gram, check_finite=False)
+    s = np.maximum(s, 0.0)
+    qt = q.T @ targets
+    q2 = q * q
+    out = np.empty(len(regularizations))
+    for k, lam in enumerate(regularizations):
+        shrink = lam / (s + lam)  # eigenvalues of I - H
+        residual = q @ (shrink[:, None] * qt)
+        leverage = q2 @ shrink  # diagonal of I - H
+        out[k] = np.mean((residual / leverage[:, None]) ** 2)
+    return out
+
+
+def select_by_loo(
+    gram_for: Callable[[float], np.ndarray],
+    targets: np.ndarray,
+    length_scales: Sequence[float],
+    regularizations: Sequence[float],
+) -> LeaveOneOutResult:
+    """Pick the (length scale, lambda) pair of lowest leave-one-out error.
+
+    Parameters
+    ----------
+    gram_for : callable
+        ``gram_for(length_scale) -> Gram matrix (M, M)``.
+    targets : ndarray of shape (M, n_outputs)
+        Regression targets (Y for the data-driven embedding, Y - F~ for PIKE).
+    """
+    ells = np.asarray(length_scales, dtype=float)
+    lams = np.asarray(regularizations, dtype=float)
+    scores = np.vstack([loo_errors(gram_for(float(ell)), targets, lams) for ell in ells])
+    i, j = np.unravel_index(np.argmin(scores), scores.shape)
+    return LeaveOneOutResult(float(ells[i]), float(lams[j]), scores, ells, lams)

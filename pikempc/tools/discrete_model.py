@@ -1,0 +1,168 @@
+"""Discrete-time models ``x_next = F(x, u, p)``: a named CasADi step plus a batched numeric step."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_dm, to_numpy
+from ..base.errors import NonFiniteError, ShapeError
+from ..base.validation import as_samples
+from ..blocks.models import Signature, _as_column, symbols
+
+__all__ = ["DiscreteModel"]
+
+
+class DiscreteModel:
+    """A discrete-time model with named states, inputs and parameters.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``step(x, u, p) -> x_next`` with inputs named ``x, u, p`` and output ``x_next``.
+    signature : Signature
+        Names of states, inputs and parameters, with parameter defaults.
+    dt : float, optional
+        The sampling time the step represents (informative).
+    name : str
+
+    Notes
+    -----
+    ``model.function`` is the symbolic step; calling the model evaluates it on a batch of
+    samples (rows) in one mapped CasADi call, without a Python loop.
+    """
+
+    def __init__(self, step: ca.Function, signature: Signature, dt: float | None = None, name: str = "model") -> None:
+        expected = (signature.n_states, signature.n_inputs, signature.n_parameters)
+        got = tuple(step.size1_in(i) * step.size2_in(i) for i in range(step.n_in()))
+        if step.n_in() != 3 or got != expected:
+            raise ShapeError(f"step: expected inputs (x, u, p) of sizes {expected}, got {got}")
+        self.function = step
+        self.signature = signature
+        self.dt = None if dt is None else float(dt)
+        self.name = str(name)
+        self._mapped: dict[int, ca.Function] = {}
+
+    @classmethod
+    def from_function(
+        cls,
+        step: Callable[..., Any],
+        states: int | Sequence[str],
+        inputs: int | Sequence[str] = (),
+        parameters: Mapping[str, float] | None = None,
+        dt: float | None = None,
+        name: str = "model",
+    ) -> "DiscreteModel":
+        """A discrete model from ``step(x, u, p) -> x_next`` called once on CasADi symbols.
+
+        ``x`` and ``u`` are SX columns, ``p`` a dict of named scalar symbols.
+        """
+        if not callable(step):
+            raise TypeError(f"step: expected a callable (x, u, p) -> x_next, got {type(step).__name__}")
+        signature = Signature(states, inputs, parameters)
+        x, u, p, named = symbols(signature)
+        x_next = _as_column(step(x, u, named), signature.n_states, "step")
+        function = ca.Function(f"{name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
+        return cls(function, signature, dt=dt, name=name)
+
+    state_names = property(lambda self: self.signature.state_names)
+    input_names = property(lambda self: self.signature.input_names)
+    parameter_names = property(lambda self: self.signature.parameter_names)
+    parameters = property(lambda self: dict(self.signature.parameters))
+    n_states = property(lambda self: self.signature.n_states)
+    n_inputs = property(lambda self: self.signature.n_inputs)
+    n_parameters = property(lambda self: self.signature.n_parameters)
+
+    def __repr__(self) -> str:
+        return (
+            f"DiscreteModel({self.name!r}, states={list(self.state_names)}, inputs={list(self.input_names)}, "
+            f"parameters={self.parameters}, dt={self.dt})"
+        )
+
+    def with_parameters(self, **overrides: float) -> "DiscreteModel":
+        """The same step with other parameter defaults (e.g. a wrong prior)."""
+        return DiscreteModel(self.function, self.signature.with_parameters(overrides), self.dt, self.name)
+
+    def symbolic(self, x: Any, u: Any = None, p: Any = None) -> Any:
+        """The step applied to CasADi symbols; ``p=None`` uses the default parameters."""
+        u = ca.DM(0, 1) if u is None else u
+        p = ca.DM(self.signature.parameter_vector()) if p is None else p
+        return self.function(x, u, p)
+
+    def _mapped_step(self, n: int) -> ca.Function:
+        if n not in self._mapped:
+            self._mapped[n] = self.function.map(n)
+        return self._mapped[n]
+
+    def __call__(self, x: Any, u: Any = None, p: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
+        """One step for every row: ``x`` (n, n_states), ``u`` (n, n_inputs) -> (n, n_states).
+
+        ``p`` is a mapping of parameter overrides applied to all rows, or an array of shape
+        (n, n_parameters) giving each row its own parameters. A single state (1-D) is accepted.
+        """
+        x = as_samples(x, "x", n_dim=self.n_states, allow_1d="point")
+        n = x.shape[0]
+        u = self._inputs(u, n)
+        if p is None or isinstance(p, Mapping):
+            params = np.broadcast_to(self.signature.parameter_vector(p), (n, self.n_parameters))
+        else:
+            params = as_samples(p, "p", n_dim=self.n_parameters, allow_1d="point")
+            if params.shape[0] == 1:
+                params = np.broadcast_to(params, (n, self.n_parameters))
+            elif params.shape[0] != n:
+                raise ShapeError(f"p: expected 1 or {n} rows (one per state), got shape {params.shape}")
+        if n == 0:
+            return np.zeros((0, self.n_states))
+        out = to_numpy(self._mapped_step(n)(to_dm(x), to_dm(u), to_dm(params)))
+        if not np.all(np.isfinite(out)):
+            row = int(np.argwhere(~np.isfinite(out))[0, 0])
+            raise NonFiniteError(
+                f"{self.name}: the step produced non-finite values from x={x[row].tolist()}, u={u[row].tolist()}"
+            )
+        return out
+
+    def _inputs(self, u: Any, n: int) -> np.ndarray:
+        if u is None:
+            if self.n_inputs:
+                raise ShapeError(f"u: expected inputs of shape ({n}, {self.n_inputs}), got None")
+            return np.zeros((n, 0))
+        u = as_samples(u, "u", n_dim=self.n_inputs, allow_1d="point")
+        if u.shape[0] == 1 and n != 1:
+            u = np.broadcast_to(u, (n, self.n_inputs))
+        if u.shape[0] != n:
+            raise ShapeError(f"u: expected {n} rows (one per state), got shape {u.shape}")
+        return u
+
+    def rollout(self, x0: Any, n_steps: int | None = None, inputs: Any = None) -> np.ndarray:
+        """Trajectories from each row of ``x0``: array of shape (n, n_steps + 1, n_states).
+
+        ``inputs`` has shape (n_steps, n_inputs) (shared by all rows) or (n, n_steps, n_inputs);
+        autonomous models take ``n_steps`` instead.
+        """
+        x = as_samples(x0, "x0", n_dim=self.n_states, allow_1d="point")
+        steps = _input_sequence(inputs, x.shape[0], self.n_inputs, n_steps)
+        traj = [x]
+        for u in steps:
+            traj.append(self(traj[-1], u))
+        return np.stack(traj, axis=1)
+
+
+def _input_sequence(inputs: Any, n: int, n_inputs: int, n_steps: int | None) -> list[np.ndarray | None]:
+    """Per-step inputs of shape (n, n_inputs) (or None for autonomous models)."""
+    if inputs is None:
+        if n_steps is None or int(n_steps) < 0:
+            raise ValueError(f"n_steps: expected a non-negative integer when no inputs are given, got {n_steps!r}")
+        if n_inputs:
+            raise ShapeError(f"inputs: expected an array of {n_inputs} inputs per step, got None")
+        return [None] * int(n_steps)
+    arr = np.asarray(inputs, dtype=np.float64)
+    if arr.ndim == 2:
+        arr = np.broadcast_to(arr[None], (n,) + arr.shape)
+    if arr.ndim != 3 or arr.shape[0] != n or arr.shape[2] != n_inputs:
+        raise ShapeError(f"inputs: expected shape (n_steps, {n_inputs}) or ({n}, n_steps, {n_inputs}), got {np.shape(inputs)}")
+    if n_steps is not None and arr.shape[1] != n_steps:
+        raise ShapeError(f"inputs: expected {n_steps} steps, got {arr.shape[1]}")
+    return [arr[:, k] for k in range(arr.shape[1])]
