@@ -1,0 +1,41 @@
+"""The AeroBench F-16 (Stevens & Lewis tables) with its LQR inner loop and GCAS autopilot.
+
+Plant: :func:`plant_function` ``(t, x, u, p) -> xdot`` (13 states, 4 inputs, 4 parameters) and
+:func:`outputs_function` (Nz, Ny). The true model and the four prior readings of the spec
+(``"tables"``, ``"gravity"``, ``"tables+gravity"``, ``"literal"``) differ only in the parameter
+vector :func:`plant_parameters`. Closed loop: :func:`closed_loop_function` (plant + LQR +
+GCAS command law), simulated in batches by :class:`ClosedLoopSimulator` (fixed-step RK4) or
+accurately by :func:`simulate_accurate` (adaptive, for validation).
+"""
+
+from . import _casadi_mode  # noqa: F401  (NumPy interoperability mode of CasADi)
+from ._accurate import simulate_accurate
+from ._autopilot import MODES, advance_modes, wrap_angle
+from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
+from ._plant import PARAM_NAMES, READINGS, outputs_function, plant_function, plant_parameters
+from ._simulate import INVALID_REASONS, ClosedLoopResult, ClosedLoopSimulator
+from ._tables import INPUT_NAMES, STATE_NAMES, build_tables, edge_rule_interp, load_data
+
+__all__ = [
+    "STATE_NAMES",
+    "INPUT_NAMES",
+    "PARAM_NAMES",
+    "READINGS",
+    "MODES",
+    "INVALID_REASONS",
+    "load_data",
+    "build_tables",
+    "edge_rule_interp",
+    "plant_function",
+    "outputs_function",
+    "plant_parameters",
+    "LqrGains",
+    "reference_gains",
+    "closed_loop_function",
+    "closed_loop_parameters",
+    "advance_modes",
+    "wrap_angle",
+    "ClosedLoopSimulator",
+    "ClosedLoopResult",
+    "simulate_accurate",
+]

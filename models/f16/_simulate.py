@@ -1,0 +1,294 @@
+"""Batched closed-loop simulation of the F-16 (plant + LQR + GCAS) with a fixed-step RK4.
+
+Many trajectories are stepped together: one compiled CasADi RK4 step, ``map``-ped over the
+batch, is called once per time step; the GCAS mode logic runs in numpy between steps at the
+autopilot's own 30 Hz clock (spec section 10 and PAPER.md 5.2: it is evaluated at the first
+simulation step at or after each 1/30 s tick and the mode is held in between).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ._autopilot import MODES, advance_modes, mode_code, mode_indicators
+from ._compile import compiled
+from ._controller import LqrGains, N_CL_PARAMS, closed_loop_function, closed_loop_parameters, reference_gains
+from ._plant import plant_parameters
+
+__all__ = ["ClosedLoopResult", "ClosedLoopSimulator", "INVALID_REASONS", "ProgressBar"]
+
+INVALID_REASONS: dict[int, str] = {1: "non-finite state", 2: "altitude below zero", 4: "airspeed out of range"}
+"""Bit flags of :attr:`ClosedLoopResult.status`."""
+
+
+class ProgressBar:
+    """A minimal textual progress bar on stderr (no dependency); silent when disabled."""
+
+    def __init__(self, total: int, label: str = "", enabled: bool = True, width: int = 30) -> None:
+        self.total, self.label, self.enabled, self.width = max(int(total), 1), label, enabled, width
+        self._t0 = time.perf_counter()
+        self._last = -1
+
+    def update(self, done: int) -> None:
+        """Redraw at ``done`` of ``total`` (only when the integer percentage changes)."""
+        if not self.enabled:
+            return
+        pct = int(100 * done / self.total)
+        if pct == self._last:
+            return
+        self._last = pct
+        fill = int(self.width * done / self.total)
+        el = time.perf_counter() - self._t0
+        sys.stderr.write(f"\r{self.label} [{'#' * fill}{'.' * (self.width - fill)}] {pct:3d}% {el:6.1f}s")
+        if done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """Recorded closed-loop trajectories of a batch.
+
+    Attributes
+    ----------
+    t : array of shape (n_records,)
+        Recording times, s (the first is 0).
+    states : array of shape (n_traj, n_records, 16)
+        Plant state and the three LQR integrator states.
+    modes : int array of shape (n_traj, n_records)
+        GCAS mode in force from each record to the next (indices into ``MODES``).
+    status : int array of shape (n_traj,)
+        0 if the trajectory stayed valid, else an OR of the bits of :data:`INVALID_REASONS`.
+    first_invalid_time : array of shape (n_traj,)
+        Time of the first step at which the trajectory left the valid set (NaN if never).
+        A trajectory whose state became non-finite is frozen at its last finite state.
+    mode_switches : list of list of (float, str, str)
+        Per trajectory, the mode switches as ``(time, from, to)``.
+    wall_time_s : float
+        Wall-clock time of the simulation.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    modes: np.ndarray
+    status: np.ndarray
+    first_invalid_time: np.ndarray
+    mode_switches: list = field(repr=False)
+    wall_time_s: float = 0.0
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Boolean mask of shape (n_traj,): trajectories that stayed valid throughout."""
+        return self.status == 0
+
+    def invalid_counts(self) -> dict[str, int]:
+        """Number of trajectories per invalidity reason (a trajectory may have several)."""
+        return {name: int(np.count_nonzero(self.status & bit)) for bit, name in INVALID_REASONS.items()}
+
+
+class ClosedLoopSimulator:
+    """Fixed-step RK4 simulator of the F-16 closed loop, batched over trajectories.
+
+    Parameters
+    ----------
+    dt : float
+        Simulation step, s (default 0.01). RK4 with ``substeps`` sub-steps per step.
+    substeps : int
+        RK4 sub-steps per simulation step (the mode is held over the whole step).
+    gains : LqrGains, optional
+        Controller; the JSON reference gains when omitted.
+    mode_period : float
+        Period of the GCAS mode logic, s (1/30).
+    compile : bool
+        Generate C code for the step and compile it with the system C compiler (falls back
+        to CasADi's virtual machine if no compiler is found).
+    n_threads : int
+        Threads of the mapped step (CasADi ``map(..., 'thread', n_threads)``).
+    vt_range : (float, float)
+        Airspeed band (ft/s) outside which a trajectory is flagged as invalid.
+    """
+
+    def __init__(
+        self,
+        dt: float = 0.01,
+        substeps: int = 1,
+        gains: LqrGains | None = None,
+        mode_period: float = 1.0 / 30.0,
+        compile: bool = True,
+        n_threads: int = 2,
+        vt_range: tuple[float, float] = (50.0, 2500.0),
+    ) -> None:
+        if not (isinstance(dt, (int, float)) and dt > 0):
+            raise ValueError(f"dt: expected a positive number, got {dt!r}")
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ValueError(f"substeps: expected a positive int, got {substeps!r}")
+        if gains is not None and not isinstance(gains, LqrGains):
+            raise TypeError(f"gains: expected LqrGains or None, got {type(gains).__name__}")
+        self.dt, self.substeps, self.mode_period = float(dt), substeps, float(mode_period)
+        self.gains = gains if gains is not None else reference_gains()
+        self.compile, self.n_threads, self.vt_range = compile, int(n_threads), tuple(vt_range)
+        self._step = self._build_step()
+        self._mapped: dict[int, ca.Function] = {}
+
+    def _build_step(self) -> ca.Function:
+        """One RK4 step ``(x, mode, p, h) -> x_next``; compiled once for every step size."""
+        f = closed_loop_function()
+        x = ca.SX.sym("x", 16)
+        ind = ca.SX.sym("mode", 2)
+        p = ca.SX.sym("p", N_CL_PARAMS)
+        h = ca.SX.sym("h")
+        k1 = f(0, x, ind, p)[0]
+        k2 = f(0, x + h / 2 * k1, ind, p)[0]
+        k3 = f(0, x + h / 2 * k2, ind, p)[0]
+        k4 = f(0, x + h * k3, ind, p)[0]
+        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        step = ca.Function("f16_rk4_step", [x, ind, p, h], [x_next], ["x", "mode", "p", "h"], ["x_next"])
+        return compiled(step) if self.compile else step
+
+    def _mapped_step(self, n: int) -> ca.Function:
+        if n not in self._mapped:
+            self._mapped[n] = self._step.map(n, "thread", self.n_threads) if self.n_threads > 1 else self._step.map(n)
+        return self._mapped[n]
+
+    def parameters(self, params: Any, n: int) -> np.ndarray:
+        """Closed-loop parameter matrix of shape (N_CL_PARAMS, n).
+
+        ``params`` is a reading name (``"true"``, ``"tables"``, ...), a plant vector (4,), or
+        per-trajectory plant vectors (n, 4).
+        """
+        if isinstance(params, str):
+            params = plant_parameters(params)
+        pp = np.asarray(params, dtype=float)
+        if pp.ndim == 1:
+            pp = np.broadcast_to(pp, (n, pp.size))
+        if pp.shape[0] != n:
+            raise ValueError(f"params: expected shape (4,) or ({n}, 4), got {pp.shape}")
+        return np.stack([closed_loop_parameters(row, self.gains) for row in pp], axis=1)
+
+    def simulate(
+        self,
+        x0: Any,
+        n_steps: int,
+        params: Any = "true",
+        init_mode: str | int = "roll",
+        record_every: int = 1,
+        progress: bool | str = False,
+    ) -> ClosedLoopResult:
+        """Simulate a batch of closed-loop trajectories.
+
+        Parameters
+        ----------
+        x0 : array of shape (n_traj, 13) or (n_traj, 16)
+            Initial plant states (integrators start at 0 unless given).
+        n_steps : int
+            Number of simulation steps of ``dt``.
+        params : str or array of shape (4,) or (n_traj, 4)
+            Plant parameters (see :meth:`parameters`).
+        init_mode : str or int
+            Initial GCAS mode; the mode logic is also evaluated at t = 0 before stepping.
+        record_every : int
+            Record every ``record_every``-th step (and the initial state).
+        progress : bool or str
+            Show a progress bar on stderr (a string is used as its label).
+
+        Returns
+        -------
+        ClosedLoopResult
+        """
+        t_start = time.perf_counter()
+        x = np.array(x0, dtype=float, ndmin=2)
+        if x.ndim != 2 or x.shape[1] not in (13, 16):
+            raise ValueError(f"x0: expected shape (n_traj, 13) or (n_traj, 16), got {np.shape(x0)}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("x0: expected finite initial states, got NaN or inf")
+        if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 1):
+            raise ValueError(f"n_steps: expected a positive int, got {n_steps!r}")
+        if not (isinstance(record_every, (int, np.integer)) and record_every >= 1):
+            raise ValueError(f"record_every: expected a positive int, got {record_every!r}")
+        n = x.shape[0]
+        if x.shape[1] == 13:
+            x = np.hstack([x, np.zeros((n, 3))])
+        xt = np.ascontiguousarray(x.T)  # (16, n): CasADi columns are trajectories
+        pmat = self.parameters(params, n)
+        step = self._mapped_step(n)
+        h_sub = self.dt / self.substeps
+
+        modes = np.full(n, mode_code(init_mode), dtype=int)
+        t_pull = np.full(n, np.nan)
+        switches: list[list[tuple[float, str, str]]] = [[] for _ in range(n)]
+        status = np.zeros(n, dtype=int)
+        first_bad = np.full(n, np.nan)
+        frozen = np.zeros(n, dtype=bool)
+
+        n_rec = n_steps // record_every + 1
+        rec_x = np.empty((n, n_rec, 16))
+        rec_m = np.empty((n, n_rec), dtype=int)
+        rec_t = np.empty(n_rec)
+        tick_next = 0.0
+        bar = ProgressBar(n_steps, progress if isinstance(progress, str) else "f16 closed loop", bool(progress))
+
+        for j in range(n_steps + 1):
+            tj = j * self.dt
+            while tj >= tick_next - 1e-9:  # GCAS logic at the first step at/after each tick
+                t_logic = tick_next if abs(tj - tick_next) < 1e-9 else tj
+                new_modes, t_pull = advance_modes(modes, t_pull, t_logic, xt.T)
+                for i in np.flatnonzero(new_modes != modes):
+                    switches[i].append((t_logic, MODES[modes[i]], MODES[new_modes[i]]))
+                modes = new_modes
+                tick_next = tick_next + self.mode_period
+            self._check(xt, status, first_bad, tj)
+            if j % record_every == 0:
+                k = j // record_every
+                rec_x[:, k, :], rec_m[:, k], rec_t[k] = xt.T, modes, tj
+            if j == n_steps:
+                break
+            ind = mode_indicators(modes)
+            x_new = xt
+            for _ in range(self.substeps):
+                x_new = step(x_new, ind, pmat, h_sub)
+            x_new = x_new.full()
+            bad = ~np.all(np.isfinite(x_new), axis=0) | frozen
+            if np.any(bad):
+                newly = bad & ~frozen
+                status[newly] |= 1
+                first_bad[newly & np.isnan(first_bad)] = tj + self.dt
+                frozen |= bad
+                x_new[:, bad] = xt[:, bad]
+            xt = x_new
+            bar.update(j + 1)
+        return ClosedLoopResult(
+            t=rec_t, states=rec_x, modes=rec_m, status=status, first_invalid_time=first_bad,
+            mode_switches=switches, wall_time_s=time.perf_counter() - t_start,
+        )
+
+    def _check(self, xt: np.ndarray, status: np.ndarray, first_bad: np.ndarray, t: float) -> None:
+        low = xt[11] < 0
+        vt_bad = (xt[0] < self.vt_range[0]) | (xt[0] > self.vt_range[1])
+        for bit, mask in ((2, low), (4, vt_bad)):
+            hit = mask & ((status & bit) == 0)
+            if np.any(hit):
+                status[hit] |= bit
+                first_bad[hit & np.isnan(first_bad)] = t
+
+    def signals(self, result: ClosedLoopResult, params: Any = "true") -> dict[str, np.ndarray]:
+        """Applied inputs, autopilot outputs and controller signals along recorded trajectories.
+
+        Returns
+        -------
+        dict
+            ``"u"`` (n_traj, n_records, 4) saturated inputs (surfaces in degrees), ``"u_ref"``
+            (n_traj, n_records, 4), ``"signals"`` (n_traj, n_records, 3) = ``Nz, ps, Ny_r``.
+        """
+        n, n_rec, _ = result.states.shape
+        pmat = np.repeat(self.parameters(params, n), n_rec, axis=1)
+        f = closed_loop_function().map(n * n_rec)
+        xs = result.states.reshape(n * n_rec, 16).T
+        out = f(0, xs, mode_indicators(result.modes.reshape(-1)), pmat)
+        u, u_ref, sig = (np.asarray(o.full()).T.reshape(n, n_rec, -1) for o in out[1:])
+        return {"u": u, "u_ref": u_ref, "signals": sig}
