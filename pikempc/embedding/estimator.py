@@ -127,7 +127,8 @@ class KernelEmbedding:
         self.selection_: LeaveOneOutResult | None = None
         if lam == "loo" and M > 1:
             self.selection_ = self._select(kernels, targets)
-            kernels = self._kernels_with_length_scale(kernels, self.selection_.length_scale)
+            if self.length_scale_grid is not None:
+                kernels = self._kernels_with_length_scale(kernels, self.selection_.length_scale)
             lam = self.selection_.regularization
         elif lam == "loo":
             lam = float(DEFAULT_REGULARIZATION_GRID[-1])
