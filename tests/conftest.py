@@ -1,0 +1,35 @@
+"""Shared helpers for the core test suite: independent numpy references (no pikempc code)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def rbf(A, B, ell):
+    """Reference Gaussian kernel by explicit pairwise differences (independent of pikempc)."""
+    A = np.atleast_2d(np.asarray(A, float))
+    B = np.atleast_2d(np.asarray(B, float))
+    ell = np.broadcast_to(np.asarray(ell, float), (A.shape[1],))
+    D = (A[:, None, :] - B[None, :, :]) / ell
+    return np.exp(-0.5 * np.sum(D**2, axis=2))
+
+
+def product_rbf(X1, U1, X2, U2, ell_x, ell_u):
+    return rbf(X1, X2, ell_x) * rbf(U1, U2, ell_u)
+
+
+def krr_coef(G, T, lam):
+    """(G + lam I)^-1 T by a plain dense solve."""
+    return np.linalg.solve(G + lam * np.eye(G.shape[0]), T)
+
+
+def linear_flow(A, dt):
+    from scipy.linalg import expm
+
+    return expm(A * dt)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
