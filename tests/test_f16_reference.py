@@ -1,0 +1,104 @@
+"""Validation against the independent AeroBench reference trajectories (``../shared/data/f16/reference``).
+
+Integrators used here:
+
+- open loop: scipy ``solve_ivp`` DOP853 at rtol = atol = 1e-12 on :func:`models.f16.plant_function`;
+- closed loop: :func:`models.f16.simulate_accurate`, scipy DOP853 at rtol = atol = 1e-11, restarted
+  at every 1/30 s sample (accumulated sample times) with the GCAS mode logic evaluated there;
+- the production batched simulator, fixed-step RK4 with dt = 1/300 s (ten steps per autopilot
+  sample), is checked with a looser bound (RK4 loses order where the saturations switch).
+
+Errors are normalised per state by its range over the reference run, with the range floored at 1e-3
+so that states that stay constant up to round-off (e.g. beta in the trim run) are compared to 1e-9
+absolute.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import models.f16 as f16
+
+REF = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "f16" / "reference"
+pytestmark = pytest.mark.skipif(not (REF / "manifest.json").exists(), reason="reference trajectories not available")
+CLOSED = ["ref_b_gcas_example.csv", "ref_b2_gcas_arch2018.csv", "ref_c1_gcas_box.csv", "ref_c2_gcas_box.csv",
+          "ref_c3_gcas_box.csv"]
+
+
+def _load(name):
+    man = json.loads((REF / "manifest.json").read_text())["runs"][name]
+    with open(REF / name) as fh:
+        header = fh.readline().strip().split(",")
+    cols = [c for c in header if c != "mode"]
+    num = np.loadtxt(REF / name, delimiter=",", skiprows=1, usecols=range(len(cols)))
+    modes = None
+    if "mode" in header:
+        modes = np.loadtxt(REF / name, delimiter=",", skiprows=1, usecols=[header.index("mode")], dtype=str)
+    return man, dict(zip(cols, num.T)), modes
+
+
+def _normalised_error(got, ref):
+    rng = np.maximum(ref.max(axis=0) - ref.min(axis=0), 1e-3)
+    return np.max(np.abs(got - ref) / rng, axis=0)
+
+
+@pytest.mark.parametrize("name", ["ref_a_openloop_trim.csv", "ref_a2_openloop_excited.csv"])
+def test_open_loop_matches_reference(name):
+    man, ref, _ = _load(name)
+    f, p, u = f16.plant_function(), f16.plant_parameters(), np.asarray(man["u_fixed"])
+    t = ref["t"]
+    sol = solve_ivp(lambda _t, x: np.asarray(f(0.0, x, u, p).full()).ravel(), (0, t[-1]), man["x0"],
+                    method="DOP853", rtol=1e-12, atol=1e-12, t_eval=t)
+    states = np.column_stack([ref[s] for s in f16.STATE_NAMES])
+    assert np.max(_normalised_error(sol.y.T, states)) <= 1e-6
+    nz = [float(f16.outputs_function()(0, x, u, p)[0]) for x in sol.y.T[::10]]
+    np.testing.assert_allclose(nz, ref["Nz"][::10], atol=1e-7)
+
+
+@pytest.mark.parametrize("name", CLOSED)
+def test_closed_loop_gcas_matches_reference(name):
+    man, ref, modes = _load(name)
+    res = f16.simulate_accurate(man["x0_13"], man["tmax_s"], init_mode=man["init_mode"])
+    cols = list(f16.STATE_NAMES) + ["int_e_Nz", "int_e_ps", "int_e_Ny_r"]
+    states = np.column_stack([ref[c] for c in cols])
+    assert res.states.shape[1] == states.shape[0] == man["n_samples"]
+    np.testing.assert_allclose(res.t, ref["t"], atol=1e-12)
+    assert np.max(_normalised_error(res.states[0], states)) <= 1e-6
+    # mode sequence and switch times
+    want = man["mode_switches_[t,from,to]"]
+    got = res.mode_switches[0]
+    assert [(a, b) for _, a, b in got] == [(a, b) for _, a, b in want]
+    np.testing.assert_allclose([t for t, _, _ in got], [t for t, _, _ in want], atol=1e-6)
+    assert [f16.MODES[m] for m in res.modes[0]] == list(modes)
+    # applied inputs, autopilot output and controller signals along the run
+    sig = f16.ClosedLoopSimulator(compile=False).signals(res)
+    for k, c in enumerate(["throttle", "elevator_deg", "aileron_deg", "rudder_deg"]):
+        assert np.max(np.abs(sig["u"][0, :, k] - ref[c])) <= 1e-6 * max(np.ptp(ref[c]), 1.0)
+    for k, c in enumerate(["Nz", "ps", "Ny_r"]):
+        assert np.max(np.abs(sig["signals"][0, :, k] - ref[c])) <= 1e-6 * max(np.ptp(ref[c]), 1.0)
+    np.testing.assert_allclose(sig["u_ref"][0, :, 1], ref["ps_ref"], atol=1e-6 * max(np.ptp(ref["ps_ref"]), 1.0))
+
+
+def test_batched_rk4_matches_reference_and_switch_times():
+    """All five closed-loop runs in one batch (RK4, dt = 1/300 s): same switches, error <= 2e-4."""
+    runs = [_load(n) for n in CLOSED]
+    sim = f16.ClosedLoopSimulator(dt=1 / 300, n_threads=1)
+    init = {m["init_mode"] for m, _, _ in runs}
+    for mode in init:
+        sel = [r for r in runs if r[0]["init_mode"] == mode]
+        x0 = np.array([m["x0_13"] for m, _, _ in sel])
+        n_steps = max(m["n_samples"] - 1 for m, _, _ in sel) * 10
+        res = sim.simulate(x0, n_steps, init_mode=mode, record_every=10)
+        assert np.all(res.valid)
+        for i, (man, ref, _) in enumerate(sel):
+            n = man["n_samples"]
+            cols = list(f16.STATE_NAMES) + ["int_e_Nz", "int_e_ps", "int_e_Ny_r"]
+            states = np.column_stack([ref[c] for c in cols])
+            assert np.max(_normalised_error(res.states[i, :n], states)) <= 2e-4
+            want = man["mode_switches_[t,from,to]"]
+            np.testing.assert_allclose([t for t, _, _ in res.mode_switches[i]], [t for t, _, _ in want], atol=1e-6)
