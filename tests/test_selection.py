@@ -1,0 +1,110 @@
+"""Closed-form leave-one-out selection against an explicit refit-without-sample-i loop."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pikempc as pk
+from conftest import krr_coef, product_rbf, rbf
+
+LAMS = np.logspace(-8, 0, 9)
+ELLS = [0.15, 0.3, 0.6, 1.2]
+
+
+def explicit_loo(gram, targets, lam):
+    """Mean squared LOO error by M refits (independent of the closed form)."""
+    M = gram.shape[0]
+    errs = []
+    for i in range(M):
+        keep = np.arange(M) != i
+        coef = krr_coef(gram[np.ix_(keep, keep)], targets[keep], lam)
+        errs.append(targets[i] - gram[i, keep] @ coef)
+    return np.mean(np.square(errs))
+
+
+@pytest.fixture(scope="module")
+def problem():
+    m = pk.ContinuousModel(
+        lambda t, x, u, p: ca.vertcat(x[1], -x[0] - p["b"] * x[1] + u[0]), states=2, inputs=1, parameters={"b": 0.5}
+    )
+    true = pk.discretize(m, 0.1, "rk4")
+    prior = true.with_parameters(b=0.0)
+    g = np.random.default_rng(11)
+    X, U = g.uniform(-1, 1, (18, 2)), g.uniform(-1, 1, (18, 1))
+    Y = true(X, U) + 0.02 * g.normal(size=(18, 2))
+    return prior, X, U, Y
+
+
+def test_loo_errors_equal_explicit_loop(problem):
+    prior, X, U, Y = problem
+    G = product_rbf(X, U, X, U, 0.5, 0.5)
+    T = Y - prior(X, U)
+    closed = pk.loo_errors(G, T, LAMS)
+    explicit = np.array([explicit_loo(G, T, lam) for lam in LAMS])
+    np.testing.assert_allclose(closed, explicit, rtol=1e-5)
+
+
+def test_fit_loo_picks_explicit_lambda(problem):
+    prior, X, U, Y = problem
+    for p in (prior, None):
+        T = Y - (prior(X, U) if p is not None else 0.0)
+        G = product_rbf(X, U, X, U, 0.5, 0.5)
+        explicit = [explicit_loo(G, T, lam) for lam in LAMS]
+        emb = pk.KernelEmbedding(prior=p, kernel=pk.GaussianKernel(0.5), regularization="loo", regularization_grid=LAMS)
+        emb.fit(X, U, Y)
+        assert emb.regularization_ == LAMS[int(np.argmin(explicit))]
+        assert emb.selection_.scores.shape == (1, len(LAMS))
+        # the kernel given by the user is kept when no length-scale grid is searched
+        assert emb.kernel_.first.length_scale == 0.5
+        np.testing.assert_allclose(emb.selection_.scores[0], explicit, rtol=1e-5)
+        # and the fit uses the selected lambda
+        ref = pk.KernelEmbedding(prior=p, kernel=pk.GaussianKernel(0.5), regularization=emb.regularization_).fit(X, U, Y)
+        np.testing.assert_array_equal(emb.coef_, ref.coef_)
+
+
+def test_fit_loo_picks_explicit_length_scale_and_lambda(problem):
+    prior, X, U, Y = problem
+    T = Y - prior(X, U)
+    scores = np.array([[explicit_loo(product_rbf(X, U, X, U, ell, ell), T, lam) for lam in LAMS] for ell in ELLS])
+    i, j = np.unravel_index(np.argmin(scores), scores.shape)
+    emb = pk.KernelEmbedding(
+        prior=prior, kernel=pk.GaussianKernel(1.0), regularization="loo", regularization_grid=LAMS, length_scale_grid=ELLS
+    ).fit(X, U, Y)
+    assert emb.selection_.length_scale == ELLS[i] and emb.regularization_ == LAMS[j]
+    np.testing.assert_allclose(emb.selection_.scores, scores, rtol=1e-5)
+    assert float(emb.kernel_.first.length_scale) == ELLS[i] and float(emb.kernel_.second.length_scale) == ELLS[i]
+    G = product_rbf(X, U, X, U, ELLS[i], ELLS[i])
+    np.testing.assert_allclose(emb.coef_, krr_coef(G, T, LAMS[j]), rtol=1e-6, atol=1e-9)
+
+
+def test_loo_autonomous_default_grid():
+    g = np.random.default_rng(2)
+    X = g.uniform(-1, 1, (15, 1))
+    Y = np.sin(3 * X) + 0.05 * g.normal(size=X.shape)
+    emb = pk.KernelEmbedding(kernel=pk.GaussianKernel(0.3), regularization="loo").fit(X, Y=Y)
+    grid = np.logspace(-10, 0, 21)
+    G = rbf(X, X, 0.3)
+    explicit = [explicit_loo(G, Y, lam) for lam in grid]
+    assert emb.regularization_ == pytest.approx(grid[int(np.argmin(explicit))], rel=1e-12)
+
+
+def test_select_by_loo_direct():
+    g = np.random.default_rng(8)
+    X = g.uniform(-2, 2, (12, 1))
+    T = np.cos(X)
+    res = pk.select_by_loo(lambda ell: rbf(X, X, ell), T, ELLS, LAMS)
+    scores = np.array([[explicit_loo(rbf(X, X, ell), T, lam) for lam in LAMS] for ell in ELLS])
+    i, j = np.unravel_index(np.argmin(scores), scores.shape)
+    assert (res.length_scale, res.regularization) == (ELLS[i], LAMS[j])
+    assert isinstance(res, pk.LeaveOneOutResult)
+    np.testing.assert_array_equal(res.length_scales, ELLS)
+
+
+def test_loo_grid_must_be_positive(problem):
+    prior, X, U, Y = problem
+    with pytest.raises(pk.ValidationError, match="regularization_grid: expected positive finite values"):
+        pk.KernelEmbedding(regularization="loo", regularization_grid=[0.0, 1e-3]).fit(X, U, Y)
+    with pytest.raises(pk.ValidationError, match="length_scale_grid: expected positive finite values"):
+        pk.KernelEmbedding(regularization="loo", length_scale_grid=[-1.0]).fit(X, U, Y)
