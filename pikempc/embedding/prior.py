@@ -40,7 +40,9 @@ class Prior:
         try:
             raw = self._numeric(x, u)
         except (TypeError, ValueError, IndexError) as exc:
-            raise ValidationError(f"prior: calling it on X of shape {x.shape} and U of shape {u.shape} failed: {exc}") from exc
+            # keep the specific type of our own errors (ShapeError, NonFiniteError) for callers
+            kind = type(exc) if isinstance(exc, ValidationError) else ValidationError
+            raise kind(f"prior: calling it on X of shape {x.shape} and U of shape {u.shape} failed: {exc}") from exc
         out = np.asarray(raw, dtype=np.float64)
         if out.ndim == 1 and n_outputs is not None and out.shape[0] == n * n_outputs:
             out = out.reshape(n, n_outputs)
