@@ -114,14 +114,21 @@ class ProductKernel(Kernel):
     def __repr__(self) -> str:
         return f"ProductKernel({self.first!r}, {self.second!r}, split={self.split})"
 
+    def _joint_gaussian(self, d: int) -> GaussianKernel | None:
+        """Both factors Gaussian: their product is one Gaussian with per-dimension scales."""
+        if not (isinstance(self.first, GaussianKernel) and isinstance(self.second, GaussianKernel)):
+            return None
+        first = np.broadcast_to(self.first.length_scale, (self.split,))
+        second = np.broadcast_to(self.second.length_scale, (d - self.split,))
+        return GaussianKernel(np.concatenate([first, second]))
+
     def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
         a = as_samples(a, "a")
+        joint = self._joint_gaussian(a.shape[1])
+        if joint is not None:  # one pass over the (n_a, n_b) output instead of three
+            return joint(a, b)
         s = self.split
-        if b is None:
-            out = self.first(a[:, :s])
-            out *= self.second(a[:, s:])
-            return out
-        b = as_samples(b, "b", n_dim=a.shape[1])
+        b = a if b is None else as_samples(b, "b", n_dim=a.shape[1])
         out = self.first(a[:, :s], b[:, :s])
         out *= self.second(a[:, s:], b[:, s:])
         return out
