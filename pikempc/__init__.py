@@ -15,7 +15,7 @@ from .base import (
     ValidationError,
 )
 from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel
-from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features
+from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import DiscreteModel, TransitionData, discretize, sample_transitions, uniform_box
 
 __version__ = "0.1.0"
@@ -46,6 +46,7 @@ __all__ = [
     "KernelEmbedding",
     "EmbeddedCost",
     "symbolic_features",
+    "symbolic_mean",
     "LeaveOneOutResult",
     "loo_errors",
     "select_by_loo",

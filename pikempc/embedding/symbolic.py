@@ -13,7 +13,7 @@ from ..base.errors import NonFiniteError, ShapeError
 from ..base.validation import as_point
 from .estimator import KernelEmbedding
 
-__all__ = ["EmbeddedCost", "symbolic_features"]
+__all__ = ["EmbeddedCost", "symbolic_features", "symbolic_mean"]
 
 
 def symbolic_features(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
@@ -23,6 +23,14 @@ def symbolic_features(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
     if embedding.n_samples_ == 0:
         return ca.DM(0, 1)
     return embedding.kernel_.symbolic(embedding.Z_, z / ca.DM(embedding.feature_scale_))
+
+
+def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
+    """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
+    mean = ca.mtimes(ca.DM(embedding.coef_).T, symbolic_features(embedding, x, u)) if embedding.n_samples_ else ca.DM.zeros(embedding.n_outputs_, 1)
+    if embedding.prior_ is not None:
+        mean = mean + embedding.prior_.symbolic(x, u)
+    return mean
 
 
 class EmbeddedCost:
