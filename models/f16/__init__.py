@@ -11,6 +11,7 @@ accurately by :func:`simulate_accurate` (adaptive, for validation).
 from . import _casadi_mode  # noqa: F401  (NumPy interoperability mode of CasADi)
 from ._accurate import simulate_accurate
 from ._autopilot import MODES, advance_modes, wrap_angle
+from ._dataset import TrajectoryDataset, add_observation_noise, dataset_cache_dir, generate_dataset, sample_initial_conditions
 from ._design import Q_LAT_MASTER, Q_LAT_SPEC, Q_LONG, Linearization, TrimPoint, design_gains, linearize, trim_wings_level
 from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
 from ._plant import PARAM_NAMES, READINGS, outputs_function, plant_function, plant_parameters
@@ -47,4 +48,9 @@ __all__ = [
     "Q_LAT_MASTER",
     "ClosedLoopResult",
     "simulate_accurate",
+    "TrajectoryDataset",
+    "sample_initial_conditions",
+    "add_observation_noise",
+    "generate_dataset",
+    "dataset_cache_dir",
 ]

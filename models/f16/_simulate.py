@@ -34,15 +34,17 @@ class ProgressBar:
         self.total, self.label, self.enabled, self.width = max(int(total), 1), label, enabled, width
         self._t0 = time.perf_counter()
         self._last = -1
+        self._last_draw = -1.0
 
     def update(self, done: int) -> None:
         """Redraw at ``done`` of ``total`` (only when the integer percentage changes)."""
         if not self.enabled:
             return
         pct = int(100 * done / self.total)
-        if pct == self._last:
+        now = time.perf_counter()
+        if pct == self._last or (done < self.total and now - self._last_draw < 0.5):
             return
-        self._last = pct
+        self._last, self._last_draw = pct, now
         fill = int(self.width * done / self.total)
         el = time.perf_counter() - self._t0
         sys.stderr.write(f"\r{self.label} [{'#' * fill}{'.' * (self.width - fill)}] {pct:3d}% {el:6.1f}s")
@@ -109,7 +111,8 @@ class ClosedLoopSimulator:
         Generate C code for the step and compile it with the system C compiler (falls back
         to CasADi's virtual machine if no compiler is found).
     n_threads : int
-        Threads of the mapped step (CasADi ``map(..., 'thread', n_threads)``).
+        Threads of the mapped step (CasADi ``map(..., "thread", n_threads)``). The default 1 is
+        the fastest on 2 cores: CasADi starts threads on every call, which costs more than it saves.
     vt_range : (float, float)
         Airspeed band (ft/s) outside which a trajectory is flagged as invalid.
     """
@@ -121,7 +124,7 @@ class ClosedLoopSimulator:
         gains: LqrGains | None = None,
         mode_period: float = 1.0 / 30.0,
         compile: bool = True,
-        n_threads: int = 2,
+        n_threads: int = 1,
         vt_range: tuple[float, float] = (50.0, 2500.0),
     ) -> None:
         if not (isinstance(dt, (int, float)) and dt > 0):
