@@ -8,6 +8,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..base.errors import ValidationError
+
 __all__ = ["ContinuousModel", "Signature", "parameter_defaults", "symbols"]
 
 
@@ -69,12 +71,21 @@ class Signature:
         values = dict(self.parameters)
         for name, value in (overrides or {}).items():
             if name not in values:
-                raise KeyError(f"unknown parameter {name!r}; the model has {list(values)}")
-            values[name] = float(value)
+                raise ValidationError(f"p: unknown parameter {name!r}; the model has parameters {list(values)}")
+            try:
+                values[name] = float(value)
+            except (TypeError, ValueError):
+                raise ValidationError(f"p[{name!r}]: expected a number, got {value!r}") from None
         return np.array(list(values.values()), dtype=np.float64)
 
     def with_parameters(self, overrides: Mapping[str, float]) -> "Signature":
         """A copy whose parameter defaults are replaced by ``overrides``."""
+        unknown = sorted(set(overrides) - set(self.parameters))
+        if unknown:
+            raise TypeError(
+                f"with_parameters() got unexpected keyword argument(s): {', '.join(unknown)}; "
+                f"the model has parameters {list(self.parameters)}"
+            )
         values = self.parameter_vector(overrides)
         return Signature(self.state_names, self.input_names, dict(zip(self.parameter_names, values)))
 
