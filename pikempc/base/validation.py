@@ -23,9 +23,9 @@ def as_samples(
     Parameters
     ----------
     value : array_like
-        Samples as rows. A 1-D array is read as one column per entry when
-        ``allow_1d == "rows"`` and ``n_dim == 1`` or as one sample when
-        ``allow_1d == "point"``.
+        Samples as rows. A 1-D array is read as one sample when ``allow_1d == "point"``
+        (or when its length equals ``n_dim``), and otherwise as one sample per entry; with
+        ``n_dim == 1`` it is always one sample per entry.
     name : str
         Argument name used in error messages.
     n_dim, n_samples : int, optional
@@ -38,7 +38,8 @@ def as_samples(
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     elif arr.ndim == 1:
-        if allow_1d == "point" or (n_dim is not None and n_dim == arr.shape[0] and n_dim != 1):
+        # with one required column a 1-D array can only be a batch of scalar samples
+        if n_dim != 1 and (allow_1d == "point" or (n_dim is not None and n_dim == arr.shape[0])):
             arr = arr.reshape(1, -1)
         else:
             arr = arr.reshape(-1, 1)
