@@ -17,6 +17,8 @@ from .base import (
 from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel
 from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import DiscreteModel, TransitionData, discretize, sample_transitions, uniform_box
+from .control import ActionSetController, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, TrackingCost, chance_constraint, greedy_controller
+from .simulate import SimulationResult, simulate
 
 __version__ = "0.1.0"
 
@@ -50,4 +52,16 @@ __all__ = [
     "LeaveOneOutResult",
     "loo_errors",
     "select_by_loo",
+    # control
+    "ActionSetController",
+    "ContinuousController",
+    "ExpectationConstraint",
+    "chance_constraint",
+    "greedy_controller",
+    "TrackingCost",
+    "StepInfo",
+    "ControlStep",
+    # simulate
+    "SimulationResult",
+    "simulate",
 ]

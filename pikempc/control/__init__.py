@@ -1,5 +1,17 @@
 """Controllers: the protocol, the action-set (argmin / LP) controller and the continuous-u NLP controller."""
 
+from .action_set import ActionSetController, ExpectationConstraint, chance_constraint, greedy_controller
+from .action_values import (
+    ActionValues,
+    EmbeddedActionValues,
+    ModelActionValues,
+    QuadraticActionValues,
+    action_values,
+    as_actions,
+)
+from .continuous import ContinuousController
+from .costs import TrackingCost, evaluate_cost
+from .lp import ActionLP, LPSolution
 from .protocol import (
     INFEASIBLE,
     OPTIMAL,
@@ -20,4 +32,19 @@ __all__ = [
     "INFEASIBLE",
     "SOLVER_FAILED",
     "WORSE_THAN_ACTION",
+    "TrackingCost",
+    "evaluate_cost",
+    "ActionValues",
+    "EmbeddedActionValues",
+    "QuadraticActionValues",
+    "ModelActionValues",
+    "action_values",
+    "as_actions",
+    "ActionLP",
+    "LPSolution",
+    "ActionSetController",
+    "ExpectationConstraint",
+    "chance_constraint",
+    "greedy_controller",
+    "ContinuousController",
 ]

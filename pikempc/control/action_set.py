@@ -1,0 +1,182 @@
+r"""The action-set controller of PAPER.md section 4 (the default controller).
+
+At state ``x`` with reference ``z`` it minimises the embedded expected cost over the simplex of
+action weights :math:`\gamma`. Unconstrained the LP is solved exactly by the argmin over the
+actions (the fast path). With expectation constraints :math:`\mathbb E[g_k(y)] \le g_{k,\max}`
+(linear in :math:`\gamma`) the real LP is solved by :class:`~pikempc.control.lp.ActionLP`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..base.errors import ValidationError
+from ..base.validation import check_kwargs_empty
+from ..blocks.spaces import ActionSet, InputBox
+from ..embedding.estimator import KernelEmbedding
+from ..tools.discrete_model import DiscreteModel
+from .action_values import ActionValues, action_values
+from .lp import ActionLP
+from .protocol import OPTIMAL, ControllerBase, ControlStep, StepInfo
+
+__all__ = ["ExpectationConstraint", "chance_constraint", "ActionSetController", "greedy_controller"]
+
+MIXED_RULES = ("sample", "argmax")
+
+
+@dataclass(frozen=True)
+class ExpectationConstraint:
+    r"""``E[g(y; z) | x, u] <= upper``, embedded like the cost (linear in the action weights).
+
+    Parameters
+    ----------
+    function : callable
+        ``g(Y, reference) -> (n,)`` vectorised over the rows of Y (n, n_outputs).
+    upper : float
+        The bound (e.g. the risk level delta of a chance constraint).
+    name : str
+    """
+
+    function: Callable[[np.ndarray, np.ndarray], Any]
+    upper: float
+    name: str = "constraint"
+
+    def __post_init__(self) -> None:
+        if not callable(self.function):
+            raise TypeError(f"function: expected a callable g(Y, reference) -> (n,), got {type(self.function).__name__}")
+        if not np.isfinite(float(self.upper)):
+            raise ValidationError(f"upper: expected a finite bound, got {self.upper!r}")
+
+
+def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name: str = "chance") -> ExpectationConstraint:
+    """``P(y in A | x, u) = E[1{y in A}] <= delta`` from a vectorised ``indicator(Y) -> bool (n,)``.
+
+    The embedded probability is an estimate: it can leave [0, 1] slightly.
+    """
+    delta = float(delta)
+    if not 0.0 <= delta <= 1.0:
+        raise ValidationError(f"delta: expected a probability in [0, 1], got {delta!r}")
+    if not callable(indicator):
+        raise TypeError(f"indicator: expected a callable indicator(Y) -> (n,) of bools, got {type(indicator).__name__}")
+    return ExpectationConstraint(lambda Y, z: np.asarray(indicator(Y), dtype=np.float64), delta, name)
+
+
+class ActionSetController(ControllerBase):
+    """Pick the action of lowest expected cost (argmin), or solve the LP when constrained.
+
+    Parameters
+    ----------
+    source : KernelEmbedding or DiscreteModel
+        A fitted embedding (PIKE with a prior, data-driven without), or a model whose cost
+        along ``f(x, a_j)`` is used directly (prior-only / oracle greedy; see :func:`greedy_controller`).
+    actions : ActionSet or array_like of shape (P, n_inputs)
+    cost : TrackingCost or callable
+        ``TrackingCost`` (quadratic fast path: O(M P) per step) or ``cost(Y, reference) -> (n,)``.
+    constraints : sequence of ExpectationConstraint, optional
+        Embedded expected-value constraints; their presence switches to the LP.
+    n_reference : int, optional
+        Width of the reference for a callable cost (a TrackingCost knows its own).
+    box : InputBox, optional
+        Every action must lie inside it.
+    lp_backend : {"highs", "scipy"}
+    always_lp : bool, default False
+        Solve the LP even without constraints (it gives the argmin's answer, slower).
+    mixed : {"sample", "argmax"}
+        How a non-one-hot LP solution becomes an input: draw an action with probabilities
+        gamma (the randomised policy that honours the constraints in expectation; ``rng``) or
+        take the action of largest weight.
+    rng : int, Generator or None
+        Used only by ``mixed="sample"``.
+
+    Notes
+    -----
+    Fallback when the constrained LP is infeasible (status ``"infeasible"``) or the LP solver
+    fails (``"solver_failed"``): the action of least worst-case constraint violation
+    ``max_k (G_kj - upper_k)^+``, ties broken by the lowest cost. ``details`` of every step
+    hold ``action_index`` and, for LP steps, ``gamma`` (P,) and ``constraint_values``.
+    """
+
+    def __init__(
+        self,
+        source: KernelEmbedding | DiscreteModel,
+        actions: Any,
+        cost: Any,
+        constraints: Sequence[ExpectationConstraint] = (),
+        n_reference: int | None = None,
+        box: InputBox | None = None,
+        lp_backend: str = "highs",
+        always_lp: bool = False,
+        mixed: str = "sample",
+        rng: int | np.random.Generator | None = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs_empty(kwargs, "ActionSetController()")
+        if mixed not in MIXED_RULES:
+            raise ValidationError(f"mixed: expected one of {list(MIXED_RULES)}, got {mixed!r}")
+        self.values: ActionValues = action_values(source, actions, cost, n_reference, box)
+        self.source = source
+        #: The input box the actions were checked against (given, or the ActionSet's own), or None.
+        self.source_box = box if box is not None else (actions.box if isinstance(actions, ActionSet) else None)
+        self.actions = self.values.actions
+        self.n_states, self.n_inputs, self.n_reference = self.values.n_states, self.values.n_inputs, self.values.n_reference
+        self.constraints = tuple(constraints)
+        for c in self.constraints:
+            if not isinstance(c, ExpectationConstraint):
+                raise TypeError(f"constraints: expected ExpectationConstraint entries, got {type(c).__name__}")
+        self._constraint_values = [action_values(source, self.actions, c.function, self.n_reference) for c in self.constraints]
+        self._upper = np.array([float(c.upper) for c in self.constraints])
+        self.use_lp = bool(always_lp or self.constraints)
+        self.lp = ActionLP(self.n_actions, len(self.constraints), lp_backend) if self.use_lp else None
+        self.mixed = mixed
+        self._rng = np.random.default_rng(rng)
+
+    @property
+    def n_actions(self) -> int:
+        return self.values.n_actions
+
+    def __repr__(self) -> str:
+        mode = "LP" if self.use_lp else "argmin"
+        return f"ActionSetController({type(self.values).__name__}, n_actions={self.n_actions}, {mode}, constraints={len(self.constraints)})"
+
+    def action_costs(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Expected cost of every action, shape (P,), for validated ``x`` and ``reference``."""
+        return self.values.values(x, reference)
+
+    def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
+        start = time.perf_counter()
+        J = self.values.values(x, reference)
+        if not self.use_lp:
+            j = int(np.argmin(J))
+            info = StepInfo(OPTIMAL, float(J[j]), time.perf_counter() - start, False, {"action_index": j})
+            return ControlStep(self.actions[j].copy(), info)
+        G = np.vstack([cv.values(x, reference) for cv in self._constraint_values]) if self.constraints else np.zeros((0, self.n_actions))
+        sol = self.lp.solve(J, G, self._upper)
+        if sol.status == OPTIMAL:
+            gamma = sol.gamma
+            j = int(self._rng.choice(self.n_actions, p=gamma)) if self.mixed == "sample" else int(np.argmax(gamma))
+            details = {"action_index": j, "gamma": gamma, "constraint_values": G @ gamma, "lp_message": sol.message}
+            info = StepInfo(OPTIMAL, float(J @ gamma), time.perf_counter() - start, False, details)
+            return ControlStep(self.actions[j].copy(), info)
+        violation = np.max(np.maximum(G - self._upper[:, None], 0.0), axis=0) if self.constraints else np.zeros(self.n_actions)
+        j = int(np.lexsort((J, violation))[0])
+        details = {"action_index": j, "constraint_values": G[:, j], "lp_message": sol.message}
+        info = StepInfo(sol.status, float(J[j]), time.perf_counter() - start, True, details)
+        return ControlStep(self.actions[j].copy(), info)
+
+
+def greedy_controller(
+    model: DiscreteModel, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, **kwargs: Any
+) -> ActionSetController:
+    """The one-step greedy controller on a model alone: ``argmin_j c(f(x, a_j); z)``.
+
+    Pass the prior for the prior-only baseline, or the true model at its mean disturbance
+    for the oracle. The same :class:`ActionSetController`, fed a model-only cost.
+    """
+    if not isinstance(model, DiscreteModel):
+        raise TypeError(f"model: expected a pikempc DiscreteModel, got {type(model).__name__}")
+    return ActionSetController(model, actions, cost, n_reference=n_reference, box=box, **kwargs)

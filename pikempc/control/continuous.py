@@ -1,0 +1,182 @@
+r"""The continuous-u controller: the embedded cost minimised over the input box by an NLP solver.
+
+:math:`J(u) = a(z)^\top K(x, u) + c(\tilde f(x, u); z)` (PAPER.md section 4) is built once as a
+CasADi SX expression of ``u`` (:class:`~pikempc.EmbeddedCost`), with the state ``x``, the
+reference ``z`` and the sample weights ``a(z)`` as NLP parameters. Each step warm-starts the
+solver from the best action of an :class:`~pikempc.control.ActionSetController` (J is nonconvex
+in u) and never returns an input whose embedded cost is above that action's.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.errors import SolverError, ValidationError
+from ..base.validation import check_kwargs_empty
+from ..blocks.spaces import InputBox
+from ..embedding.estimator import KernelEmbedding
+from ..embedding.symbolic import EmbeddedCost
+from .action_set import ActionSetController
+from .action_values import EmbeddedActionValues, as_actions
+from .costs import casadi_cost
+from .protocol import OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
+
+__all__ = ["ContinuousController", "NLP_SOLVERS"]
+
+NLP_SOLVERS = ("ipopt", "sqpmethod")
+
+
+class ContinuousController(ControllerBase):
+    """Minimise the embedded cost over the continuous input box, warm-started from the best action.
+
+    Parameters
+    ----------
+    warm_start : ActionSetController
+        An unconstrained action-set controller on a fitted :class:`~pikempc.KernelEmbedding`;
+        its best action starts the NLP and is the fallback. Its cost is reused.
+    box : InputBox, optional
+        Input bounds; default the box of the action set (``ActionSet.box``).
+    cost : callable, optional
+        CasADi form ``c(y, theta)`` of the warm start's cost. Needed only when that cost is a
+        numeric callable (a TrackingCost provides its own); checked against it on the samples.
+    solver : {"ipopt", "sqpmethod"}
+    solver_options : dict, optional
+        Options merged into the ``nlpsol`` options (e.g. ``{"ipopt.max_iter": 50}``).
+    jit : bool, default False
+        Compile the NLP's functions with CasADi's JIT (a C compiler is needed; build takes seconds).
+    n_starts : int, default 1
+        Number of best actions used as starting points (the best answer is kept).
+    tolerance : float, default 1e-9
+        The NLP answer is accepted when ``J(u*) <= J(best action) + tolerance``.
+
+    Notes
+    -----
+    Per-step fallback to the best action: when the solver reports failure (status
+    ``"solver_failed"``, the solver's own status in ``details["solver_status"]``) or when it
+    converges to a worse point (status ``"worse_than_action"``). ``details`` hold
+    ``action_cost``, ``iterations`` and ``solver_status``.
+    """
+
+    def __init__(
+        self,
+        warm_start: ActionSetController,
+        box: InputBox | None = None,
+        cost: Any = None,
+        solver: str = "ipopt",
+        solver_options: dict[str, Any] | None = None,
+        jit: bool = False,
+        n_starts: int = 1,
+        tolerance: float = 1e-9,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs_empty(kwargs, "ContinuousController()")
+        if not isinstance(warm_start, ActionSetController):
+            raise TypeError(f"warm_start: expected an ActionSetController, got {type(warm_start).__name__}")
+        if warm_start.use_lp:
+            raise ValidationError("warm_start: expected an unconstrained (argmin) ActionSetController, got one solving an LP")
+        values = warm_start.values
+        if not isinstance(values, EmbeddedActionValues):
+            raise TypeError("warm_start: expected an action-set controller on a fitted KernelEmbedding, got one on a model")
+        if solver not in NLP_SOLVERS:
+            raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {solver!r}")
+        if int(n_starts) != n_starts or not 1 <= n_starts <= warm_start.n_actions:
+            raise ValidationError(f"n_starts: expected an integer in [1, {warm_start.n_actions}], got {n_starts!r}")
+        if box is None:
+            box = warm_start.source_box
+        if box is None:
+            raise ValidationError("box: expected an InputBox (the action set has none), got None")
+        as_actions(warm_start.actions, warm_start.n_inputs, box)  # every warm start must be feasible
+        self.warm_start, self.box, self.solver_name = warm_start, box, solver
+        self.n_states, self.n_inputs, self.n_reference = warm_start.n_states, warm_start.n_inputs, warm_start.n_reference
+        self.n_starts, self.tolerance = int(n_starts), float(tolerance)
+        emb: KernelEmbedding = values.embedding
+        symbolic_cost = casadi_cost(values.cost if cost is None else cost)
+        #: The embedded cost J(x, u, theta, weights) (core EmbeddedCost).
+        self.embedded_cost = EmbeddedCost(emb, symbolic_cost, self.n_reference)
+        if cost is not None:
+            self._check_same_cost(values)
+        x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
+        theta, a = ca.SX.sym("theta", self.n_reference), ca.SX.sym("weights", emb.n_samples_)
+        J = self.embedded_cost.expression(x, u, theta, a)
+        self.objective = ca.Function("J", [u, x, theta, a], [J], ["u", "x", "theta", "weights"], ["J"])
+        nlp = {"x": u, "p": ca.vertcat(x, theta, a), "f": J}
+        opts = _options(solver, jit, solver_options)
+        try:
+            self.nlp = ca.nlpsol("continuous_u", solver, nlp, opts)
+        except RuntimeError as exc:
+            raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
+
+    def _check_same_cost(self, values: EmbeddedActionValues) -> None:
+        z = np.zeros(self.n_reference)
+        mine = self.embedded_cost.weights(z)
+        theirs = values.sample_weights(z)
+        if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * max(1.0, float(np.max(np.abs(theirs), initial=0.0)))):
+            raise ValidationError("cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ")
+
+    def reset(self) -> None:
+        super().reset()
+        self.warm_start.reset()
+
+    def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
+        start = time.perf_counter()
+        values = self.warm_start.values
+        weights = values.sample_weights(reference)
+        J_actions = values.embedded_part(x, weights) + values.prior_part(x, reference)
+        order = np.argsort(J_actions)[: self.n_starts]
+        best_action = self.warm_start.actions[order[0]]
+        action_cost = float(self.objective(best_action, x, reference, weights))
+        params = np.concatenate([x, reference, weights])
+        best_u, best_J, status, iterations = best_action, action_cost, WORSE_THAN_ACTION, 0
+        solver_status = ""
+        for j in order:
+            try:
+                sol = self.nlp(x0=self.warm_start.actions[j], lbx=self.box.low, ubx=self.box.high, p=params)
+                stats = self.nlp.stats()
+            except RuntimeError as exc:  # a failing callback
+                stats, sol = {"success": False, "return_status": f"exception: {exc}"}, None
+            iterations += int(stats.get("iter_count", 0))
+            solver_status = str(stats.get("return_status", ""))
+            if not stats.get("success", False) or sol is None:
+                if status != OPTIMAL:
+                    status = SOLVER_FAILED
+                continue
+            u = np.clip(np.asarray(sol["x"]).ravel(), self.box.low, self.box.high)
+            J_u = float(self.objective(u, x, reference, weights))
+            if J_u <= best_J + self.tolerance:
+                best_u, best_J, status = u, min(J_u, best_J), OPTIMAL
+        fallback = status != OPTIMAL
+        details = {"action_index": int(order[0]), "action_cost": action_cost, "iterations": iterations, "solver_status": solver_status}
+        info = StepInfo(status, best_J, time.perf_counter() - start, fallback, details)
+        return ControlStep(np.array(best_u, dtype=np.float64), info)
+
+
+def _options(solver: str, jit: bool, extra: dict[str, Any] | None) -> dict[str, Any]:
+    if solver == "ipopt":
+        opts: dict[str, Any] = {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "ipopt.tol": 1e-8,
+            "ipopt.max_iter": 100,
+        }
+    else:
+        opts = {
+            "qpsol": "qrqp",
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "convexify_strategy": "regularize",
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
+            "max_iter": 50,
+        }
+    opts["error_on_fail"] = False
+    if jit:
+        opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+    if extra:
+        opts.update(extra)
+    return opts
