@@ -1,0 +1,245 @@
+"""Reproduce PAPER.md section 5.2: F-16 closed-loop trajectory prediction, PIKE vs data-driven vs prior.
+
+The embedding maps an initial condition x0 (13 states) to the whole closed-loop trajectory
+(N steps x 13 states, LQR + GCAS, start mode "roll"). M sample trajectories from the spec's box
+carry 1 % observation noise; held-out test initial conditions from the same box are scored
+against their noise-free true trajectories. The prior is the prior plant flown by the same
+controller; all four prior readings of the spec (section 18) are run on the same samples.
+Both embeddings use a Gaussian kernel on standardised x0 and select their length scale and
+lambda by leave-one-out on their own targets (Y for data-driven, Y - prior for PIKE). The
+targets are divided by a per-state scale (the state's standard deviation over the sample) before
+fitting and the predictions multiplied back: for fixed hyperparameters this changes nothing,
+but the leave-one-out score then weighs all 13 states alike instead of being dominated by the
+positions and the altitude (in feet).
+
+Writes into ``--out``: ``f16_prediction.json`` (per-state RMSE per method and reading, prior
+divergence counts, timings) and ``f16_prediction_<reading>.png`` (states vs time: true, prior,
+PIKE, data-driven, for a few test cases).
+
+    MPLBACKEND=Agg python examples/f16_prediction.py --out out --quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import models.f16 as f16
+import pikempc as pk
+
+READINGS = ("tables", "gravity", "tables+gravity", "literal")
+PRIMARY = "tables"
+LENGTH_SCALES = [1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 21.0, 34.0]
+LAMBDAS = np.logspace(-8, 2, 21)
+PLOT_STATES = ("vt", "alpha", "phi", "theta", "psi", "h")
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+class TrajectoryPrior:
+    """The prior as the embedding needs it: ``prior(X, U) -> (n, N * 13)`` on numpy batches.
+
+    Each row of X is an initial condition; the value is the prior plant's noise-free closed-loop
+    trajectory, simulated in one batch for all rows not seen before and cached. Runs that left
+    the valid set are kept (frozen at their last finite state if they became non-finite) and
+    counted in :attr:`status`, never dropped.
+    """
+
+    def __init__(self, sim: f16.ClosedLoopSimulator, reading: str, n_steps: int) -> None:
+        self.sim, self.reading, self.n_steps = sim, reading, n_steps
+        self._traj: dict[bytes, np.ndarray] = {}
+        self.status: dict[bytes, int] = {}
+
+    def precompute(self, X: np.ndarray, label: str = "") -> None:
+        X = np.ascontiguousarray(X, dtype=float)
+        missing = [i for i, row in enumerate(X) if row.tobytes() not in self._traj]
+        if not missing:
+            return
+        res = self.sim.simulate(X[missing], self.n_steps, params=self.reading, progress=f"prior {self.reading} {label}")
+        for k, i in enumerate(missing):
+            key = X[i].tobytes()
+            self._traj[key] = res.states[k, 1:, :13].reshape(-1)
+            self.status[key] = int(res.status[k])
+
+    def __call__(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        X = np.ascontiguousarray(X, dtype=float)
+        self.precompute(X)
+        return np.stack([self._traj[row.tobytes()] for row in X])
+
+    def scaled(self, scale: np.ndarray):
+        """The prior divided by ``scale`` (shape (N * 13,)), as a callable ``(X, U) -> (n, N * 13)``."""
+        return lambda X, U: self(X, U) / scale
+
+    def invalid(self, X: np.ndarray) -> np.ndarray:
+        """Status bit masks of the prior runs from the rows of X, shape (n,)."""
+        return np.array([self.status[np.ascontiguousarray(row, dtype=float).tobytes()] for row in X])
+
+
+def rmse_per_state(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """RMSE over test cases and time, per state: pred/true of shape (n, N, 13)."""
+    err = np.sqrt(np.mean((pred - true) ** 2, axis=(0, 1)))
+    return {name: float(v) for name, v in zip(f16.STATE_NAMES, err)}
+
+
+class ScaledEmbedding:
+    """A KernelEmbedding fitted to targets divided by a per-output scale, predicting in model units."""
+
+    def __init__(self, prior: TrajectoryPrior | None, scale: np.ndarray) -> None:
+        self.scale = scale
+        self.model = pk.KernelEmbedding(prior=None if prior is None else prior.scaled(scale),
+                                        kernel=pk.GaussianKernel(3.0), regularization="loo", standardize=True,
+                                        regularization_grid=LAMBDAS, length_scale_grid=LENGTH_SCALES)
+
+    def fit(self, X: np.ndarray, Y: np.ndarray) -> "ScaledEmbedding":
+        self.model.fit(X, None, Y / self.scale)
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return self.model.predict(X) * self.scale
+
+    @property
+    def length_scale(self) -> float:
+        return float(self.model.selection_.length_scale)
+
+    @property
+    def regularization(self) -> float:
+        return float(self.model.regularization_)
+
+
+def plot(out: Path, reading: str, t: np.ndarray, curves: dict[str, np.ndarray], cases: list[int]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    styles = {"true": dict(color="k", lw=2.0), "prior": dict(color="tab:gray", ls=":", lw=1.5),
+              "pike": dict(color="tab:blue", ls="--", lw=1.5), "data_driven": dict(color="tab:red", ls="-.", lw=1.2)}
+    labels = {"true": "true", "prior": f"prior ({reading})", "pike": "PIKE", "data_driven": "data-driven"}
+    fig, axes = plt.subplots(len(cases), len(PLOT_STATES), figsize=(3.0 * len(PLOT_STATES), 2.4 * len(cases)),
+                             squeeze=False, sharex=True)
+    for r, case in enumerate(cases):
+        for c, name in enumerate(PLOT_STATES):
+            k = f16.STATE_NAMES.index(name)
+            ax = axes[r, c]
+            for key, y in curves.items():
+                ax.plot(t, y[case, :, k], label=labels[key], **styles[key])
+            if r == 0:
+                ax.set_title(name)
+            if r == len(cases) - 1:
+                ax.set_xlabel("t [s]")
+            if c == 0:
+                ax.set_ylabel(f"test case {case}")
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"F-16 closed-loop trajectory prediction, prior reading '{reading}'")
+    fig.tight_layout()
+    path = out / f"f16_prediction_{reading.replace('+', '_')}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, required=True, help="output directory")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="M = 100, 20 test cases, 3 s trajectories")
+    ap.add_argument("--cache-dir", type=Path, default=None, help="data set cache (default: models.f16.dataset_cache_dir())")
+    args = ap.parse_args(argv)
+    M, n_test, n_steps = (100, 20, 300) if args.quick else (500, 50, 1500)
+    args.out.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    sim = f16.ClosedLoopSimulator(dt=0.01)
+
+    log(f"[1/4] sample: M={M} closed-loop trajectories x {n_steps} steps (dt=0.01 s), 1 % noise")
+    t0 = time.perf_counter()
+    data = f16.generate_dataset(M, n_steps=n_steps, dt=0.01, rng=args.seed, noise=0.01,
+                                cache_dir=args.cache_dir, progress=True, simulator=sim)
+    dataset_time = time.perf_counter() - t0
+    log(f"      kept {data.M} of {data.n_requested}; dropped {data.dropped}; {dataset_time:.1f} s"
+        f"{' (from cache)' if data.from_cache else ''}")
+
+    log(f"[2/4] test: {n_test} held-out initial conditions, noise-free true trajectories")
+    x_test = f16.sample_initial_conditions(n_test, np.random.default_rng([args.seed, 1]))
+    res_test = sim.simulate(x_test, n_steps, params="true", progress="true test")
+    if not np.all(res_test.valid):
+        log(f"      {np.count_nonzero(~res_test.valid)} true test runs left the valid set: {res_test.invalid_counts()}")
+    y_test = res_test.states[:, 1:, :13]
+    keep = res_test.valid
+    x_test, y_test = x_test[keep], y_test[keep]
+
+    log("[3/4] data-driven embedding (LOO on Y)")
+    t0 = time.perf_counter()
+    state_scale = np.maximum(data.y.reshape(-1, 13).std(axis=0), 1e-12)
+    scale = np.tile(state_scale, n_steps)  # flattened time-major: all 13 states at t1, then t2, ...
+    dd = ScaledEmbedding(None, scale).fit(data.x0, data.flat())
+    pred_dd = dd.predict(x_test).reshape(y_test.shape)
+    dd_time = time.perf_counter() - t0
+    log(f"      length scale {dd.length_scale:g}, lambda {dd.regularization:.3g}, {dd_time:.1f} s")
+
+    results: dict[str, dict] = {}
+    for reading in READINGS:
+        log(f"[4/4] prior '{reading}': prior trajectories and PIKE (LOO on Y - prior)")
+        t0 = time.perf_counter()
+        prior = TrajectoryPrior(sim, reading, n_steps)
+        prior.precompute(np.vstack([data.x0, x_test]), "samples+test")
+        pike = ScaledEmbedding(prior, scale).fit(data.x0, data.flat())
+        pred_pike = pike.predict(x_test).reshape(y_test.shape)
+        pred_prior = prior(x_test, np.zeros((len(x_test), 0))).reshape(y_test.shape)
+        st = np.concatenate([prior.invalid(data.x0), prior.invalid(x_test)])
+        reasons = {name: int(np.count_nonzero(st & bit)) for bit, name in f16.INVALID_REASONS.items()}
+        results[reading] = {
+            "pike": rmse_per_state(pred_pike, y_test), "data_driven": rmse_per_state(pred_dd, y_test),
+            "prior": rmse_per_state(pred_prior, y_test), "prior_diverged": int(np.count_nonzero(st)),
+            "prior_invalid_reasons": reasons, "prior_runs": int(st.size),
+            "prior_diverged_test": int(np.count_nonzero(prior.invalid(x_test))),
+            "pike_length_scale": pike.length_scale, "pike_lambda": pike.regularization,
+            "time_s": time.perf_counter() - t0,
+        }
+        r = results[reading]
+        log(f"      prior runs invalid: {r['prior_diverged']} of {st.size} {reasons}; PIKE length scale "
+            f"{r['pike_length_scale']:g}, lambda {r['pike_lambda']:.3g}; {r['time_s']:.1f} s")
+        log("      state      PIKE   data-driven     prior")
+        for name in f16.STATE_NAMES:
+            log(f"      {name:6s} {r['pike'][name]:9.4g} {r['data_driven'][name]:12.4g} {r['prior'][name]:10.4g}")
+        cases = list(range(min(3, len(x_test))))
+        fig = plot(args.out, reading, data.t, {"true": y_test, "prior": pred_prior, "pike": pred_pike,
+                                               "data_driven": pred_dd}, cases)
+        log(f"      figure: {fig}")
+
+    prim = results[PRIMARY]
+    claims = {
+        "h_pike_below_data_driven": prim["pike"]["h"] < prim["data_driven"]["h"],
+        "psi_pike_below_data_driven": prim["pike"]["psi"] < prim["data_driven"]["psi"],
+        "pike_no_worse_than_prior_on_every_state": all(prim["pike"][s] <= prim["prior"][s] for s in f16.STATE_NAMES),
+        "states_where_pike_worse_than_prior": {s: [prim["pike"][s], prim["prior"][s]] for s in f16.STATE_NAMES
+                                               if prim["pike"][s] > prim["prior"][s]},
+        "h_ratio_data_driven_over_pike": prim["data_driven"]["h"] / max(prim["pike"]["h"], 1e-300),
+        "psi_ratio_data_driven_over_pike": prim["data_driven"]["psi"] / max(prim["pike"]["psi"], 1e-300),
+    }
+    report = {
+        "M": data.M, "n_test": int(len(x_test)), "n_steps": n_steps, "dt": 0.01, "seed": args.seed,
+        "quick": bool(args.quick), "primary_prior": PRIMARY,
+        "rmse": {k: prim[k] for k in ("pike", "data_driven", "prior")},
+        "rmse_by_prior": results, "claims_primary": claims,
+        "dataset_time_s": dataset_time, "dataset_from_cache": data.from_cache,
+        "dataset_dropped": data.dropped, "dataset_requested": data.n_requested,
+        "data_driven_length_scale": dd.length_scale, "data_driven_lambda": dd.regularization,
+        "controller": "reference (JSON) LQR gains", "integrator": "RK4, dt = 0.01 s, GCAS logic at 30 Hz",
+        "total_time_s": time.perf_counter() - t_all,
+    }
+    path = args.out / "f16_prediction.json"
+    path.write_text(json.dumps(report, indent=1))
+    log(f"claims (primary prior '{PRIMARY}'): {claims}")
+    log(f"wrote {path} ({report['total_time_s']:.1f} s)")
+    return report
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
