@@ -277,3 +277,26 @@ def test_seeded_sampling_and_fit_deterministic(system):
 
     np.testing.assert_array_equal(run(4), run(4))
     assert not np.array_equal(run(4), run(5))
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    M=st.integers(1, 25),
+    ell=st.floats(0.2, 3.0),
+    lam=st.floats(1e-4, 1.0),
+)
+def test_pike_mean_is_krr_property(seed, M, ell, lam):
+    g = np.random.default_rng(seed)
+    X, U = g.uniform(-1, 1, (M, 2)), g.uniform(-1, 1, (M, 1))
+    prior = lambda Xa, Ua: np.column_stack([Xa[:, 0] + Ua[:, 0], np.sin(Xa[:, 1])])  # noqa: E731
+    Y = prior(X, U) + g.normal(size=(M, 2))
+    Xq, Uq = g.uniform(-1.5, 1.5, (4, 2)), g.uniform(-1.5, 1.5, (4, 1))
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(ell), regularization=lam).fit(X, U, Y)
+    alpha = krr_coef(product_rbf(X, U, X, U, ell, ell), Y - prior(X, U), lam)
+    expected = prior(Xq, Uq) + product_rbf(Xq, Uq, X, U, ell, ell) @ alpha
+    np.testing.assert_allclose(emb.predict(Xq, Uq), expected, rtol=1e-7, atol=1e-8)

@@ -146,3 +146,26 @@ def test_embedded_cost_unfitted():
     x = ca.SX.sym("x", 1)
     with pytest.raises(pk.NotFittedError, match="not fitted yet"):
         pk.symbolic_features(pk.KernelEmbedding(), x)
+
+
+def test_autonomous_and_zero_sample_embedded_cost():
+    step = pk.DiscreteModel.from_function(lambda x, u, p: ca.vertcat(x[1], -0.5 * x[0]), states=2)
+    g = np.random.default_rng(9)
+    X = g.uniform(-1, 1, (20, 2))
+    Y = step(X) + 0.05
+    cost = lambda y, th: ca.sumsqr(y - th)  # noqa: E731
+    theta = np.array([0.1, 0.2])
+    xq = np.array([[0.2, -0.3], [0.9, 0.1]])
+    emb = pk.KernelEmbedding(prior=step, kernel=pk.GaussianKernel(0.6), regularization=1e-4).fit(X, Y=Y)
+    ec = emb.embedded_cost(cost, n_params=2)
+    np.testing.assert_allclose(ec(xq, theta=theta), emb.expectation(lambda Yv: np.sum((Yv - theta) ** 2, axis=1), xq), rtol=1e-9)
+    # gradient in x (autonomous: the only decision-free variable) against central differences
+    x = ca.SX.sym("x", 2)
+    gfun = ca.Function("g", [x], [ca.gradient(ec.expression(x, ca.DM(0, 1), ca.DM(theta), ca.DM(ec.weights(theta))), x)])
+    h = 1e-6
+    fd = [(ec(xq[:1] + h * e, theta=theta)[0] - ec(xq[:1] - h * e, theta=theta)[0]) / (2 * h) for e in np.eye(2)]
+    np.testing.assert_allclose(np.asarray(gfun(xq[0])).ravel(), fd, rtol=1e-5, atol=1e-7)
+    # zero samples: the embedded cost is the cost of the prior
+    emb0 = pk.KernelEmbedding(prior=step).fit(np.zeros((0, 2)), Y=np.zeros((0, 2)))
+    ec0 = emb0.embedded_cost(cost, n_params=2)
+    np.testing.assert_allclose(ec0(xq, theta=theta), np.sum((step(xq) - theta) ** 2, axis=1), rtol=1e-13)
