@@ -1,0 +1,56 @@
+"""The F-16 trajectory embedding: x0 -> whole closed-loop trajectory, and the example script."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import models.f16 as f16
+import pikempc as pk
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _prior(sim, reading, n_steps):
+    def prior(X, U):
+        return sim.simulate(X, n_steps, params=reading).states[:, 1:, :13].reshape(len(X), -1)
+    return prior
+
+
+def test_perfect_prior_reproduces_true_trajectories_and_bad_prior_is_corrected():
+    sim = f16.ClosedLoopSimulator(dt=0.01)
+    n_steps = 40
+    ds = f16.generate_dataset(30, n_steps=n_steps, rng=2, noise=0.0, cache_dir=False, simulator=sim)
+    x_test = f16.sample_initial_conditions(5, 99)
+    truth = sim.simulate(x_test, n_steps).states[:, 1:, :13].reshape(5, -1)
+    perfect = pk.KernelEmbedding(prior=_prior(sim, "true", n_steps), kernel=pk.GaussianKernel(3.0),
+                                 regularization=1e-6, standardize=True).fit(ds.x0, None, ds.flat())
+    np.testing.assert_allclose(perfect.predict(x_test), truth, rtol=0, atol=1e-9)
+    # with the primary prior, PIKE on noise-free data is closer to the truth than the prior itself
+    prior = _prior(sim, "tables", n_steps)
+    pike = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(3.0), regularization=1e-6,
+                              standardize=True).fit(ds.x0, None, ds.flat())
+    err_pike = np.sqrt(np.mean((pike.predict(x_test) - truth) ** 2))
+    err_prior = np.sqrt(np.mean((prior(x_test, None) - truth) ** 2))
+    assert err_pike < 0.5 * err_prior
+
+
+@pytest.mark.slow
+def test_example_quick_writes_the_json_contract(tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT), PIKEMPC_F16_DATA=str(tmp_path / "cache"))
+    subprocess.run([sys.executable, str(ROOT / "examples" / "f16_prediction.py"), "--out", str(tmp_path), "--quick",
+                    "--seed", "3"], check=True, env=env, capture_output=True, text=True, timeout=900)
+    rep = json.loads((tmp_path / "f16_prediction.json").read_text())
+    assert rep["M"] == 100 and rep["n_test"] == 20 and rep["dataset_time_s"] > 0
+    for method in ("pike", "data_driven", "prior"):
+        assert set(rep["rmse"][method]) == set(f16.STATE_NAMES)
+    assert set(rep["rmse_by_prior"]) == {"tables", "gravity", "tables+gravity", "literal"}
+    for r in rep["rmse_by_prior"].values():
+        assert isinstance(r["prior_diverged"], int) and set(r["pike"]) == set(f16.STATE_NAMES)
+    assert len(list(tmp_path.glob("f16_prediction_*.png"))) == 4
