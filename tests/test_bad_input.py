@@ -102,9 +102,9 @@ def test_wrong_columns_for_model(model, data):
     with pytest.raises(pk.ShapeError, match=r"p: expected 1 columns"):
         model(X[:4], U[:4], p=np.ones((4, 2)))
     # a prior model with a different state dimension than the data
-    with pytest.raises(pk.ShapeError, match=r"prior: .*x: expected 2 columns, got shape \(12, 3\)"):
+    with pytest.raises(pk.ShapeError, match=r"X: expected 2 columns \(the prior's states\), got 3"):
         pk.KernelEmbedding(prior=model).fit(np.zeros((12, 3)), U, np.zeros((12, 3)))
-    with pytest.raises(pk.ShapeError, match=r"prior: .*u: expected 1 columns, got shape \(12, 0\)"):
+    with pytest.raises(pk.ShapeError, match=r"U: expected 1 columns \(the prior's inputs\), got 0"):
         pk.KernelEmbedding(prior=model).fit(X, None, Y)
     with pytest.raises(pk.ShapeError, match=r"prior: expected predictions of shape \(12, 3\), got shape \(12, 2\)"):
         pk.KernelEmbedding(prior=model).fit(X, U, np.zeros((12, 3)))

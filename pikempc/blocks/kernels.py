@@ -8,6 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..base.errors import ValidationError
 from ..base.validation import as_samples, check_positive
 
 __all__ = ["Kernel", "GaussianKernel", "ProductKernel"]
@@ -52,7 +53,7 @@ class GaussianKernel(Kernel):
     def __init__(self, length_scale: float | np.ndarray = 1.0) -> None:
         self.length_scale = check_positive(length_scale, "length_scale")
         if self.length_scale.ndim > 1:
-            raise ValueError(
+            raise ValidationError(
                 f"length_scale: expected a scalar or a 1-D array, got shape {self.length_scale.shape}"
             )
 
@@ -63,7 +64,7 @@ class GaussianKernel(Kernel):
     def _scale(self, a: np.ndarray) -> np.ndarray:
         ell = self.length_scale
         if ell.ndim == 1 and ell.shape[0] != a.shape[1]:
-            raise ValueError(f"length_scale: expected {a.shape[1]} entries (one per dimension), got {ell.shape[0]}")
+            raise ValidationError(f"length_scale: expected {a.shape[1]} entries (one per dimension), got {ell.shape[0]}")
         return a / ell
 
     def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
@@ -85,7 +86,7 @@ class GaussianKernel(Kernel):
         centres = as_samples(centres, "centres")
         n, d = centres.shape
         if z.shape != (d, 1):
-            raise ValueError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
+            raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
         ell = np.broadcast_to(self.length_scale, (d,))
         scaled_centres = ca.DM(np.ascontiguousarray((centres / ell).T))  # (d, n)
         scaled_z = z / ca.DM(ell)
@@ -108,7 +109,7 @@ class ProductKernel(Kernel):
         if not isinstance(first, Kernel) or not isinstance(second, Kernel):
             raise TypeError(f"first, second: expected Kernel instances, got {type(first).__name__}, {type(second).__name__}")
         if int(split) != split or split < 1:
-            raise ValueError(f"split: expected a positive integer, got {split!r}")
+            raise ValidationError(f"split: expected a positive integer, got {split!r}")
         self.first, self.second, self.split = first, second, int(split)
 
     def __repr__(self) -> str:

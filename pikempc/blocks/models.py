@@ -10,17 +10,17 @@ import numpy as np
 
 from ..base.errors import ValidationError
 
-__all__ = ["ContinuousModel", "Signature", "parameter_defaults", "symbols"]
+__all__ = ["ContinuousModel", "NamedDimensions", "Signature", "parameter_defaults", "symbols"]
 
 
 def _names(value: int | Sequence[str], prefix: str, what: str) -> tuple[str, ...]:
     if isinstance(value, int):
         if value < 0:
-            raise ValueError(f"{what}: expected a non-negative count or a list of names, got {value}")
+            raise ValidationError(f"{what}: expected a non-negative count or a list of names, got {value}")
         return tuple(f"{prefix}{i}" for i in range(value))
     names = tuple(str(n) for n in value)
     if len(set(names)) != len(names):
-        raise ValueError(f"{what}: expected unique names, got {list(names)}")
+        raise ValidationError(f"{what}: expected unique names, got {list(names)}")
     return names
 
 
@@ -31,7 +31,7 @@ def parameter_defaults(parameters: Mapping[str, float] | None) -> dict[str, floa
         try:
             out[str(name)] = float(value)
         except (TypeError, ValueError):
-            raise ValueError(f"parameters[{name!r}]: expected a number, got {value!r}") from None
+            raise ValidationError(f"parameters[{name!r}]: expected a number, got {value!r}") from None
     return out
 
 
@@ -48,7 +48,7 @@ class Signature:
         self.input_names = _names(inputs, "u", "inputs")
         self.parameters = parameter_defaults(parameters)
         if not self.state_names:
-            raise ValueError("states: expected at least one state, got none")
+            raise ValidationError("states: expected at least one state, got none")
 
     @property
     def n_states(self) -> int:
@@ -99,7 +99,21 @@ def symbols(signature: Signature, kind: type = ca.SX) -> tuple[Any, Any, Any, di
     return x, u, p, named
 
 
-class ContinuousModel:
+class NamedDimensions:
+    """Read-only names and sizes of a model's states, inputs and parameters, from ``self.signature``."""
+
+    signature: Signature
+
+    state_names = property(lambda self: self.signature.state_names)
+    input_names = property(lambda self: self.signature.input_names)
+    parameter_names = property(lambda self: self.signature.parameter_names)
+    parameters = property(lambda self: dict(self.signature.parameters), doc="Parameter defaults by name.")
+    n_states = property(lambda self: self.signature.n_states)
+    n_inputs = property(lambda self: self.signature.n_inputs)
+    n_parameters = property(lambda self: self.signature.n_parameters)
+
+
+class ContinuousModel(NamedDimensions):
     """A continuous-time model ``xdot = f(t, x, u, p)`` with named states, inputs and parameters.
 
     Parameters
@@ -168,7 +182,7 @@ class ContinuousModel:
         t = ca.SX.sym("t_unused") if t is None else t
         defaults = parameter_defaults(parameters)
         if len(defaults) != p.numel():
-            raise ValueError(f"parameters: expected {p.numel()} defaults (one per entry of p), got {len(defaults)}")
+            raise ValidationError(f"parameters: expected {p.numel()} defaults (one per entry of p), got {len(defaults)}")
         f = ca.Function("rhs", [t, x, u, p], [xdot])
         return cls(
             lambda tt, xx, uu, pp: f(tt, xx, uu, ca.vertcat(*pp.values()) if pp else ca.SX(0, 1)),
@@ -177,15 +191,6 @@ class ContinuousModel:
             parameters=defaults,
             name=name,
         )
-
-    # Named-dimension accessors -------------------------------------------------------
-    state_names = property(lambda self: self.signature.state_names)
-    input_names = property(lambda self: self.signature.input_names)
-    parameter_names = property(lambda self: self.signature.parameter_names)
-    parameters = property(lambda self: dict(self.signature.parameters))
-    n_states = property(lambda self: self.signature.n_states)
-    n_inputs = property(lambda self: self.signature.n_inputs)
-    n_parameters = property(lambda self: self.signature.n_parameters)
 
     def __repr__(self) -> str:
         return (
@@ -210,5 +215,5 @@ def _as_column(expr: Any, n: int, what: str) -> Any:
         except (NotImplementedError, TypeError, RuntimeError):
             raise TypeError(f"{what}: expected a CasADi expression, got {type(expr).__name__}") from None
     if expr.numel() != n:
-        raise ValueError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
+        raise ValidationError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
     return ca.reshape(expr, n, 1)

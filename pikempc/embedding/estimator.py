@@ -114,6 +114,8 @@ class KernelEmbedding:
         M = X.shape[0]
         U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
         Y = as_samples(Y, "Y", n_samples=M)
+        if prior is not None:
+            prior.check_dimensions(X.shape[1], U.shape[1])
         prior_Y = prior(X, U, Y.shape[1]) if (prior is not None and M) else np.zeros_like(Y)
         targets = Y - prior_Y
         self._forget()

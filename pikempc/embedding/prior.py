@@ -24,11 +24,27 @@ class Prior:
         ``numeric(X, U) -> array of shape (n, n_outputs)`` for X (n, n_states), U (n, n_inputs).
     symbolic : callable, optional
         ``symbolic(x, u) -> CasADi column``; None when the prior is numeric only.
+    dimensions : tuple of int, optional
+        ``(n_states, n_inputs)`` the prior expects, when known.
     """
 
-    def __init__(self, numeric: Callable[[np.ndarray, np.ndarray], Any], symbolic: Callable[[Any, Any], Any] | None = None):
+    def __init__(
+        self,
+        numeric: Callable[[np.ndarray, np.ndarray], Any],
+        symbolic: Callable[[Any, Any], Any] | None = None,
+        dimensions: tuple[int, int] | None = None,
+    ):
         self._numeric = numeric
         self._symbolic = symbolic
+        self.dimensions = dimensions
+
+    def check_dimensions(self, n_states: int, n_inputs: int) -> None:
+        """Raise ShapeError unless data with these column counts fits the prior."""
+        if self.dimensions is None or self.dimensions == (n_states, n_inputs):
+            return
+        want_x, want_u = self.dimensions
+        which, want, got = ("X", want_x, n_states) if want_x != n_states else ("U", want_u, n_inputs)
+        raise ShapeError(f"{which}: expected {want} columns (the prior's {'states' if which == 'X' else 'inputs'}), got {got}")
 
     @property
     def has_symbolic(self) -> bool:
@@ -69,7 +85,7 @@ def as_prior(prior: Any) -> Prior | None:
     if prior is None or isinstance(prior, Prior):
         return prior
     if isinstance(prior, DiscreteModel):
-        return Prior(lambda x, u: prior(x, u), prior.symbolic)
+        return Prior(lambda x, u: prior(x, u), prior.symbolic, (prior.n_states, prior.n_inputs))
     if isinstance(prior, ca.Function):
         if prior.n_in() not in (1, 2):
             raise TypeError(f"prior: expected a casadi.Function of (x, u) or (x,), got one with {prior.n_in()} inputs")

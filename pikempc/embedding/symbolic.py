@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
-from ..base.errors import NonFiniteError, ShapeError
+from ..base.errors import NonFiniteError, ShapeError, ValidationError
 from ..base.validation import as_point
 from .estimator import KernelEmbedding
 
@@ -63,7 +63,7 @@ class EmbeddedCost:
     def __init__(self, embedding: KernelEmbedding, cost: Callable[..., Any] | ca.Function, n_params: int = 0) -> None:
         embedding._check_fitted()
         if int(n_params) != n_params or n_params < 0:
-            raise ValueError(f"n_params: expected a non-negative integer, got {n_params!r}")
+            raise ValidationError(f"n_params: expected a non-negative integer, got {n_params!r}")
         self.embedding = embedding
         self.n_params = int(n_params)
         self.cost_function = _cost_function(cost, embedding.n_outputs_, self.n_params)

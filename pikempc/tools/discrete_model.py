@@ -9,14 +9,14 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
-from ..base.errors import NonFiniteError, ShapeError
+from ..base.errors import NonFiniteError, ShapeError, ValidationError
 from ..base.validation import as_samples
-from ..blocks.models import Signature, _as_column, symbols
+from ..blocks.models import NamedDimensions, Signature, _as_column, symbols
 
 __all__ = ["DiscreteModel"]
 
 
-class DiscreteModel:
+class DiscreteModel(NamedDimensions):
     """A discrete-time model with named states, inputs and parameters.
 
     Parameters
@@ -67,14 +67,6 @@ class DiscreteModel:
         x_next = _as_column(step(x, u, named), signature.n_states, "step")
         function = ca.Function(f"{name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
         return cls(function, signature, dt=dt, name=name)
-
-    state_names = property(lambda self: self.signature.state_names)
-    input_names = property(lambda self: self.signature.input_names)
-    parameter_names = property(lambda self: self.signature.parameter_names)
-    parameters = property(lambda self: dict(self.signature.parameters))
-    n_states = property(lambda self: self.signature.n_states)
-    n_inputs = property(lambda self: self.signature.n_inputs)
-    n_parameters = property(lambda self: self.signature.n_parameters)
 
     def __repr__(self) -> str:
         return (
@@ -154,7 +146,7 @@ def _input_sequence(inputs: Any, n: int, n_inputs: int, n_steps: int | None) -> 
     """Per-step inputs of shape (n, n_inputs) (or None for autonomous models)."""
     if inputs is None:
         if n_steps is None or int(n_steps) < 0:
-            raise ValueError(f"n_steps: expected a non-negative integer when no inputs are given, got {n_steps!r}")
+            raise ValidationError(f"n_steps: expected a non-negative integer when no inputs are given, got {n_steps!r}")
         if n_inputs:
             raise ShapeError(f"inputs: expected an array of {n_inputs} inputs per step, got None")
         return [None] * int(n_steps)

@@ -6,7 +6,7 @@ from typing import Any
 
 import casadi as ca
 
-from ..base.errors import SolverError
+from ..base.errors import SolverError, ValidationError
 from ..base.validation import check_kwargs_empty, check_positive
 from ..blocks.models import ContinuousModel, symbols
 from .discrete_model import DiscreteModel
@@ -50,9 +50,9 @@ def discretize(
         raise TypeError(f"model: expected a ContinuousModel, got {type(model).__name__}")
     dt = float(check_positive(dt, "dt"))
     if method not in METHODS:
-        raise ValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
+        raise ValidationError(f"method: expected one of {list(METHODS)}, got {method!r}")
     if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps: expected a positive integer, got {substeps!r}")
+        raise ValidationError(f"substeps: expected a positive integer, got {substeps!r}")
     if method in EXPLICIT:
         x, u, p, _ = symbols(model.signature)
         x_next = _explicit(model.function, method, x, u, p, dt, int(substeps))

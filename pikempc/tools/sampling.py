@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..base.errors import ShapeError, ValidationError
+from ..base.errors import ValidationError
 from ..base.validation import as_samples
 from .discrete_model import DiscreteModel
 
@@ -77,7 +77,7 @@ def sample_transitions(
     Y = model(X, U, p)
     std = np.broadcast_to(np.asarray(noise_std, dtype=float), (model.n_states,))
     if np.any(std < 0):
-        raise ShapeError(f"noise_std: expected non-negative values, got {noise_std!r}")
+        raise ValidationError(f"noise_std: expected non-negative values, got {noise_std!r}")
     if np.any(std > 0):
         Y = Y + gen.normal(size=Y.shape) * std
     return TransitionData(X, U, Y)
