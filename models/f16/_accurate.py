@@ -79,7 +79,7 @@ def simulate_accurate(
     t_pull = np.array([np.nan])
     switches: list[tuple[float, str, str]] = []
     rec_x, rec_m = [x.copy()], []
-    status = 0
+    status, first_bad = 0, np.nan
     for k, tk in enumerate(times):
         new_modes, t_pull = advance_modes(modes, t_pull, tk, x[None])
         if new_modes[0] != modes[0]:
@@ -96,16 +96,19 @@ def simulate_accurate(
         sol = solve_ivp(rhs, (tk, times[k + 1]), x, method=method, rtol=rtol, atol=atol)
         if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
             status |= 1
+            first_bad = tk if np.isnan(first_bad) else first_bad
             rec_x.extend([x.copy()] * (len(times) - 1 - k))
             rec_m.extend([rec_m[-1]] * (len(times) - 1 - k))
             break
         x = sol.y[:, -1]
         rec_x.append(x.copy())
     states = np.asarray(rec_x)[None]
-    if np.any(states[0, :, 11] < 0):
+    below = np.flatnonzero(states[0, :, 11] < 0)
+    if below.size:
         status |= 2
+        first_bad = min(first_bad, times[below[0]]) if not np.isnan(first_bad) else times[below[0]]
     return ClosedLoopResult(
         t=np.asarray(times), states=states, modes=np.asarray(rec_m)[None], status=np.array([status]),
-        first_invalid_time=np.array([np.nan]), mode_switches=[switches],
+        first_invalid_time=np.array([first_bad]), mode_switches=[switches],
         wall_time_s=time.perf_counter() - t_start,
     )
