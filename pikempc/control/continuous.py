@@ -22,7 +22,7 @@ from ..embedding.estimator import KernelEmbedding
 from ..embedding.symbolic import EmbeddedCost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
-from .costs import casadi_cost
+from .costs import TrackingCost, casadi_cost
 from .protocol import OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
 
 __all__ = ["ContinuousController", "NLP_SOLVERS"]
@@ -94,6 +94,10 @@ class ContinuousController(ControllerBase):
         self.n_states, self.n_inputs, self.n_reference = warm_start.n_states, warm_start.n_inputs, warm_start.n_reference
         self.n_starts, self.tolerance = int(n_starts), float(tolerance)
         emb: KernelEmbedding = values.embedding
+        if cost is None and not isinstance(values.cost, TrackingCost):
+            raise TypeError(
+                "cost: the warm start's cost is a numeric callable; pass its CasADi form as cost=lambda y, theta: ..."
+            )
         symbolic_cost = casadi_cost(values.cost if cost is None else cost)
         #: The embedded cost J(x, u, theta, weights) (core EmbeddedCost).
         self.embedded_cost = EmbeddedCost(emb, symbolic_cost, self.n_reference)

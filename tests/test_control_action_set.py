@@ -1,0 +1,230 @@
+"""Action-set controller: argmin vs LP, simplex weights, constraints, quadratic fast path, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pikempc as pk
+from models import unicycle as uc
+from pikempc.control import (
+    INFEASIBLE,
+    OPTIMAL,
+    ActionLP,
+    EmbeddedActionValues,
+    ModelActionValues,
+    QuadraticActionValues,
+)
+from tests.conftest import product_rbf
+
+COST = pk.TrackingCost([0, 1])
+
+
+@pytest.fixture(scope="module")
+def data():
+    return uc.sample_data(150, rng=7)
+
+
+@pytest.fixture(scope="module")
+def actions():
+    return uc.action_set((4, 7))
+
+
+@pytest.fixture(scope="module")
+def pike(data):
+    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+
+
+@pytest.fixture(scope="module")
+def data_driven(data):
+    return pk.KernelEmbedding(kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+
+
+def _queries(n=6, seed=0):
+    gen = np.random.default_rng(seed)
+    X = pk.uniform_box(uc.STATE_LOW, uc.STATE_HIGH, n, gen)
+    Z = gen.uniform(-1.5, 1.5, size=(n, 2))
+    return X, Z
+
+
+def tracking(Y, z):
+    return np.sum((Y[:, :2] - z) ** 2, axis=1)
+
+
+@pytest.mark.parametrize("which", ["pike", "data_driven"])
+def test_quadratic_fast_path_equals_generic_embedded_cost(which, request, actions):
+    emb = request.getfixturevalue(which)
+    fast = QuadraticActionValues(emb, actions, COST)
+    generic = EmbeddedActionValues(emb, actions, tracking, n_reference=2)
+    ec = emb.embedded_cost(COST.symbolic, n_params=2)
+    X, Z = _queries()
+    for x, z in zip(X, Z):
+        np.testing.assert_allclose(fast.sample_weights(z), ec.weights(z), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(fast.sample_weights(z), generic.sample_weights(z), rtol=1e-9, atol=1e-9)
+        J = fast.values(x, z)
+        np.testing.assert_allclose(J, generic.values(x, z), rtol=1e-9, atol=1e-9)
+        # the core's numeric embedded expectation over every (x, a_j)
+        ref = emb.expectation(lambda Y: tracking(Y, z), np.repeat(x[None], len(actions), axis=0), actions.actions)
+        np.testing.assert_allclose(J, ref, rtol=1e-9, atol=1e-9)
+        # and the symbolic EmbeddedCost on the same points
+        np.testing.assert_allclose(J, ec(np.repeat(x[None], len(actions), axis=0), actions.actions, z), rtol=1e-9, atol=1e-9)
+
+
+def test_embedded_values_match_independent_formula(data, actions):
+    """Data-driven expectation c^T W K(x, a_j) with an independent kernel and dense solve."""
+    emb = pk.KernelEmbedding(kernel=pk.GaussianKernel(0.75), regularization=1e-2).fit(data.X, data.U, data.Y)
+    values = QuadraticActionValues(emb, actions, COST)
+    x, z = np.array([0.1, -0.3, 0.5]), np.array([0.2, 0.1])
+    G = product_rbf(data.X, data.U, data.X, data.U, 0.75, 0.75)
+    K = product_rbf(data.X, data.U, np.repeat(x[None], len(actions), 0), actions.actions, 0.75, 0.75)
+    c = tracking(data.Y, z)
+    expected = np.linalg.solve(G + 1e-2 * np.eye(len(c)), c) @ K
+    np.testing.assert_allclose(values.values(x, z), expected, rtol=1e-7, atol=1e-9)
+
+
+def test_perfect_prior_gives_prior_greedy(actions):
+    """Data from the prior itself: c - c~ = 0, so PIKE's action costs are the prior's."""
+    gen = np.random.default_rng(3)
+    X = pk.uniform_box(uc.STATE_LOW, uc.STATE_HIGH, 80, gen)
+    U = uc.INPUT_BOX.sample(80, gen)
+    prior = uc.prior_model()
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.75)).fit(X, U, prior(X, U))
+    pike = pk.ActionSetController(emb, actions, COST)
+    greedy = pk.greedy_controller(prior, actions, COST)
+    for x, z in zip(*_queries(4, 1)):
+        np.testing.assert_allclose(pike.action_costs(x, z), greedy.action_costs(x, z), atol=1e-9)
+        np.testing.assert_array_equal(pike(x, 0, z), greedy(x, 0, z))
+
+
+def test_model_action_values_are_cost_along_model(actions):
+    model = uc.mean_model()
+    values = ModelActionValues(model, actions, COST)
+    x, z = np.array([0.3, 0.2, -1.0]), np.array([0.5, 0.5])
+    Y = model(np.repeat(x[None], len(actions), 0), actions.actions)
+    np.testing.assert_allclose(values.values(x, z), tracking(Y, z), rtol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["highs", "scipy"])
+def test_argmin_and_lp_agree_unconstrained(pike, actions, backend):
+    fast = pk.ActionSetController(pike, actions, COST)
+    lp = pk.ActionSetController(pike, actions, COST, always_lp=True, lp_backend=backend, mixed="argmax")
+    for x, z in zip(*_queries(8, 2)):
+        a, b = fast.step(x, 0, z), lp.step(x, 0, z)
+        assert a.info.status == OPTIMAL and b.info.status == OPTIMAL
+        assert b.info.cost == pytest.approx(a.info.cost, rel=1e-9, abs=1e-9)
+        J = fast.action_costs(x, z)
+        assert J[b.info.details["action_index"]] == pytest.approx(J.min(), abs=1e-9)
+        np.testing.assert_array_equal(a.u, actions.actions[np.argmin(J)])
+
+
+def _unsafe(Y):
+    return Y[:, 0] > 0.25
+
+
+@pytest.mark.parametrize("backend", ["highs", "scipy"])
+def test_constrained_lp_is_feasible_and_on_simplex(pike, actions, backend):
+    delta = 0.3
+    ctrl = pk.ActionSetController(pike, actions, COST, constraints=[pk.chance_constraint(_unsafe, delta)], lp_backend=backend, rng=0)
+    free = pk.ActionSetController(pike, actions, COST)
+    x, z = np.array([0.2, 0.0, np.pi / 2]), np.array([0.6, 0.0])  # the target lies inside the unsafe set
+    step = ctrl.step(x, 0, z)
+    assert step.info.status == OPTIMAL and not step.info.fallback
+    gamma = step.info.details["gamma"]
+    assert gamma.shape == (len(actions),)
+    assert np.all(gamma >= 0) and gamma.sum() == pytest.approx(1.0, abs=1e-12)
+    assert step.info.details["constraint_values"][0] <= delta + 1e-7
+    # the constraint binds: the unconstrained choice is riskier and cheaper
+    P = EmbeddedActionValues(pike, actions, lambda Y, r: _unsafe(Y).astype(float), n_reference=2).values(x, z)
+    j_free = free.step(x, 0, z).info.details["action_index"]
+    assert P[j_free] > delta
+    assert step.info.cost >= free.step(x, 0, z).info.cost - 1e-12
+    # the sampled action is one with positive weight
+    assert gamma[step.info.details["action_index"]] > 0
+
+
+def test_infeasible_lp_is_reported_with_least_violation_fallback(pike, actions):
+    g = pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper=-5.0, name="x1 below -5")  # impossible from x1 ~ 0
+    ctrl = pk.ActionSetController(pike, actions, COST, constraints=[g])
+    x, z = np.array([0.0, 0.0, np.pi / 2]), np.array([0.5, 0.5])
+    step = ctrl.step(x, 0, z)
+    assert step.info.status == INFEASIBLE and step.info.fallback and not step.info.success
+    G = EmbeddedActionValues(pike, actions, lambda Y, r: Y[:, 0], n_reference=2).values(x, z)
+    assert step.info.details["action_index"] == int(np.argmin(G))
+    np.testing.assert_array_equal(step.u, actions.actions[np.argmin(G)])
+
+
+def test_lp_reports_infeasible_directly():
+    lp = ActionLP(3, 1)
+    sol = lp.solve(np.array([1.0, 2.0, 3.0]), np.array([[1.0, 1.0, 1.0]]), np.array([0.5]))
+    assert sol.status == INFEASIBLE and sol.gamma is None
+    sol = lp.solve(np.array([1.0, 2.0, 3.0]), np.array([[1.0, 0.0, 0.0]]), np.array([0.25]))
+    assert sol.status == OPTIMAL
+    np.testing.assert_allclose(sol.gamma, [0.25, 0.75, 0.0], atol=1e-9)
+
+
+# ------------------------------------------------------------------------------ bad input
+def test_action_set_of_wrong_width(pike):
+    with pytest.raises(pk.ShapeError, match="expected 2 columns"):
+        pk.ActionSetController(pike, np.zeros((5, 3)), COST)
+
+
+def test_empty_action_set(pike):
+    with pytest.raises(pk.ShapeError, match="at least one action"):
+        pk.ActionSetController(pike, np.zeros((0, 2)), COST)
+
+
+def test_actions_outside_box(pike):
+    with pytest.raises(pk.ValidationError, match="inside InputBox"):
+        pk.ActionSetController(pike, np.array([[0.5, 0.0], [2.0, 0.0]]), COST, box=uc.INPUT_BOX)
+
+
+def test_reference_of_wrong_shape(pike, actions):
+    ctrl = pk.ActionSetController(pike, actions, COST)
+    with pytest.raises(pk.ShapeError, match="reference"):
+        ctrl.step(uc.X0, 0, [0.1, 0.2, 0.3])
+    with pytest.raises(pk.ShapeError, match="reference"):
+        ctrl.step(uc.X0, 0, None)
+    with pytest.raises(pk.ShapeError, match="reference"):
+        ctrl.step(uc.X0, 0, np.zeros((2, 2)))
+
+
+def test_nan_state(pike, actions):
+    ctrl = pk.ActionSetController(pike, actions, COST)
+    with pytest.raises(pk.NonFiniteError, match="x: expected finite values"):
+        ctrl.step([0.0, np.nan, 0.0], 0, [0.0, 0.0])
+    with pytest.raises(pk.ShapeError, match="x: expected 3 columns"):
+        ctrl.step([0.0, 0.0], 0, [0.0, 0.0])
+
+
+def test_cost_of_wrong_shape(pike, actions):
+    with pytest.raises(pk.ShapeError, match="one value per row"):
+        pk.ActionSetController(pike, actions, lambda Y, z: Y[:, :2], n_reference=2)
+    with pytest.raises(pk.ShapeError, match="one value per row"):
+        pk.greedy_controller(uc.prior_model(), actions, lambda Y, z: np.sum(Y), n_reference=2)
+    with pytest.raises(TypeError, match="cost"):
+        pk.ActionSetController(pike, actions, "not a cost")
+
+
+def test_other_bad_arguments(pike, actions):
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        pk.ActionSetController(pike, actions, COST, horizon=3)
+    with pytest.raises(pk.ValidationError, match="mixed"):
+        pk.ActionSetController(pike, actions, COST, mixed="mean")
+    with pytest.raises(pk.ValidationError, match="delta"):
+        pk.chance_constraint(_unsafe, 1.5)
+    with pytest.raises(pk.ShapeError, match="indices"):
+        pk.ActionSetController(pike, actions, pk.TrackingCost([0, 5]))
+    with pytest.raises(pk.NotFittedError):
+        pk.ActionSetController(pk.KernelEmbedding(), actions, COST)
+    with pytest.raises(TypeError, match="KernelEmbedding or a DiscreteModel"):
+        pk.ActionSetController(object(), actions, COST)
+    with pytest.raises(pk.ValidationError, match="backend"):
+        pk.ActionSetController(pike, actions, COST, always_lp=True, lp_backend="glpk")
+
+
+def test_unconstrained_step_is_fast_path(pike, actions):
+    ctrl = pk.ActionSetController(pike, actions, COST)
+    assert ctrl.lp is None and not ctrl.use_lp
+    step = ctrl.step(uc.X0, 0, [0.0, 0.0])
+    assert step.info.success and step.info.solve_time > 0
+    assert ctrl.last_info is step.info
