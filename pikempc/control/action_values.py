@@ -62,8 +62,11 @@ def as_actions(actions: Any, n_inputs: int, box: InputBox | None = None) -> np.n
 def _batched_model(step: Callable[[Any, Any], Any], n_states: int, actions: np.ndarray) -> ca.Function:
     """SX function ``x (n_states,) -> Y (n_outputs, P)`` applying ``step(x, a_j)`` to every action."""
     x = ca.SX.sym("x", n_states)
-    cols = [step(x, ca.DM(a.reshape(-1, 1))) for a in actions]
-    return ca.Function("at_actions", [x], [ca.horzcat(*cols)], ["x"], ["Y"])
+    u = ca.SX.sym("u", actions.shape[1])
+    one = ca.Function("one_step", [x, u], [step(x, u)])
+    P = actions.shape[0]
+    Y = one.map(P)(ca.repmat(x, 1, P), ca.DM(np.ascontiguousarray(actions.T)))
+    return ca.Function("at_actions", [x], [Y], ["x"], ["Y"])
 
 
 class ActionValues:

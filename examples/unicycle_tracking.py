@@ -1,0 +1,221 @@
+"""PAPER.md 5.3: nonholonomic target tracking with PIKE, data-driven embeddings, the prior and an oracle.
+
+Every run tracks the same target from the same x0 over N = 60 steps under the same sampled
+disturbance sequence per seed (common random numbers); each seed draws a new data sample.
+
+Runs (``method``, M, sigma):
+  pike (500, 0.75), data_driven (500 and 5000, sigma 0.75 and 3), prior (no data),
+  oracle (true model at its mean disturbance, no data), pike_continuous (500, 0.75, IPOPT).
+
+lambda is selected by leave-one-out on each embedding's mean regression targets (Y for the
+data-driven embedding, Y - F~ for PIKE); for M > 1000 the selection uses the first 1000
+samples (the O(M^3) eigendecomposition of a 5000 x 5000 Gram matrix costs minutes on the
+2-core machines). ``fit_time_s`` is the fit with the selected lambda plus the controller's
+precomputation (everything before the first step); the selection is timed separately.
+
+Usage::
+
+    MPLBACKEND=Agg python3 examples/unicycle_tracking.py --out DIR [--quick] [--seed N] [--blas-threads K]
+
+Writes ``DIR/unicycle_tracking.json`` and ``DIR/unicycle_tracking.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def _parse(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
+    parser.add_argument("--quick", action="store_true", help="two seeds (well under a minute)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
+    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
+    parser.add_argument("--blas-threads", type=int, default=None, help="set OPENBLAS/OMP threads before numpy loads")
+    return parser.parse_args(argv)
+
+
+ARGS = _parse() if __name__ == "__main__" else None
+if ARGS is not None and ARGS.blas_threads:
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(ARGS.blas_threads)
+os.environ.setdefault("MPLBACKEND", "Agg")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import json  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import pikempc as pk  # noqa: E402
+from models import unicycle as uc  # noqa: E402
+
+LOO_SUBSET = 1000
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    method: str
+    M: int
+    sigma: float | None = None
+
+    @property
+    def label(self) -> str:
+        names = {"pike": "PIKE", "data_driven": "data-driven", "prior": "prior only", "oracle": "oracle", "pike_continuous": "PIKE continuous-u"}
+        extra = f" M={self.M}" if self.M else ""
+        extra += f" $\\sigma$={self.sigma:g}" if self.method == "data_driven" else ""
+        return names[self.method] + extra
+
+
+RUNS = (
+    RunSpec("pike", 500, 0.75),
+    RunSpec("data_driven", 500, 0.75),
+    RunSpec("data_driven", 5000, 0.75),
+    RunSpec("data_driven", 500, 3.0),
+    RunSpec("data_driven", 5000, 3.0),
+    RunSpec("prior", 0),
+    RunSpec("oracle", 0),
+    RunSpec("pike_continuous", 500, 0.75),
+)
+
+
+def select_lambda(spec: RunSpec, data: pk.TransitionData) -> tuple[float, float]:
+    """lambda by leave-one-out (on at most LOO_SUBSET samples) and the seconds it took."""
+    n = min(spec.M, LOO_SUBSET)
+    prior = uc.prior_model() if spec.method.startswith("pike") else None
+    start = time.perf_counter()
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization="loo")
+    emb.fit(data.X[:n], data.U[:n], data.Y[:n])
+    return emb.regularization_, time.perf_counter() - start
+
+
+def build_controller(spec: RunSpec, data: pk.TransitionData, lam: float | None, cache: dict) -> tuple[pk.control.Controller, float]:
+    """The run's controller and the seconds its fit and precomputation took."""
+    cost, actions = pk.TrackingCost([0, 1]), uc.action_set()
+    start = time.perf_counter()
+    if spec.method in ("prior", "oracle"):
+        model = uc.prior_model() if spec.method == "prior" else uc.mean_model()
+        ctrl = pk.greedy_controller(model, actions, cost)
+        return ctrl, time.perf_counter() - start
+    prior = uc.prior_model() if spec.method.startswith("pike") else None
+    X, U, Y = data.X[: spec.M], data.U[: spec.M], data.Y[: spec.M]
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization=lam).fit(X, U, Y)
+    ctrl = pk.ActionSetController(emb, actions, cost)
+    if spec.method == "pike_continuous":
+        ctrl = pk.ContinuousController(ctrl, box=uc.INPUT_BOX)
+    return ctrl, time.perf_counter() - start
+
+
+def run(args: argparse.Namespace) -> dict:
+    os.makedirs(args.out, exist_ok=True)
+    n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
+    ref = uc.target(uc.N_STEPS)
+    plant = uc.true_model()
+    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in RUNS}
+    first_seed: dict[str, pk.SimulationResult] = {}
+    first_data = None
+    t_all = time.perf_counter()
+    for s in range(n_seeds):
+        data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, s, 0]))
+        first_data = data if first_data is None else first_data
+        lams: dict[tuple[str, int, float | None], tuple[float, float]] = {}
+        for spec in RUNS:
+            key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma)
+            lam, loo_time = (None, 0.0)
+            if spec.M:
+                if key not in lams:
+                    lams[key] = select_lambda(spec, data)
+                lam, loo_time = lams[key]
+            ctrl, fit_time = build_controller(spec, data, lam, {})
+            res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
+            E = uc.tracking_error(res.states, ref)
+            rec = per_run[spec]
+            rec["E"].append(E)
+            rec["fit"].append(fit_time)
+            rec["loo"].append(loo_time)
+            rec["lam"].append(lam)
+            rec["steps"].append(res.step_times)
+            rec["control"].append(res.control_time)
+            rec["fallback"].append(int(res.fallback.sum()))
+            rec["status"].extend(res.status)
+            if s == 0:
+                first_seed[spec.label] = res
+            lam_text = "" if lam is None else f", lambda={lam:.1e} (LOO {loo_time:.2f} s)"
+            print(
+                f"[seed {s + 1}/{n_seeds}] {spec.label:<32} E={E:9.3f}  fit={fit_time * 1e3:8.1f} ms  "
+                f"steps={res.control_time * 1e3:8.1f} ms (median {np.median(res.step_times) * 1e3:.3f} ms){lam_text}",
+                flush=True,
+            )
+    runs_json = []
+    for spec in RUNS:
+        rec = per_run[spec]
+        steps = np.concatenate(rec["steps"])
+        E = np.array(rec["E"])
+        statuses = sorted(set(rec["status"]))
+        runs_json.append(
+            {
+                "method": spec.method,
+                "label": spec.label.replace("$\\sigma$", "sigma"),
+                "M": spec.M,
+                "sigma": spec.sigma,
+                "tracking_error": {"median": float(np.median(E)), "min": float(E.min()), "max": float(E.max()), "per_seed": E.tolist()},
+                "fit_time_s": float(np.median(rec["fit"])),
+                "control_time_s": float(np.median(rec["control"])),
+                "total_time_s": float(np.median(np.array(rec["fit"]) + np.array(rec["control"]))),
+                "step_time_s": {"median": float(np.median(steps)), "max": float(steps.max())},
+                "regularization": rec["lam"],
+                "loo_time_s": float(np.median(rec["loo"])),
+                "loo_samples": min(spec.M, LOO_SUBSET) if spec.M else 0,
+                "fallback_steps": int(np.sum(rec["fallback"])),
+                "statuses": statuses,
+            }
+        )
+    out = {
+        "experiment": "PAPER.md 5.3 nonholonomic vehicle tracking",
+        "seeds": n_seeds,
+        "base_seed": args.seed,
+        "n_steps": uc.N_STEPS,
+        "n_actions": len(uc.action_set()),
+        "x0": uc.X0.tolist(),
+        "tracking_error_definition": "E = sum_{t=0}^{N-1} ||(x1, x2)_{t+1} - z_t||^2",
+        "regularization_convention": "W = (G + lambda I)^-1, lambda unscaled, selected by leave-one-out",
+        "runs": runs_json,
+        "wall_time_s": time.perf_counter() - t_all,
+    }
+    with open(os.path.join(args.out, "unicycle_tracking.json"), "w") as fh:
+        json.dump(out, fh, indent=2)
+    figure(first_seed, ref, first_data, os.path.join(args.out, "unicycle_tracking.png"))
+    print_table(runs_json)
+    return out
+
+
+def figure(results: dict, ref: np.ndarray, data: pk.TransitionData, path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from pikempc.plotting.closed_loop import plot_planar_tracking
+
+    fig = plot_planar_tracking(
+        results, ref, data=data.X[:500], region=(uc.STATE_LOW[0], uc.STATE_HIGH[0], uc.STATE_LOW[1], uc.STATE_HIGH[1]),
+        title="Unicycle target tracking (first seed; sampled states: M = 500)",
+    )
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def print_table(runs: list[dict]) -> None:
+    print(f"\n{'run':<30} {'M':>5} {'E median':>9} {'E min':>8} {'E max':>8} {'fit ms':>8} {'ctrl ms':>8} {'step ms':>8} {'max ms':>8}  lambda")
+    for r in runs:
+        E = r["tracking_error"]
+        lam = ", ".join(f"{v:.0e}" for v in r["regularization"] if v is not None) or "-"
+        print(
+            f"{r['label']:<30} {r['M']:>5} {E['median']:9.3f} {E['min']:8.3f} {E['max']:8.3f} {r['fit_time_s'] * 1e3:8.1f} "
+            f"{r['control_time_s'] * 1e3:8.1f} {r['step_time_s']['median'] * 1e3:8.3f} {r['step_time_s']['max'] * 1e3:8.3f}  {lam}"
+        )
+
+
+if __name__ == "__main__":
+    run(ARGS)
