@@ -13,6 +13,8 @@ samples (the O(M^3) eigendecomposition of a 5000 x 5000 Gram matrix costs minute
 2-core machines). ``fit_time_s`` is the fit with the selected lambda plus the controller's
 precomputation (everything before the first step); the selection is timed separately.
 
+``--quick``: two seeds, and the M = 5000 runs on the first seed only.
+
 Usage::
 
     MPLBACKEND=Agg python3 examples/unicycle_tracking.py --out DIR [--quick] [--seed N] [--blas-threads K]
@@ -30,7 +32,7 @@ import sys
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
-    parser.add_argument("--quick", action="store_true", help="two seeds (well under a minute)")
+    parser.add_argument("--quick", action="store_true", help="two seeds, the M=5000 runs on the first only (well under a minute)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
     parser.add_argument("--blas-threads", type=int, default=None, help="set OPENBLAS/OMP threads before numpy loads")
@@ -54,6 +56,9 @@ import pikempc as pk  # noqa: E402
 from models import unicycle as uc  # noqa: E402
 
 LOO_SUBSET = 1000
+PRIOR, MEAN_MODEL = uc.prior_model(), uc.mean_model()  # one instance each: their batched steps are built once
+#: Steps whose target lies inside the data region |z_1|, |z_2| <= 1.2 (t = 0..22).
+INSIDE = np.all(np.abs(uc.target(uc.N_STEPS)) <= uc.STATE_HIGH[:2] + 1e-9, axis=1)
 
 
 @dataclass(frozen=True)
@@ -85,22 +90,22 @@ RUNS = (
 def select_lambda(spec: RunSpec, data: pk.TransitionData) -> tuple[float, float]:
     """lambda by leave-one-out (on at most LOO_SUBSET samples) and the seconds it took."""
     n = min(spec.M, LOO_SUBSET)
-    prior = uc.prior_model() if spec.method.startswith("pike") else None
+    prior = PRIOR if spec.method.startswith("pike") else None
     start = time.perf_counter()
     emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization="loo")
     emb.fit(data.X[:n], data.U[:n], data.Y[:n])
     return emb.regularization_, time.perf_counter() - start
 
 
-def build_controller(spec: RunSpec, data: pk.TransitionData, lam: float | None, cache: dict) -> tuple[pk.control.Controller, float]:
+def build_controller(spec: RunSpec, data: pk.TransitionData, lam: float | None) -> tuple[pk.control.Controller, float]:
     """The run's controller and the seconds its fit and precomputation took."""
     cost, actions = pk.TrackingCost([0, 1]), uc.action_set()
     start = time.perf_counter()
     if spec.method in ("prior", "oracle"):
-        model = uc.prior_model() if spec.method == "prior" else uc.mean_model()
+        model = PRIOR if spec.method == "prior" else MEAN_MODEL
         ctrl = pk.greedy_controller(model, actions, cost)
         return ctrl, time.perf_counter() - start
-    prior = uc.prior_model() if spec.method.startswith("pike") else None
+    prior = PRIOR if spec.method.startswith("pike") else None
     X, U, Y = data.X[: spec.M], data.U[: spec.M], data.Y[: spec.M]
     emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization=lam).fit(X, U, Y)
     ctrl = pk.ActionSetController(emb, actions, cost)
@@ -114,7 +119,7 @@ def run(args: argparse.Namespace) -> dict:
     n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
     ref = uc.target(uc.N_STEPS)
     plant = uc.true_model()
-    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in RUNS}
+    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "E_in", "E_out", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in RUNS}
     first_seed: dict[str, pk.SimulationResult] = {}
     first_data = None
     t_all = time.perf_counter()
@@ -123,17 +128,22 @@ def run(args: argparse.Namespace) -> dict:
         first_data = data if first_data is None else first_data
         lams: dict[tuple[str, int, float | None], tuple[float, float]] = {}
         for spec in RUNS:
+            if args.quick and spec.M > 1000 and s > 0:
+                continue
             key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma)
             lam, loo_time = (None, 0.0)
             if spec.M:
                 if key not in lams:
                     lams[key] = select_lambda(spec, data)
                 lam, loo_time = lams[key]
-            ctrl, fit_time = build_controller(spec, data, lam, {})
+            ctrl, fit_time = build_controller(spec, data, lam)
             res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
             E = uc.tracking_error(res.states, ref)
+            per_step = res.tracking_errors()
             rec = per_run[spec]
             rec["E"].append(E)
+            rec["E_in"].append(float(per_step[INSIDE].sum()))
+            rec["E_out"].append(float(per_step[~INSIDE].sum()))
             rec["fit"].append(fit_time)
             rec["loo"].append(loo_time)
             rec["lam"].append(lam)
@@ -162,6 +172,8 @@ def run(args: argparse.Namespace) -> dict:
                 "M": spec.M,
                 "sigma": spec.sigma,
                 "tracking_error": {"median": float(np.median(E)), "min": float(E.min()), "max": float(E.max()), "per_seed": E.tolist()},
+                "tracking_error_inside_data_region": {"median": float(np.median(rec["E_in"])), "steps": int(INSIDE.sum())},
+                "tracking_error_outside_data_region": {"median": float(np.median(rec["E_out"])), "steps": int((~INSIDE).sum())},
                 "fit_time_s": float(np.median(rec["fit"])),
                 "control_time_s": float(np.median(rec["control"])),
                 "total_time_s": float(np.median(np.array(rec["fit"]) + np.array(rec["control"]))),
@@ -207,12 +219,13 @@ def figure(results: dict, ref: np.ndarray, data: pk.TransitionData, path: str) -
 
 
 def print_table(runs: list[dict]) -> None:
-    print(f"\n{'run':<30} {'M':>5} {'E median':>9} {'E min':>8} {'E max':>8} {'fit ms':>8} {'ctrl ms':>8} {'step ms':>8} {'max ms':>8}  lambda")
+    print(f"\n{'run':<30} {'M':>5} {'E median':>9} {'E min':>8} {'E max':>8} {'E in':>8} {'E out':>8} {'fit ms':>8} {'ctrl ms':>8} {'step ms':>8} {'max ms':>8}  lambda")
     for r in runs:
         E = r["tracking_error"]
         lam = ", ".join(f"{v:.0e}" for v in r["regularization"] if v is not None) or "-"
         print(
-            f"{r['label']:<30} {r['M']:>5} {E['median']:9.3f} {E['min']:8.3f} {E['max']:8.3f} {r['fit_time_s'] * 1e3:8.1f} "
+            f"{r['label']:<30} {r['M']:>5} {E['median']:9.3f} {E['min']:8.3f} {E['max']:8.3f} "
+            f"{r['tracking_error_inside_data_region']['median']:8.3f} {r['tracking_error_outside_data_region']['median']:8.3f} {r['fit_time_s'] * 1e3:8.1f} "
             f"{r['control_time_s'] * 1e3:8.1f} {r['step_time_s']['median'] * 1e3:8.3f} {r['step_time_s']['max'] * 1e3:8.3f}  {lam}"
         )
 

@@ -228,3 +228,29 @@ def test_unconstrained_step_is_fast_path(pike, actions):
     step = ctrl.step(uc.X0, 0, [0.0, 0.0])
     assert step.info.success and step.info.solve_time > 0
     assert ctrl.last_info is step.info
+
+
+def test_batched_prior_is_built_once_per_prior_and_action_set(data, actions):
+    prior = uc.prior_model()
+    fits = [pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(s)).fit(data.X, data.U, data.Y) for s in (0.5, 0.75)]
+    a, b = (QuadraticActionValues(e, actions, COST) for e in fits)
+    assert a._prior_at_actions is not None
+    from pikempc.control.action_values import _batched_model
+
+    A = np.asarray(actions.actions)
+    assert _batched_model(prior.symbolic, 3, A, owner=prior) is _batched_model(prior.symbolic, 3, A.copy(), owner=prior)
+    x = np.array([0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(a.prior_next_states(x), b.prior_next_states(x))
+    np.testing.assert_allclose(a.prior_next_states(x), prior(np.repeat(x[None], len(actions), 0), actions.actions), rtol=1e-12)
+    # a prior with other parameter defaults is a different model: no stale reuse
+    shifted = prior.with_parameters(w1=0.5)
+    c = QuadraticActionValues(pk.KernelEmbedding(prior=shifted).fit(data.X, data.U, data.Y), actions, COST)
+    np.testing.assert_allclose(c.prior_next_states(x)[:, 0] - a.prior_next_states(x)[:, 0], 0.5 * uc.DT, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_jit_batched_prior_agrees(pike, actions):
+    jit = pk.ActionSetController(pike, actions, COST, jit=True)
+    plain = pk.ActionSetController(pike, actions, COST)
+    for x, z in zip(*_queries(3, 9)):
+        np.testing.assert_allclose(jit.action_costs(x, z), plain.action_costs(x, z), rtol=1e-12, atol=1e-12)

@@ -92,6 +92,9 @@ class ActionSetController(ControllerBase):
         take the action of largest weight.
     rng : int, Generator or None
         Used only by ``mixed="sample"``.
+    jit : bool, default False
+        Compile the prior's (or model's) batched step over the actions with CasADi's JIT
+        (seconds, once per prior and action set; needs a C compiler).
 
     Notes
     -----
@@ -113,12 +116,13 @@ class ActionSetController(ControllerBase):
         always_lp: bool = False,
         mixed: str = "sample",
         rng: int | np.random.Generator | None = None,
+        jit: bool = False,
         **kwargs: Any,
     ) -> None:
         check_kwargs_empty(kwargs, "ActionSetController()")
         if mixed not in MIXED_RULES:
             raise ValidationError(f"mixed: expected one of {list(MIXED_RULES)}, got {mixed!r}")
-        self.values: ActionValues = action_values(source, actions, cost, n_reference, box)
+        self.values: ActionValues = action_values(source, actions, cost, n_reference, box, jit)
         self.source = source
         #: The input box the actions were checked against (given, or the ActionSet's own), or None.
         self.source_box = box if box is not None else (actions.box if isinstance(actions, ActionSet) else None)
@@ -128,7 +132,7 @@ class ActionSetController(ControllerBase):
         for c in self.constraints:
             if not isinstance(c, ExpectationConstraint):
                 raise TypeError(f"constraints: expected ExpectationConstraint entries, got {type(c).__name__}")
-        self._constraint_values = [action_values(source, self.actions, c.function, self.n_reference) for c in self.constraints]
+        self._constraint_values = [action_values(source, self.actions, c.function, self.n_reference, None, jit) for c in self.constraints]
         self._upper = np.array([float(c.upper) for c in self.constraints])
         self.use_lp = bool(always_lp or self.constraints)
         self.lp = ActionLP(self.n_actions, len(self.constraints), lp_backend) if self.use_lp else None

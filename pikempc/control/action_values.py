@@ -59,14 +59,34 @@ def as_actions(actions: Any, n_inputs: int, box: InputBox | None = None) -> np.n
     return arr
 
 
-def _batched_model(step: Callable[[Any, Any], Any], n_states: int, actions: np.ndarray) -> ca.Function:
-    """SX function ``x (n_states,) -> Y (n_outputs, P)`` applying ``step(x, a_j)`` to every action."""
+_BATCHED_CACHE: dict[tuple, tuple[Any, ca.Function]] = {}
+_BATCHED_CACHE_SIZE = 16
+_JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
+
+
+def _batched_model(
+    step: Callable[[Any, Any], Any], n_states: int, actions: np.ndarray, owner: Any = None, jit: bool = False
+) -> ca.Function:
+    """SX function ``x (n_states,) -> Y (n_outputs, P)`` applying ``step(x, a_j)`` to every action.
+
+    The function depends only on the model and the actions, not on the data: it is cached
+    per (``owner`` model object, actions), so refitting an embedding does not rebuild it.
+    ``jit=True`` compiles it with CasADi's JIT (seconds once; a C compiler is needed).
+    """
+    key = None if owner is None else (id(owner), actions.shape, actions.tobytes(), bool(jit))
+    if key is not None and key in _BATCHED_CACHE and _BATCHED_CACHE[key][0] is owner:
+        return _BATCHED_CACHE[key][1]
     x = ca.SX.sym("x", n_states)
     u = ca.SX.sym("u", actions.shape[1])
     one = ca.Function("one_step", [x, u], [step(x, u)])
     P = actions.shape[0]
     Y = one.map(P)(ca.repmat(x, 1, P), ca.DM(np.ascontiguousarray(actions.T)))
-    return ca.Function("at_actions", [x], [Y], ["x"], ["Y"])
+    fn = ca.Function("at_actions", [x], [Y], ["x"], ["Y"], _JIT_OPTIONS if jit else {})
+    if key is not None:
+        if len(_BATCHED_CACHE) >= _BATCHED_CACHE_SIZE:
+            _BATCHED_CACHE.pop(next(iter(_BATCHED_CACHE)))
+        _BATCHED_CACHE[key] = (owner, fn)
+    return fn
 
 
 class ActionValues:
@@ -111,14 +131,16 @@ class ModelActionValues(ActionValues):
     box : InputBox, optional
     """
 
-    def __init__(self, model: DiscreteModel, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None):
+    def __init__(
+        self, model: DiscreteModel, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, jit: bool = False
+    ):
         if not isinstance(model, DiscreteModel):
             raise TypeError(f"model: expected a pikempc DiscreteModel, got {type(model).__name__}")
         self.model = model
         self.n_states, self.n_inputs = model.n_states, model.n_inputs
         self.actions = as_actions(actions, self.n_inputs, box)
         self.cost, self.n_reference = _check_cost(cost, n_reference, model.n_states)
-        self._at_actions = _batched_model(model.symbolic, self.n_states, self.actions)
+        self._at_actions = _batched_model(model.symbolic, self.n_states, self.actions, owner=model, jit=jit)
         _ = evaluate_cost(self.cost, np.zeros((2, model.n_states)), np.zeros(self.n_reference))
 
     def next_states(self, x: np.ndarray) -> np.ndarray:
@@ -146,7 +168,13 @@ class EmbeddedActionValues(ActionValues):
     """
 
     def __init__(
-        self, embedding: KernelEmbedding, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None
+        self,
+        embedding: KernelEmbedding,
+        actions: Any,
+        cost: Any,
+        n_reference: int | None = None,
+        box: InputBox | None = None,
+        jit: bool = False,
     ):
         if not isinstance(embedding, KernelEmbedding):
             raise TypeError(f"embedding: expected a fitted KernelEmbedding, got {type(embedding).__name__}")
@@ -168,7 +196,8 @@ class EmbeddedActionValues(ActionValues):
         self._prior_at_actions: Callable[[np.ndarray], np.ndarray] | None = None
         if prior is not None:
             if prior.has_symbolic:
-                fn = _batched_model(prior.symbolic, self.n_states, self.actions)
+                owner = emb.prior if isinstance(emb.prior, (DiscreteModel, ca.Function)) else None
+                fn = _batched_model(prior.symbolic, self.n_states, self.actions, owner=owner, jit=jit)
                 self._prior_at_actions = lambda x: to_numpy(fn(x))
             else:
                 self._prior_at_actions = lambda x: prior(np.repeat(x[None, :], self.n_actions, axis=0), self.actions, emb.n_outputs_)
@@ -212,10 +241,10 @@ class QuadraticActionValues(EmbeddedActionValues):
     solved once in the constructor; each step costs O(M n_reference + M P).
     """
 
-    def __init__(self, embedding: KernelEmbedding, actions: Any, cost: TrackingCost, box: InputBox | None = None):
+    def __init__(self, embedding: KernelEmbedding, actions: Any, cost: TrackingCost, box: InputBox | None = None, jit: bool = False):
         if not isinstance(cost, TrackingCost):
             raise TypeError(f"cost: expected a TrackingCost for the quadratic fast path, got {type(cost).__name__}")
-        super().__init__(embedding, actions, cost, cost.n_reference, box)
+        super().__init__(embedding, actions, cost, cost.n_reference, box, jit)
         emb = self.embedding
         idx, w = cost.indices, cost.weights
         s = emb.Y_[:, idx]
@@ -273,16 +302,17 @@ def _check_cost(cost: Any, n_reference: int | None, n_outputs: int) -> tuple[Any
     return cost, n_ref
 
 
-def action_values(source: Any, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None) -> ActionValues:
+def action_values(
+    source: Any, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, jit: bool = False
+) -> ActionValues:
     """The right :class:`ActionValues` for ``source``: an embedding (quadratic fast path for a
     TrackingCost, generic otherwise) or a DiscreteModel (model-only)."""
     if isinstance(source, KernelEmbedding):
         if isinstance(cost, TrackingCost):
             if n_reference is not None and n_reference != cost.n_reference:
                 raise ShapeError(f"n_reference: expected {cost.n_reference} (the TrackingCost's), got {n_reference}")
-            return QuadraticActionValues(source, actions, cost, box)
-        return EmbeddedActionValues(source, actions, cost, n_reference, box)
+            return QuadraticActionValues(source, actions, cost, box, jit)
+        return EmbeddedActionValues(source, actions, cost, n_reference, box, jit)
     if isinstance(source, DiscreteModel):
-        return ModelActionValues(source, actions, cost, n_reference, box)
+        return ModelActionValues(source, actions, cost, n_reference, box, jit)
     raise TypeError(f"source: expected a fitted KernelEmbedding or a DiscreteModel, got {type(source).__name__}")
-
