@@ -10,7 +10,9 @@ lambda by leave-one-out on their own targets (Y for data-driven, Y - prior for P
 targets are divided by a per-state scale (the state's standard deviation over the sample) before
 fitting and the predictions multiplied back: for fixed hyperparameters this changes nothing,
 but the leave-one-out score then weighs all 13 states alike instead of being dominated by the
-positions and the altitude (in feet).
+positions and the altitude (in feet). The selection runs on every 10th time step of the
+targets (the trajectories are smooth in time, so the scores barely change and it is ten times
+cheaper); the final fit with the selected pair uses every time step.
 
 Writes into ``--out``: ``f16_prediction.json`` (per-state RMSE per method and reading, prior
 divergence counts, timings) and ``f16_prediction_<reading>.png`` (states vs time: true, prior,
@@ -34,7 +36,7 @@ import pikempc as pk
 
 READINGS = ("tables", "gravity", "tables+gravity", "literal")
 PRIMARY = "tables"
-LENGTH_SCALES = [1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 21.0, 34.0]
+LENGTH_SCALES = [1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 21.0, 34.0, 55.0, 89.0]
 LAMBDAS = np.logspace(-8, 2, 21)
 PLOT_STATES = ("vt", "alpha", "phi", "theta", "psi", "h")
 
@@ -89,28 +91,33 @@ def rmse_per_state(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
 
 
 class ScaledEmbedding:
-    """A KernelEmbedding fitted to targets divided by a per-output scale, predicting in model units."""
+    """A KernelEmbedding fitted to targets divided by a per-output scale, predicting in model units.
 
-    def __init__(self, prior: TrajectoryPrior | None, scale: np.ndarray) -> None:
-        self.scale = scale
-        self.model = pk.KernelEmbedding(prior=None if prior is None else prior.scaled(scale),
-                                        kernel=pk.GaussianKernel(3.0), regularization="loo", standardize=True,
-                                        regularization_grid=LAMBDAS, length_scale_grid=LENGTH_SCALES)
+    Hyperparameters (length scale, lambda) are selected by leave-one-out on the targets at every
+    ``select_every``-th time step; the embedding is then refitted on all outputs.
+    """
+
+    def __init__(self, prior: TrajectoryPrior | None, scale: np.ndarray, select_every: int = 10) -> None:
+        self.prior, self.scale, self.select_every = prior, scale, select_every
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "ScaledEmbedding":
-        self.model.fit(X, None, Y / self.scale)
+        n_out = Y.shape[1]
+        cols = (np.arange(n_out).reshape(-1, 13)[self.select_every - 1::self.select_every]).ravel()
+
+        def sub_prior(Xq: np.ndarray, U: np.ndarray) -> np.ndarray:
+            return self.prior(Xq, U)[:, cols] / self.scale[cols]
+
+        sel = pk.KernelEmbedding(prior=None if self.prior is None else sub_prior, kernel=pk.GaussianKernel(3.0),
+                                 regularization="loo", standardize=True, regularization_grid=LAMBDAS,
+                                 length_scale_grid=LENGTH_SCALES).fit(X, None, Y[:, cols] / self.scale[cols])
+        self.length_scale, self.regularization = float(sel.selection_.length_scale), float(sel.regularization_)
+        self.model = pk.KernelEmbedding(prior=None if self.prior is None else self.prior.scaled(self.scale),
+                                        kernel=pk.GaussianKernel(self.length_scale), regularization=self.regularization,
+                                        standardize=True).fit(X, None, Y / self.scale)
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         return self.model.predict(X) * self.scale
-
-    @property
-    def length_scale(self) -> float:
-        return float(self.model.selection_.length_scale)
-
-    @property
-    def regularization(self) -> float:
-        return float(self.model.regularization_)
 
 
 def plot(out: Path, reading: str, t: np.ndarray, curves: dict[str, np.ndarray], cases: list[int]) -> Path:

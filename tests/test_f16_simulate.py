@@ -67,7 +67,8 @@ def test_invalid_trajectories_are_reported_not_hidden(sim):
 def test_dataset_drops_and_counts_invalid_runs(tmp_path):
     ds = f16.generate_dataset(3, n_steps=1500, rng=4, init_mode="standby", cache_dir=False)
     assert ds.M == 0 and ds.n_requested == 3
-    assert ds.dropped == {"non-finite state": 0, "altitude below zero": 3, "airspeed out of range": 0}
+    assert ds.dropped == {"non-finite state": 0, "altitude below zero": 3, "airspeed out of range": 0,
+                          "alpha or beta beyond 90 deg": 0}
 
 
 def test_dataset_noise_shapes_and_cache(tmp_path):

@@ -34,6 +34,7 @@ def simulate_accurate(
     rtol: float = 1e-11,
     atol: float = 1e-11,
     method: str = "DOP853",
+    vt_range: tuple[float, float] = (50.0, 2500.0),
 ) -> ClosedLoopResult:
     """Simulate one closed-loop trajectory with an adaptive integrator at tight tolerances.
 
@@ -55,6 +56,9 @@ def simulate_accurate(
         Tolerances of ``scipy.integrate.solve_ivp``.
     method : str
         ``solve_ivp`` method.
+    vt_range : (float, float)
+        Airspeed band; leaving it, ``|alpha|`` or ``|beta|`` above 90 deg, or going below ground
+        sets the status bits of :data:`models.f16.INVALID_REASONS` (the run is not frozen).
 
     Returns
     -------
@@ -103,10 +107,13 @@ def simulate_accurate(
         x = sol.y[:, -1]
         rec_x.append(x.copy())
     states = np.asarray(rec_x)[None]
-    below = np.flatnonzero(states[0, :, 11] < 0)
-    if below.size:
-        status |= 2
-        first_bad = min(first_bad, times[below[0]]) if not np.isnan(first_bad) else times[below[0]]
+    xs = states[0]
+    for bit, mask in ((2, xs[:, 11] < 0), (4, (xs[:, 0] < vt_range[0]) | (xs[:, 0] > vt_range[1])),
+                      (8, (np.abs(xs[:, 1]) > np.pi / 2) | (np.abs(xs[:, 2]) > np.pi / 2))):
+        hit = np.flatnonzero(mask)
+        if hit.size:
+            status |= bit
+            first_bad = float(np.nanmin([first_bad, times[hit[0]]]))
     return ClosedLoopResult(
         t=np.asarray(times), states=states, modes=np.asarray(rec_m)[None], status=np.array([status]),
         first_invalid_time=np.array([first_bad]), mode_switches=[switches],

@@ -23,8 +23,12 @@ from ._plant import plant_parameters
 
 __all__ = ["ClosedLoopResult", "ClosedLoopSimulator", "INVALID_REASONS", "ProgressBar"]
 
-INVALID_REASONS: dict[int, str] = {1: "non-finite state", 2: "altitude below zero", 4: "airspeed out of range"}
-"""Bit flags of :attr:`ClosedLoopResult.status`."""
+INVALID_REASONS: dict[int, str] = {
+    1: "non-finite state", 2: "altitude below zero", 4: "airspeed out of range", 8: "alpha or beta beyond 90 deg",
+}
+"""Bit flags of :attr:`ClosedLoopResult.status`. All but "altitude below zero" mean the run left
+the model's validity and is frozen at its last valid state; below ground it is flagged and goes
+on (the model has no ground)."""
 
 
 class ProgressBar:
@@ -69,7 +73,9 @@ class ClosedLoopResult:
         0 if the trajectory stayed valid, else an OR of the bits of :data:`INVALID_REASONS`.
     first_invalid_time : array of shape (n_traj,)
         Time of the first step at which the trajectory left the valid set (NaN if never).
-        A trajectory whose state became non-finite is frozen at its last finite state.
+        A trajectory that leaves the model's validity (non-finite state, airspeed outside
+        ``vt_range``, ``|alpha|`` or ``|beta|`` above 90 deg) is frozen at its last valid state,
+        so that its record stays finite and bounded; it is flagged, never dropped here.
     mode_switches : list of list of (float, str, str)
         Per trajectory, the mode switches as ``(time, from, to)``.
     wall_time_s : float
@@ -114,7 +120,7 @@ class ClosedLoopSimulator:
         Threads of the mapped step (CasADi ``map(..., "thread", n_threads)``). The default 1 is
         the fastest on 2 cores: CasADi starts threads on every call, which costs more than it saves.
     vt_range : (float, float)
-        Airspeed band (ft/s) outside which a trajectory is flagged as invalid.
+        Airspeed band (ft/s) outside which a trajectory is flagged as invalid and frozen.
     """
 
     def __init__(
@@ -256,11 +262,9 @@ class ClosedLoopSimulator:
             for _ in range(self.substeps):
                 x_new = step(x_new, ind, pmat, h_sub)
             x_new = x_new.full()
-            bad = ~np.all(np.isfinite(x_new), axis=0) | frozen
+            bad = self._leaves_validity(x_new, status) | frozen
             if np.any(bad):
-                newly = bad & ~frozen
-                status[newly] |= 1
-                first_bad[newly & np.isnan(first_bad)] = tj + self.dt
+                first_bad[bad & ~frozen & np.isnan(first_bad)] = tj + self.dt
                 frozen |= bad
                 x_new[:, bad] = xt[:, bad]
             xt = x_new
@@ -270,14 +274,22 @@ class ClosedLoopSimulator:
             mode_switches=switches, wall_time_s=time.perf_counter() - t_start,
         )
 
+    def _leaves_validity(self, x: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """Mark (in ``status``) and return the columns of ``x`` outside the model's validity."""
+        with np.errstate(invalid="ignore"):
+            nonfinite = ~np.all(np.isfinite(x), axis=0)
+            vt_bad = ~nonfinite & ((x[0] < self.vt_range[0]) | (x[0] > self.vt_range[1]))
+            ang_bad = ~nonfinite & ((np.abs(x[1]) > np.pi / 2) | (np.abs(x[2]) > np.pi / 2))
+        for bit, mask in ((1, nonfinite), (4, vt_bad), (8, ang_bad)):
+            status[mask] |= bit
+        return nonfinite | vt_bad | ang_bad
+
     def _check(self, xt: np.ndarray, status: np.ndarray, first_bad: np.ndarray, t: float) -> None:
         low = xt[11] < 0
-        vt_bad = (xt[0] < self.vt_range[0]) | (xt[0] > self.vt_range[1])
-        for bit, mask in ((2, low), (4, vt_bad)):
-            hit = mask & ((status & bit) == 0)
-            if np.any(hit):
-                status[hit] |= bit
-                first_bad[hit & np.isnan(first_bad)] = t
+        hit = low & ((status & 2) == 0)
+        if np.any(hit):
+            status[hit] |= 2
+            first_bad[hit & np.isnan(first_bad)] = t
 
     def signals(self, result: ClosedLoopResult, params: Any = "true") -> dict[str, np.ndarray]:
         """Applied inputs, autopilot outputs and controller signals along recorded trajectories.
