@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 
 _parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -80,6 +81,16 @@ def main(args: argparse.Namespace) -> None:
     print(f"[1] action-set step, M=500, P=210 (PIKE): median {np.median(steps) * 1e3:.3f} ms, "
           f"10th percentile {np.percentile(steps, 10) * 1e3:.3f} ms  (target <= 0.2 ms)")
 
+    # 1b. the same with the prior's batched step over the actions JIT-compiled (built once per prior and action set)
+    if shutil.which("gcc") or shutil.which("cc"):
+        start = time.perf_counter()
+        jitted = pk.ActionSetController(ctrl.values.embedding, uc.action_set(), pk.TrackingCost([0, 1]), jit=True)
+        compile_time = time.perf_counter() - start
+        steps = np.concatenate(
+            [pk.simulate(uc.true_model(), jitted, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
+        )
+        print(f"[1b] the same with jit=True: median {np.median(steps) * 1e3:.3f} ms (one-off compilation {compile_time:.1f} s)")
+
     # 2. whole 60-step run including the fit
     for name, p in (("PIKE", prior), ("data-driven", None)):
         runs = [whole_run(data, 500, p, r) for r in range(reps)]
@@ -88,6 +99,14 @@ def main(args: argparse.Namespace) -> None:
         built = np.array([r[2] for r in runs])
         print(f"[2] 60-step run incl. fit, M=500 {name}: median {np.median(ctl) * 1e3:.1f} ms (fit+precompute "
               f"{np.median(built) * 1e3:.1f} ms; wall incl. plant {np.median(wall) * 1e3:.1f} ms)  (target <= 25 ms)")
+
+    from pikempc.control.action_values import _batched_model
+
+    fresh = uc.prior_model()
+    start = time.perf_counter()
+    _batched_model(fresh.symbolic, 3, uc.action_set().actions, owner=fresh)
+    print(f"    (not included above: the one-off build of the prior's batched step over the 210 actions, "
+          f"cached per prior and action set: {(time.perf_counter() - start) * 1e3:.1f} ms)")
 
     # 3. M = 5000 data-driven run including the fit, with the breakdown
     runs = [whole_run(data, 5000, None, r) for r in range(max(2, reps // 2))]

@@ -155,3 +155,21 @@ def test_plot(pike_controller):
     fig2 = plot_planar_tracking({"pike": res}, ref, data=pike_controller.values.embedding.X_, region=(-1.2, 1.2, -1.2, 1.2))
     assert len(fig2.axes) == 2
     plt.close("all")
+
+
+def test_controllers_satisfy_the_protocol(pike_controller):
+    from pikempc.control import Controller
+
+    cont = pk.ContinuousController(pike_controller, box=uc.INPUT_BOX, solver="sqpmethod")
+    greedy = pk.greedy_controller(uc.prior_model(), pike_controller.actions, COST)
+    for ctrl in (pike_controller, cont, greedy, Proportional()):
+        assert isinstance(ctrl, Controller)
+        assert ctrl.reference_horizon is None
+    step = cont.step(uc.X0, 0, [-1.0, 0.5])
+    np.testing.assert_array_equal(cont(uc.X0, 0, [-1.0, 0.5]), step.u)
+    assert cont.last_info is not None
+    cont.reset()
+    assert cont.last_info is None and pike_controller.last_info is None
+    res = pk.simulate(uc.true_model(), cont, uc.X0, 6, reference=uc.target(6), disturbance=uc.disturbance, rng=0)
+    assert res.inputs.shape == (6, 2) and np.all(uc.INPUT_BOX.contains(res.inputs))
+    assert all(isinstance(info.details["iterations"], int) for info in res.infos)
