@@ -254,3 +254,13 @@ def test_jit_batched_prior_agrees(pike, actions):
     plain = pk.ActionSetController(pike, actions, COST)
     for x, z in zip(*_queries(3, 9)):
         np.testing.assert_allclose(jit.action_costs(x, z), plain.action_costs(x, z), rtol=1e-12, atol=1e-12)
+
+
+def test_batched_prior_cost_equals_cost_of_batched_prior(pike, actions):
+    """The CasADi-side tracking cost over the actions equals the numpy cost of the prior's predictions."""
+    values = QuadraticActionValues(pike, actions, COST)
+    model_values = ModelActionValues(uc.prior_model(), actions, COST)
+    for x, z in zip(*_queries(3, 8)):
+        expected = tracking(values.prior_next_states(x), z)
+        np.testing.assert_allclose(values.prior_part(x, z), expected, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(model_values.values(x, z), tracking(model_values.next_states(x), z), rtol=1e-12, atol=1e-14)

@@ -65,15 +65,25 @@ _JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2
 
 
 def _batched_model(
-    step: Callable[[Any, Any], Any], n_states: int, actions: np.ndarray, owner: Any = None, jit: bool = False
+    step: Callable[[Any, Any], Any],
+    n_states: int,
+    actions: np.ndarray,
+    owner: Any = None,
+    jit: bool = False,
+    cost: TrackingCost | None = None,
 ) -> ca.Function:
-    """SX function ``x (n_states,) -> Y (n_outputs, P)`` applying ``step(x, a_j)`` to every action.
+    """SX function applying ``step(x, a_j)`` to every action, built once.
 
-    The function depends only on the model and the actions, not on the data: it is cached
-    per (``owner`` model object, actions), so refitting an embedding does not rebuild it.
-    ``jit=True`` compiles it with CasADi's JIT (seconds once; a C compiler is needed).
+    Without ``cost``: ``x (n_states,) -> Y (n_outputs, P)``. With a :class:`TrackingCost`:
+    ``(x, z) -> C (1, P)``, the cost of every predicted next state (fewer numbers to bring
+    back to numpy, which is most of the per-step cost of a CasADi call here).
+
+    The function depends only on the model, the actions and the cost, not on the data: it is
+    cached per (``owner`` model object, actions, cost), so refitting an embedding does not
+    rebuild it. ``jit=True`` compiles it with CasADi's JIT (seconds once; needs a C compiler).
     """
-    key = None if owner is None else (id(owner), actions.shape, actions.tobytes(), bool(jit))
+    cost_key = None if cost is None else (cost.indices.tobytes(), cost.weights.tobytes())
+    key = None if owner is None else (id(owner), actions.shape, actions.tobytes(), bool(jit), cost_key)
     if key is not None and key in _BATCHED_CACHE and _BATCHED_CACHE[key][0] is owner:
         return _BATCHED_CACHE[key][1]
     x = ca.SX.sym("x", n_states)
@@ -81,7 +91,15 @@ def _batched_model(
     one = ca.Function("one_step", [x, u], [step(x, u)])
     P = actions.shape[0]
     Y = one.map(P)(ca.repmat(x, 1, P), ca.DM(np.ascontiguousarray(actions.T)))
-    fn = ca.Function("at_actions", [x], [Y], ["x"], ["Y"], _JIT_OPTIONS if jit else {})
+    opts = _JIT_OPTIONS if jit else {}
+    if cost is None:
+        fn = ca.Function("at_actions", [x], [Y], ["x"], ["Y"], opts)
+    else:
+        z = ca.SX.sym("z", cost.n_reference)
+        C = 0
+        for k, i in enumerate(cost.indices):
+            C = C + float(cost.weights[k]) * (Y[int(i), :] - z[k]) ** 2
+        fn = ca.Function("cost_at_actions", [x, z], [C], ["x", "z"], ["C"], opts)
     if key is not None:
         if len(_BATCHED_CACHE) >= _BATCHED_CACHE_SIZE:
             _BATCHED_CACHE.pop(next(iter(_BATCHED_CACHE)))
@@ -141,6 +159,9 @@ class ModelActionValues(ActionValues):
         self.actions = as_actions(actions, self.n_inputs, box)
         self.cost, self.n_reference = _check_cost(cost, n_reference, model.n_states)
         self._at_actions = _batched_model(model.symbolic, self.n_states, self.actions, owner=model, jit=jit)
+        self._cost_at_actions = None
+        if isinstance(self.cost, TrackingCost):
+            self._cost_at_actions = _batched_model(model.symbolic, self.n_states, self.actions, owner=model, jit=jit, cost=self.cost)
         _ = evaluate_cost(self.cost, np.zeros((2, model.n_states)), np.zeros(self.n_reference))
 
     def next_states(self, x: np.ndarray) -> np.ndarray:
@@ -148,6 +169,8 @@ class ModelActionValues(ActionValues):
         return to_numpy(self._at_actions(x))
 
     def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        if self._cost_at_actions is not None:
+            return to_numpy(self._cost_at_actions(x, reference)).ravel()
         return evaluate_cost(self.cost, self.next_states(x), reference)
 
 
@@ -194,11 +217,14 @@ class EmbeddedActionValues(ActionValues):
         self.input_gram = kernel.second(emb.Z_[:, self.n_states :], self.actions / scale[self.n_states :]) if emb.n_samples_ else np.zeros((0, self.n_actions))
         prior = emb.prior_
         self._prior_at_actions: Callable[[np.ndarray], np.ndarray] | None = None
+        self._prior_cost: ca.Function | None = None
         if prior is not None:
             if prior.has_symbolic:
                 owner = emb.prior if isinstance(emb.prior, (DiscreteModel, ca.Function)) else None
                 fn = _batched_model(prior.symbolic, self.n_states, self.actions, owner=owner, jit=jit)
                 self._prior_at_actions = lambda x: to_numpy(fn(x))
+                if isinstance(self.cost, TrackingCost):
+                    self._prior_cost = _batched_model(prior.symbolic, self.n_states, self.actions, owner=owner, jit=jit, cost=self.cost)
             else:
                 self._prior_at_actions = lambda x: prior(np.repeat(x[None, :], self.n_actions, axis=0), self.actions, emb.n_outputs_)
         self._check_on_samples()
@@ -223,6 +249,8 @@ class EmbeddedActionValues(ActionValues):
 
     def prior_part(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray | float:
         """``c(f~(x, a_j); z)`` for every action, shape (P,), or 0.0 without a prior."""
+        if self._prior_cost is not None:
+            return to_numpy(self._prior_cost(x, reference)).ravel()
         prior_y = self.prior_next_states(x)
         return 0.0 if prior_y is None else evaluate_cost(self.cost, prior_y, reference)
 
