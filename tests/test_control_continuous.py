@@ -60,7 +60,6 @@ def test_never_worse_than_best_action(warm, solver):
         assert step.info.cost <= best + 1e-8
         assert uc.INPUT_BOX.contains(step.u)[0]
         # the reported cost is the embedded cost at the returned input
-        J = warm.values.embedded_part(x, warm.values.sample_weights(z))  # noqa: F841 (shape check below)
         value = pk.EmbeddedCost(warm.values.embedding, COST.symbolic, 2)(x[None], step.u[None], z)[0]
         assert value == pytest.approx(step.info.cost, rel=1e-9, abs=1e-9)
         improved += step.info.cost < best - 1e-6

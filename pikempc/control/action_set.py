@@ -91,7 +91,8 @@ class ActionSetController(ControllerBase):
         gamma (the randomised policy that honours the constraints in expectation; ``rng``) or
         take the action of largest weight.
     rng : int, Generator or None
-        Used only by ``mixed="sample"``.
+        Used only by ``mixed="sample"``; :meth:`reset` does not rewind it (build a new
+        controller with the same seed to repeat a randomised run).
     jit : bool, default False
         Compile the prior's (or model's) batched step over the actions with CasADi's JIT
         (seconds, once per prior and action set; needs a C compiler).

@@ -92,10 +92,10 @@ def plot_planar_tracking(
     ax.set_xlabel("x1")
     ax.set_ylabel("x2")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize="small", loc="best")
+    ax.legend(fontsize="x-small", loc="upper left", ncol=2)
     ax_err.set_xlabel("step t")
     ax_err.set_ylabel(r"$\|(x_{1,t+1}, x_{2,t+1}) - z_t\|^2$")
-    ax_err.legend(fontsize="small", loc="best")
+    ax_err.legend(fontsize="x-small", loc="best", ncol=2)
     if title:
         fig.suptitle(title)
     return fig

@@ -1,0 +1,35 @@
+"""The unicycle tracking example's JSON contract (slow: runs the example in --quick mode)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_example_quick_writes_the_contract(tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "unicycle_tracking.py"), "--out", str(tmp_path), "--quick", "--seed", "3"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "unicycle_tracking.json").read_text())
+    assert (tmp_path / "unicycle_tracking.png").stat().st_size > 0
+    methods = {run["method"] for run in data["runs"]}
+    assert methods == {"pike", "data_driven", "prior", "oracle", "pike_continuous"}
+    assert {(r["method"], r["M"]) for r in data["runs"]} >= {("pike", 500), ("data_driven", 500), ("data_driven", 5000), ("pike_continuous", 500)}
+    for run in data["runs"]:
+        E = run["tracking_error"]
+        assert E["min"] <= E["median"] <= E["max"]
+        assert run["fit_time_s"] >= 0 and run["control_time_s"] > 0
+        assert 0 < run["step_time_s"]["median"] <= run["step_time_s"]["max"]
+        if run["M"]:
+            assert all(lam is not None and lam > 0 for lam in run["regularization"])
