@@ -1,0 +1,232 @@
+r"""Constraints of the MPC problem: state constraints (hard or soft) and embedded chance constraints.
+
+State constraints ``h(x) <= 0`` apply to the predicted states :math:`x_1, \dots, x_H`.
+
+A chance constraint :math:`P(y \in A \mid x, u) \le \delta` is given through a **signed distance**
+``d(y)`` of the set ``A`` (positive inside ``A``, negative outside, e.g. :func:`disk`). The NLP
+cannot use the indicator :math:`1\{d(y) > 0\}` (it is not differentiable), so it uses the
+**smoothed indicator**
+
+.. math:: s_\kappa(y) = \frac{1}{1 + e^{-\kappa\, d(y)}}
+
+with sharpness :math:`\kappa` (units 1/distance; :math:`s = 1/2` on the boundary of ``A``,
+:math:`s \approx 0.047` at distance :math:`3/\kappa` outside ``A``). At the first step the
+constraint is the embedded expectation :math:`\mathbb E[s_\kappa(y) \mid x_0, u_0] \le \delta`
+(exact for the smoothed indicator, PAPER.md section 3; the smoothing itself is the approximation).
+At later steps only the mean prediction is available, so ``steps="all"`` imposes
+:math:`s_\kappa(\hat x_{k+1}) \le \delta` on the mean, i.e. a margin of
+:math:`\operatorname{logit}(1/\delta)/\kappa` between the predicted mean and ``A``: a deterministic
+tightening, not a probability. Every step reports the embedded probability of the **exact**
+indicator at the applied input (an estimate: it can leave [0, 1] slightly).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_dm
+from ..base.errors import ShapeError, ValidationError
+from ..base.validation import as_point
+
+__all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS"]
+
+CHANCE_STEPS = ("first", "all")
+
+
+def _check_penalty(penalty: Any) -> float:
+    try:
+        value = float(penalty)
+    except (TypeError, ValueError):
+        raise ValidationError(f"penalty: expected a positive number, got {penalty!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise ValidationError(f"penalty: expected a positive finite number, got {penalty!r}")
+    return value
+
+
+def _expression(fn: Callable[[Any], Any], n: int, name: str) -> ca.Function:
+    """``fn`` called once on an SX column of ``n`` entries, as a Function (y) -> column."""
+    y = ca.SX.sym("y", n)
+    try:
+        value = fn(y)
+    except (TypeError, IndexError, RuntimeError) as exc:
+        raise TypeError(f"{name}: expected a callable on a CasADi column of {n} entries, calling it failed: {exc}") from None
+    value = value if isinstance(value, ca.SX) else ca.SX(value)
+    if value.numel() == 0 or value.size2() != 1:
+        raise ShapeError(f"{name}: expected a non-empty column expression, got shape {value.shape}")
+    return ca.Function(name, [y], [value], ["y"], ["value"])
+
+
+@dataclass(frozen=True)
+class StateConstraint:
+    """``h(x) <= 0`` on every predicted state ``x_1 .. x_H``.
+
+    Parameters
+    ----------
+    function : callable
+        ``h(x) -> CasADi column`` (m entries) on a CasADi column of n_states entries.
+    soft : bool, default False
+        Hard (an NLP constraint) or soft: ``h(x_k) <= s_k`` with slacks ``s_k >= 0`` and the
+        exact-penalty cost ``penalty * sum(s + s**2)`` (L1 plus L2: with a large enough
+        penalty the soft constraint holds exactly whenever it can).
+    penalty : float, default 1e3
+        Weight of the slack penalty (soft constraints only).
+    name : str
+    """
+
+    function: Callable[[Any], Any]
+    soft: bool = False
+    penalty: float = 1e3
+    name: str = "state"
+
+    def __post_init__(self) -> None:
+        if not callable(self.function):
+            raise TypeError(f"function: expected a callable h(x) -> CasADi column, got {type(self.function).__name__}")
+        object.__setattr__(self, "penalty", _check_penalty(self.penalty))
+
+    def casadi_function(self, n_states: int) -> ca.Function:
+        """``h`` as a Function (y) -> value of shape (m, 1)."""
+        return _expression(self.function, n_states, f"{self.name}_constraint")
+
+
+def state_box(
+    low: Sequence[float] | None, high: Sequence[float] | None, soft: bool = False, penalty: float = 1e3, name: str = "state_box"
+) -> StateConstraint:
+    """Bounds ``low <= x <= high`` (use ``-inf``/``inf`` to leave a state free) as a StateConstraint.
+
+    Parameters
+    ----------
+    low, high : array_like of shape (n_states,) or None
+    soft, penalty, name
+        See :class:`StateConstraint`.
+    """
+    if low is None and high is None:
+        raise ValidationError("low, high: expected at least one of the bounds, got None for both")
+    lo = None if low is None else np.asarray(low, dtype=np.float64).ravel()
+    hi = None if high is None else np.asarray(high, dtype=np.float64).ravel()
+    if lo is not None and hi is not None:
+        if lo.shape != hi.shape:
+            raise ShapeError(f"low, high: expected the same number of entries, got {lo.shape[0]} and {hi.shape[0]}")
+        if np.any(lo > hi):
+            i = int(np.argmax(lo > hi))
+            raise ValidationError(f"low, high: expected low <= high, got low[{i}]={lo[i]} > high[{i}]={hi[i]}")
+    for arr, label in ((lo, "low"), (hi, "high")):
+        if arr is not None and np.any(np.isnan(arr)):
+            raise ValidationError(f"{label}: expected numbers (inf for no bound), got NaN")
+
+    def h(x: Any) -> Any:
+        n = x.shape[0]
+        rows = []
+        for arr, sign in ((lo, -1.0), (hi, 1.0)):
+            if arr is None:
+                continue
+            if arr.shape[0] != n:
+                raise ShapeError(f"state_box: expected {n} bounds (one per state), got {arr.shape[0]}")
+            rows += [sign * (x[i] - arr[i]) for i in range(n) if np.isfinite(arr[i])]
+        if not rows:
+            raise ValidationError("state_box: every bound is infinite, nothing to constrain")
+        return ca.vertcat(*rows)
+
+    return StateConstraint(h, soft, penalty, name)
+
+
+def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)) -> Callable[[Any], Any]:
+    """Signed distance to a disk (positive inside): ``radius - ||y[indices] - center||``.
+
+    Parameters
+    ----------
+    center : array_like of shape (len(indices),)
+    radius : float
+        > 0.
+    indices : sequence of int
+        The coordinates of ``y`` the disk lives in.
+    """
+    idx = [int(i) for i in indices]
+    c = as_point(center, "center", len(idx))
+    r = float(radius)
+    if not np.isfinite(r) or r <= 0:
+        raise ValidationError(f"radius: expected a positive number, got {radius!r}")
+
+    def signed_distance(y: Any) -> Any:
+        diff = ca.vertcat(*[y[i] - c[k] for k, i in enumerate(idx)])
+        return r - ca.sqrt(ca.sumsqr(diff) + 1e-12)
+
+    return signed_distance
+
+
+@dataclass(frozen=True)
+class ChanceConstraint:
+    """``P(y in A | x, u) <= delta`` with ``A = {y : d(y) > 0}`` (see the module notes).
+
+    Parameters
+    ----------
+    signed_distance : callable
+        ``d(y) -> CasADi scalar`` on a CasADi column of n_states entries, positive inside A
+        (e.g. :func:`disk`).
+    delta : float
+        The admissible probability, in [0, 1].
+    sharpness : float, default 20.0
+        ``kappa`` of the smoothed indicator ``1 / (1 + exp(-kappa d(y)))`` (1/distance).
+    steps : {"all", "first"}
+        ``"first"``: only the embedded constraint at the first step. ``"all"``: also the
+        smoothed indicator on the mean prediction at steps 2..H (a tightening).
+    soft : bool, default False
+        Add a slack ``s >= 0`` (``<= delta + s``) with penalty ``penalty * (s + s**2)``.
+    penalty : float, default 1e4
+    name : str
+    """
+
+    signed_distance: Callable[[Any], Any]
+    delta: float
+    sharpness: float = 20.0
+    steps: str = "all"
+    soft: bool = False
+    penalty: float = 1e4
+    name: str = "chance"
+
+    def __post_init__(self) -> None:
+        if not callable(self.signed_distance):
+            raise TypeError(f"signed_distance: expected a callable d(y) -> CasADi scalar, got {type(self.signed_distance).__name__}")
+        try:
+            delta = float(self.delta)
+        except (TypeError, ValueError):
+            raise ValidationError(f"delta: expected a probability in [0, 1], got {self.delta!r}") from None
+        if not 0.0 <= delta <= 1.0:
+            raise ValidationError(f"delta: expected a probability in [0, 1], got {self.delta!r}")
+        kappa = float(self.sharpness)
+        if not np.isfinite(kappa) or kappa <= 0:
+            raise ValidationError(f"sharpness: expected a positive number (1/distance), got {self.sharpness!r}")
+        if self.steps not in CHANCE_STEPS:
+            raise ValidationError(f"steps: expected one of {list(CHANCE_STEPS)}, got {self.steps!r}")
+        object.__setattr__(self, "delta", delta)
+        object.__setattr__(self, "sharpness", kappa)
+        object.__setattr__(self, "penalty", _check_penalty(self.penalty))
+
+    def distance_function(self, n_states: int) -> ca.Function:
+        """``d`` as a Function (y) -> scalar."""
+        fn = _expression(self.signed_distance, n_states, f"{self.name}_distance")
+        if fn.numel_out(0) != 1:
+            raise ShapeError(f"signed_distance: expected a scalar expression, got {fn.numel_out(0)} entries")
+        return fn
+
+    def smoothed(self, y: Any, distance: ca.Function) -> Any:
+        """The smoothed indicator ``1 / (1 + exp(-kappa d(y)))`` on a CasADi column ``y``."""
+        return 1.0 / (1.0 + ca.exp(-self.sharpness * distance(y)))
+
+    def indicator(self, distance: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
+        """The exact indicator ``1{d(y) > 0}`` vectorised over the rows of Y (n, n_states): (n,)."""
+        mapped: dict[int, ca.Function] = {}
+
+        def ind(Y: np.ndarray) -> np.ndarray:
+            n = Y.shape[0]
+            if n == 0:
+                return np.zeros(0)
+            f = mapped.setdefault(n, distance.map(n))
+            d = np.asarray(f(to_dm(Y))).ravel()
+            return (d > 0).astype(np.float64)
+
+        return ind

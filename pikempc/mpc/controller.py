@@ -1,0 +1,287 @@
+"""The receding-horizon MPC controller: one NLP built once, warm-started by shifting the last plan."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_dm
+from ..base.validation import as_point, check_kwargs_empty
+from ..control.action_values import EmbeddedActionValues, action_values
+from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
+from ..embedding.symbolic import EmbeddedCost
+from .problem import MPCProblem
+from .result import MPCStepInfo
+from .transcription import Transcription
+
+__all__ = ["MPCController"]
+
+
+class MPCController(ControllerBase):
+    """Solve an :class:`MPCProblem` at every step and apply the first input.
+
+    Implements the controller protocol of :mod:`pikempc.control` (``reference_horizon = H``:
+    the closed-loop simulator passes the next H reference rows), so it runs in
+    :func:`pikempc.simulate.simulate`.
+
+    Parameters
+    ----------
+    problem : MPCProblem
+    solver : {"ipopt", "sqpmethod"}
+    solver_options : dict, optional
+        Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``.
+    warm_start : bool, default True
+        Start each solve from the previous plan shifted by one step (its last input repeated,
+        its last state extended by the mean prediction). False: every solve starts from the
+        cold guess.
+    u_init : array_like of shape (n_inputs,), optional
+        The input of the cold guess (repeated over the horizon, with the mean rollout as the
+        state guess); default the centre of the input box (0 where unbounded).
+    actions : ActionSet or array_like of shape (P, n_inputs), optional
+        Candidate first inputs (the first-step cost is nonconvex in u). At every step the
+        action of lowest first-step expected cost (computed like the action-set controller,
+        O(M P)) replaces the first input of the guess when it beats the guess's own first input
+        (always on a cold start); the state guess is then re-rolled from ``x``. With H = 1
+        and ``warm_start=False`` this is the start of
+        :class:`~pikempc.control.ContinuousController`.
+
+    Notes
+    -----
+    **Solver failure.** When the solver does not report success (or raises), the step's status is
+    ``"solver_failed"`` (the solver's own status in ``solver_status``), ``fallback`` is True
+    and the input applied is the previous plan shifted by one step, i.e. the previous plan's
+    second input, which satisfies the input box and rate limits. The shifted plan becomes the
+    current plan, so consecutive failures walk along it (its last input repeated past its end).
+    With no previous plan (first step of a run) the fallback is ``u_init``.
+    """
+
+    def __init__(
+        self,
+        problem: MPCProblem,
+        solver: str = "ipopt",
+        solver_options: dict[str, Any] | None = None,
+        warm_start: bool = True,
+        u_init: Any = None,
+        actions: Any = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs_empty(kwargs, "MPCController()")
+        if not isinstance(problem, MPCProblem):
+            raise TypeError(f"problem: expected an MPCProblem, got {type(problem).__name__}")
+        self.problem = problem
+        self.n_states, self.n_inputs, self.n_reference = problem.n_states, problem.n_inputs, problem.n_reference
+        self.horizon = self.reference_horizon = problem.horizon
+        self.warm_start = bool(warm_start)
+        start = time.perf_counter()
+        self.transcription = Transcription(problem, solver, solver_options)
+        pred = problem.prediction
+        self.embedded_cost: EmbeddedCost | None = None
+        if pred.is_embedding:
+            stage = problem.stage
+            zero_u = ca.DM.zeros(self.n_inputs)
+            #: The first-step embedded cost of the state part l(y, 0, r) (core EmbeddedCost).
+            self.embedded_cost = EmbeddedCost(pred.source, lambda y, r: stage(y, zero_u, r), self.n_reference)
+        self._indicator_weights = [
+            _exact_weights(pred, c.indicator(d)) for c, d in zip(problem.chance_constraints, self.transcription.chance_distance)
+        ]
+        self.build_time = time.perf_counter() - start
+        box = problem.input_box
+        if u_init is None:
+            u = np.zeros(self.n_inputs) if box is None else np.where(np.isfinite(box.low + box.high), 0.5 * (box.low + box.high), 0.0)
+            if box is not None:
+                u = np.clip(u, box.low, box.high)
+        else:
+            u = as_point(u_init, "u_init", self.n_inputs)
+            if box is not None and not bool(box.contains(u)[0]):
+                raise ValueError(f"u_init: expected an input inside {box!r}, got {u.tolist()}")
+        self.u_init = u
+        self._actions = None if actions is None else _ActionStarts(problem, actions)
+        if self._actions is not None:
+            self._actions.transcription = self.transcription
+        self.reset()
+
+    def __repr__(self) -> str:
+        return f"MPCController({self.problem!r}, solver={self.transcription.solver_name!r}, warm_start={self.warm_start})"
+
+    def reset(self) -> None:
+        """Forget the previous plan and input (before a new closed-loop run)."""
+        super().reset()
+        self._plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._u_prev: np.ndarray | None = None
+
+    @property
+    def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The current plan (inputs (H, n_inputs), states x_1..x_H (H, n_states)), or None."""
+        return None if self._plan is None else (self._plan[0].copy(), self._plan[1].copy())
+
+    def step(self, x: Any, t: int = 0, reference: Any = None) -> ControlStep:
+        """The first input of the H-step plan for state ``x`` at step ``t``.
+
+        Parameters
+        ----------
+        x : array_like of shape (n_states,)
+        t : int
+            Step index; selects the rows of the problem's stored reference.
+        reference : array_like of shape (H, n_reference), optional
+            The next H reference rows (row k targets the state after input k). Default: the
+            problem's stored reference from row ``t``.
+
+        Returns
+        -------
+        ControlStep
+            ``u`` (n_inputs,) and an :class:`MPCStepInfo`.
+        """
+        window = self.problem.reference_window(int(t), reference)
+        return super().step(x, t, window if self.n_reference else None)
+
+    # ------------------------------------------------------------------ internals
+    def _guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tr = self.transcription
+        n_s = tr.slack_index.stop - tr.slack_index.start
+        if self.warm_start and self._plan is not None:
+            return self._shifted(self._plan)
+        U = np.tile(self.u_init, (self.horizon, 1))
+        return U, self.problem.prediction.rollout(x0, U)[1:], np.zeros(n_s)
+
+    def _shifted(self, plan: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        U, X, s = plan
+        U_new = np.vstack([U[1:], U[-1:]])
+        x_next = np.asarray(self.problem.prediction.mean(X[-1], U[-1])).ravel()
+        X_new = np.vstack([X[1:], x_next[None, :]])
+        return U_new, X_new, s
+
+    def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
+        start = time.perf_counter()
+        tr = self.transcription
+        ref = reference.reshape(self.horizon, self.n_reference)
+        weights = None if self.embedded_cost is None else self.embedded_cost.weights(ref[0] if self.n_reference else None)
+        p = tr.parameters(x, ref, weights)
+        U0, X0, S0 = self._guess(x)
+        if self._actions is not None:
+            U0, X0 = self._actions.improve(x, ref, weights, U0, X0, S0, p, cold=self._plan is None or not self.warm_start)
+        lbg, ubg = tr.lbg, tr.ubg
+        if tr.rate_first_index is not None:
+            lbg, ubg = lbg.copy(), ubg.copy()
+            if self._u_prev is not None:
+                lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
+                ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
+        try:
+            sol = tr.solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p)
+            stats = tr.solver.stats()
+            success, solver_status = bool(stats.get("success", False)), str(stats.get("return_status", ""))
+            iterations = int(stats.get("iter_count", 0))
+        except RuntimeError as exc:
+            sol, success, solver_status, iterations = None, False, f"exception: {exc}", 0
+        if success and sol is not None:
+            w = np.asarray(sol["x"]).ravel()
+            U, X, S = tr.unpack(w)
+            U = self._feasible_inputs(U)
+            status, fallback = OPTIMAL, False
+        else:
+            if self._plan is not None:
+                U, X, S = self._shifted(self._plan)
+            else:
+                U, X, S = U0, X0, S0
+                U = np.tile(self.u_init, (self.horizon, 1))
+            status, fallback = SOLVER_FAILED, True
+        w = tr.pack(U, X, S)
+        self._plan = (U, X, S)
+        u = U[0].copy()
+        self._u_prev = u
+        cost = float(tr.objective(w, p))
+        smoothed = np.asarray(tr.chance_first(w, p)).ravel() if tr.chance_first is not None else np.zeros(0)
+        exact = np.array([self._exact_probability(i, x, u) for i in range(len(self._indicator_weights))])
+        info = MPCStepInfo(
+            status=status,
+            cost=cost,
+            solve_time=time.perf_counter() - start,
+            fallback=fallback,
+            details={"iterations": iterations, "solver_status": solver_status},
+            predicted_states=np.vstack([x[None, :], X]),
+            predicted_inputs=U.copy(),
+            iterations=iterations,
+            solver_status=solver_status,
+            embedded_probability=exact,
+            smoothed_probability=smoothed,
+            max_slack=float(np.max(S, initial=0.0)),
+        )
+        return ControlStep(u, info)
+
+    def _feasible_inputs(self, U: np.ndarray) -> np.ndarray:
+        """Remove the solver's rounding outside the box and the first-step rate limit."""
+        box = self.problem.input_box
+        if box is not None:
+            U = np.clip(U, box.low, box.high)
+        if self.problem.input_rate is not None and self._u_prev is not None:
+            U = U.copy()
+            U[0] = np.clip(U[0], self._u_prev - self.problem.input_rate, self._u_prev + self.problem.input_rate)
+        return U
+
+    def _exact_probability(self, i: int, x: np.ndarray, u: np.ndarray) -> float:
+        pred = self.problem.prediction
+        weights, indicator = self._indicator_weights[i]
+        if not pred.is_embedding:
+            y = np.asarray(pred.mean(x, u)).ravel()[None, :]
+            return float(indicator(y)[0])
+        emb = pred.source
+        value = float(emb.features(x[None, :], u[None, :])[0] @ weights) if emb.n_samples_ else 0.0
+        if emb.prior_ is not None:
+            value += float(indicator(emb.prior_(x[None, :], u[None, :], emb.n_outputs_))[0])
+        return value
+
+
+class _ActionStarts:
+    """Best first input over a finite action set, by the first-step expected cost."""
+
+    def __init__(self, problem: MPCProblem, actions: Any) -> None:
+        self.problem = pb = problem
+        self.transcription: Transcription | None = None
+        y, r = ca.SX.sym("y", pb.n_states), ca.SX.sym("r", pb.n_reference)
+        u = ca.SX.sym("u", pb.n_inputs)
+        zx, zu = ca.DM.zeros(pb.n_states), ca.DM.zeros(pb.n_inputs)
+        state_part = ca.Function("l_x", [y, r], [pb.stage(y, zu, r)])
+        self._input_part = ca.Function("l_u", [u, r], [pb.stage(zx, u, r) - pb.stage(zx, zu, r)])
+        maps: dict[int, ca.Function] = {}
+
+        def cost(Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
+            fn = maps.setdefault(Y.shape[0], state_part.map(Y.shape[0]))
+            return np.asarray(fn(to_dm(Y), reference)).ravel()
+
+        self.values = action_values(pb.model, actions, cost, pb.n_reference, pb.input_box)
+        self.actions = self.values.actions
+        self._input_map = self._input_part.map(self.actions.shape[0])
+
+    def costs(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+        """First-step expected cost of every action, shape (P,)."""
+        values = self.values
+        r0 = reference[0]
+        if isinstance(values, EmbeddedActionValues):
+            J = values.embedded_part(x, weights) + values.prior_part(x, r0)
+        else:
+            J = values.values(x, r0)
+        return J + np.asarray(self._input_map(to_dm(self.actions), r0)).ravel()
+
+    def improve(self, x, reference, weights, U, X, S, p, cold: bool):  # type: ignore[no-untyped-def]
+        J = self.costs(x, reference, weights)
+        j = int(np.argmin(J))
+        if not cold:
+            tr = self.transcription
+            if float(tr.first_cost(tr.pack(U, X, S), p)) <= J[j]:
+                return U, X
+        U = U.copy()
+        U[0] = self.actions[j]
+        return U, self.problem.prediction.rollout(x, U)[1:]
+
+
+def _exact_weights(pred: Any, indicator: Any) -> tuple[np.ndarray, Any]:
+    """``W (1(Y) - 1(F~))`` for the exact indicator (embedding), and the indicator itself."""
+    if not pred.is_embedding or pred.source.n_samples_ == 0:
+        return np.zeros(0), indicator
+    emb = pred.source
+    values = indicator(emb.Y_)
+    if emb.prior_Y_ is not None:
+        values = values - indicator(emb.prior_Y_)
+    return emb._solve(values), indicator

@@ -1,0 +1,236 @@
+"""The MPC problem: prediction model, horizon, costs, input limits, constraints and reference."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.errors import ShapeError, ValidationError
+from ..base.validation import as_point, as_samples, check_kwargs_empty
+from ..blocks.spaces import InputBox
+from ..control.costs import TrackingCost
+from ..embedding.estimator import KernelEmbedding
+from ..tools.discrete_model import DiscreteModel
+from .constraints import ChanceConstraint, StateConstraint
+from .prediction import PredictionModel
+
+__all__ = ["MPCProblem"]
+
+
+class MPCProblem:
+    r"""An H-step MPC problem with an embedding (or a model) as prediction model.
+
+    The objective, for the current state :math:`x_0` and reference rows :math:`r_0..r_{H-1}`
+    (row ``k`` is the target of the state reached after input ``u_k``, as in the closed-loop
+    simulator), is
+
+    .. math:: \mathbb E[\ell(y, u_0, r_0) \mid x_0, u_0] + \sum_{k=1}^{H-1} \ell(\hat x_{k+1}, u_k, r_k)
+              + V(\hat x_H, r_{H-1}) + \text{penalties}
+
+    with the first term the embedded expectation (exact) and :math:`\hat x` the mean prediction
+    (an approximation); see :mod:`pikempc.mpc.prediction`.
+
+    Parameters
+    ----------
+    model : KernelEmbedding or DiscreteModel
+        A fitted embedding (PIKE or data-driven), or a deterministic model (the prior alone,
+        or the true model for comparison).
+    horizon : int
+        H >= 1.
+    stage_cost : callable or TrackingCost
+        ``l(x, u, r) -> CasADi scalar`` on CasADi columns (x: n_states, u: n_inputs,
+        r: n_reference), or a :class:`~pikempc.control.TrackingCost` (``l = c(x; r)``). With an
+        embedding, ``l`` must be additively separable in ``x`` and ``u`` (e.g. tracking plus
+        input penalty) so that its first-step expectation is exact; this is checked.
+    terminal_cost : callable, optional
+        ``V(x, r) -> CasADi scalar`` with ``r`` the last reference row.
+    n_reference : int, optional
+        Width of a reference row; taken from a TrackingCost, default 0 otherwise.
+    input_box : InputBox or (low, high), optional
+        Bounds on every input ``u_0..u_{H-1}`` (hard).
+    input_rate : array_like of shape (n_inputs,), optional
+        ``|u_k - u_{k-1}| <= input_rate`` (hard), ``u_{-1}`` being the input applied at the
+        previous step (no rate limit on the first step of a run).
+    state_constraints : sequence of StateConstraint
+        On the predicted states ``x_1..x_H``.
+    chance_constraints : sequence of ChanceConstraint
+    reference : array_like of shape (n_rows, n_reference) or callable, optional
+        A stored reference: ``step(x, t)`` without a reference uses rows ``t..t+H-1`` (the
+        last row repeated past the end), or ``reference(t + k)`` for a callable.
+    """
+
+    def __init__(
+        self,
+        model: KernelEmbedding | DiscreteModel,
+        horizon: int,
+        stage_cost: Callable[..., Any] | TrackingCost,
+        terminal_cost: Callable[..., Any] | None = None,
+        n_reference: int | None = None,
+        input_box: InputBox | tuple[Sequence[float], Sequence[float]] | None = None,
+        input_rate: Sequence[float] | None = None,
+        state_constraints: Sequence[StateConstraint] = (),
+        chance_constraints: Sequence[ChanceConstraint] = (),
+        reference: Any = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs_empty(kwargs, "MPCProblem()")
+        self.prediction = PredictionModel(model)
+        self.model = model
+        self.n_states, self.n_inputs = self.prediction.n_states, self.prediction.n_inputs
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValidationError(f"horizon: expected an integer H >= 1, got {horizon!r}")
+        self.horizon = int(horizon)
+        self.n_reference = _n_reference(stage_cost, n_reference)
+        self.stage = _stage_function(stage_cost, self.n_states, self.n_inputs, self.n_reference)
+        self.terminal = None if terminal_cost is None else _terminal_function(terminal_cost, self.n_states, self.n_reference)
+        self.separable = _is_separable(self.stage)
+        if self.prediction.is_embedding and not self.separable:
+            raise ValidationError(
+                "stage_cost: with an embedding as prediction model the stage cost must be additively separable "
+                "in x and u, l(x, u, r) = l_x(x, r) + l_u(u, r) (its first-step expectation is then exact); "
+                "got one whose x-gradient depends on u"
+            )
+        self.input_box = _input_box(input_box, self.n_inputs)
+        self.input_rate = None if input_rate is None else _input_rate(input_rate, self.n_inputs)
+        self.state_constraints = _typed(state_constraints, StateConstraint, "state_constraints")
+        self.chance_constraints = _typed(chance_constraints, ChanceConstraint, "chance_constraints")
+        self._reference = self._check_stored_reference(reference)
+
+    def __repr__(self) -> str:
+        kind = type(self.model).__name__
+        return (
+            f"MPCProblem({kind}, horizon={self.horizon}, n_reference={self.n_reference}, "
+            f"state_constraints={len(self.state_constraints)}, chance_constraints={len(self.chance_constraints)})"
+        )
+
+    # ---------------------------------------------------------------- references
+    def _check_stored_reference(self, reference: Any) -> Any:
+        if reference is None or callable(reference):
+            return reference
+        if self.n_reference == 0:
+            raise ShapeError(f"reference: this problem takes no reference (n_reference = 0), got shape {np.shape(reference)}")
+        arr = np.asarray(reference, dtype=np.float64) if not isinstance(reference, np.ndarray) else reference
+        if arr.ndim != 2 or arr.shape[1] != self.n_reference or arr.shape[0] < 1:
+            raise ShapeError(
+                f"reference: expected an array of shape (n_rows, {self.n_reference}) with n_rows >= 1, got shape {np.shape(reference)}"
+            )
+        return as_samples(arr, "reference", n_dim=self.n_reference)
+
+    def reference_window(self, t: int, reference: Any = None) -> np.ndarray:
+        """The H reference rows of step ``t``, shape (H, n_reference).
+
+        ``reference`` given: validated, it must have shape (H, n_reference). None: rows
+        ``t..t+H-1`` of the stored reference (the last row repeated past its end).
+        """
+        H, n = self.horizon, self.n_reference
+        if reference is not None:
+            arr = np.asarray(reference, dtype=np.float64)
+            if n == 0 and arr.size == 0:
+                return np.zeros((H, 0))
+            if arr.ndim == 1 and H == 1 and arr.shape[0] == n:
+                arr = arr.reshape(1, n)
+            if arr.shape != (H, n):
+                raise ShapeError(
+                    f"reference: expected the next H={H} reference rows, an array of shape ({H}, {n}), got shape {arr.shape}"
+                )
+            return as_samples(arr, "reference", n_dim=n, n_samples=H)
+        if n == 0:
+            return np.zeros((H, 0))
+        stored = self._reference
+        if stored is None:
+            raise ShapeError(f"reference: expected an array of shape ({H}, {n}) (the problem stores no reference), got None")
+        if callable(stored):
+            return np.vstack([as_point(stored(t + k), f"reference({t + k})", n) for k in range(H)])
+        idx = np.minimum(np.arange(t, t + H), stored.shape[0] - 1)
+        return stored[idx]
+
+    @property
+    def has_stored_reference(self) -> bool:
+        return self._reference is not None
+
+
+def _n_reference(stage_cost: Any, n_reference: int | None) -> int:
+    if isinstance(stage_cost, TrackingCost):
+        if n_reference is not None and int(n_reference) != stage_cost.n_reference:
+            raise ShapeError(f"n_reference: expected {stage_cost.n_reference} (the TrackingCost's), got {n_reference}")
+        return stage_cost.n_reference
+    if n_reference is None:
+        return 0
+    if isinstance(n_reference, bool) or int(n_reference) != n_reference or n_reference < 0:
+        raise ValidationError(f"n_reference: expected a non-negative integer, got {n_reference!r}")
+    return int(n_reference)
+
+
+def _scalar(value: Any, name: str) -> Any:
+    value = value if isinstance(value, (ca.SX, ca.MX)) else ca.SX(value)
+    if value.numel() != 1:
+        raise ShapeError(f"{name}: expected a scalar CasADi expression, got shape {value.shape}")
+    return value
+
+
+def _stage_function(cost: Any, n_x: int, n_u: int, n_r: int) -> ca.Function:
+    x, u, r = ca.SX.sym("x", n_x), ca.SX.sym("u", n_u), ca.SX.sym("r", n_r)
+    if isinstance(cost, TrackingCost):
+        cost.check_outputs(n_x)
+        value = cost.symbolic(x, r)
+    elif callable(cost):
+        try:
+            value = cost(x, u, r)
+        except (TypeError, IndexError, RuntimeError) as exc:
+            raise TypeError(f"stage_cost: expected a callable l(x, u, r) on CasADi columns, calling it failed: {exc}") from None
+    else:
+        raise TypeError(f"stage_cost: expected a callable l(x, u, r) or a TrackingCost, got {type(cost).__name__}")
+    return ca.Function("stage_cost", [x, u, r], [_scalar(value, "stage_cost")], ["x", "u", "r"], ["l"])
+
+
+def _terminal_function(cost: Any, n_x: int, n_r: int) -> ca.Function:
+    if not callable(cost):
+        raise TypeError(f"terminal_cost: expected a callable V(x, r) on CasADi columns, got {type(cost).__name__}")
+    x, r = ca.SX.sym("x", n_x), ca.SX.sym("r", n_r)
+    try:
+        value = cost(x, r)
+    except (TypeError, IndexError, RuntimeError) as exc:
+        raise TypeError(f"terminal_cost: expected a callable V(x, r) on CasADi columns, calling it failed: {exc}") from None
+    return ca.Function("terminal_cost", [x, r], [_scalar(value, "terminal_cost")], ["x", "r"], ["V"])
+
+
+def _is_separable(stage: ca.Function) -> bool:
+    """True when the x-gradient of ``l`` does not depend on ``u`` (structurally)."""
+    x, u, r = (ca.SX.sym(n, stage.size1_in(i)) for i, n in enumerate(("x", "u", "r")))
+    value = stage(x, u, r)
+    mixed = ca.jacobian(ca.gradient(value, x), u)
+    return mixed.nnz() == 0 or bool(ca.is_equal(ca.simplify(mixed), ca.SX.zeros(mixed.shape), 2))
+
+
+def _input_box(box: Any, n_u: int) -> InputBox | None:
+    if box is None:
+        return None
+    if not isinstance(box, InputBox):
+        if not isinstance(box, (tuple, list)) or len(box) != 2:
+            raise TypeError(f"input_box: expected an InputBox or a pair (low, high), got {type(box).__name__}")
+        box = InputBox(box[0], box[1])
+    if box.n_inputs != n_u:
+        raise ShapeError(f"input_box: expected a box of {n_u} inputs (the model's), got {box!r}")
+    return box
+
+
+def _input_rate(rate: Any, n_u: int) -> np.ndarray:
+    arr = np.asarray(rate, dtype=np.float64).ravel()
+    if arr.shape == (1,) and n_u > 1:
+        arr = np.repeat(arr, n_u)
+    if arr.shape != (n_u,):
+        raise ShapeError(f"input_rate: expected {n_u} entries (one per input), got {arr.shape[0]}")
+    if np.any(np.isnan(arr)) or np.any(arr <= 0):
+        raise ValidationError(f"input_rate: expected positive limits (inf for none), got {arr.tolist()}")
+    return arr
+
+
+def _typed(items: Sequence[Any], cls: type, name: str) -> tuple[Any, ...]:
+    out = tuple(items)
+    for item in out:
+        if not isinstance(item, cls):
+            raise TypeError(f"{name}: expected {cls.__name__} entries, got {type(item).__name__}")
+    return out

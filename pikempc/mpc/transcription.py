@@ -1,0 +1,253 @@
+r"""Multiple-shooting transcription of an :class:`~pikempc.mpc.MPCProblem` into one CasADi NLP.
+
+Decision variables ``w = [vec(U), vec(X), s]``: inputs ``u_0..u_{H-1}`` (n_inputs x H), predicted
+states ``x_1..x_H`` (n_states x H) and the slacks of soft constraints. Parameters
+``p = [x_0, vec(R), a]``: the current state, the H reference rows (n_reference x H) and, with an
+embedding, the first-step sample weights ``a = W (c(Y; r_0) - c(F~; r_0))`` (n_samples).
+The feature vector ``K(x_0, u_0)`` is built once and shared by the first-step embedded cost,
+the first mean prediction and the first-step chance constraints. Everything is SX, built once;
+each control step only calls the solver with new numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_dm
+from ..base.errors import SolverError, ValidationError
+from .problem import MPCProblem
+
+__all__ = ["Transcription", "NLP_SOLVERS", "solver_options"]
+
+NLP_SOLVERS = ("ipopt", "sqpmethod")
+
+
+@dataclass
+class _Layout:
+    """Index bookkeeping of the decision vector, the constraints and the parameters."""
+
+    n_w: int = 0
+    n_g: int = 0
+    lbw: list[np.ndarray] = field(default_factory=list)
+    ubw: list[np.ndarray] = field(default_factory=list)
+    lbg: list[np.ndarray] = field(default_factory=list)
+    ubg: list[np.ndarray] = field(default_factory=list)
+
+    def add_g(self, n: int, low: Any, high: Any) -> slice:
+        self.lbg.append(np.broadcast_to(np.asarray(low, dtype=float), (n,)).copy())
+        self.ubg.append(np.broadcast_to(np.asarray(high, dtype=float), (n,)).copy())
+        out = slice(self.n_g, self.n_g + n)
+        self.n_g += n
+        return out
+
+
+class Transcription:
+    """The NLP of an MPC problem and the maps between it and arrays.
+
+    Parameters
+    ----------
+    problem : MPCProblem
+    solver : {"ipopt", "sqpmethod"}
+    options : dict, optional
+        Options merged into the ``nlpsol`` options.
+
+    Attributes
+    ----------
+    solver : casadi.Function
+        The ``nlpsol`` instance.
+    objective : casadi.Function
+        ``(w, p) -> f``, to evaluate the cost of any plan (e.g. a fallback).
+    chance_first : casadi.Function or None
+        ``(w, p) -> (n_chance,)``: the first-step smoothed embedded probabilities.
+    slack_index : slice
+        Where the slacks are in ``w``.
+    """
+
+    def __init__(self, problem: MPCProblem, solver: str = "ipopt", options: dict[str, Any] | None = None) -> None:
+        if solver not in NLP_SOLVERS:
+            raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {solver!r}")
+        self.problem = pb = problem
+        self.solver_name = solver
+        pred = pb.prediction
+        H, n_x, n_u, n_r, M = pb.horizon, pb.n_states, pb.n_inputs, pb.n_reference, pred.n_samples
+        self.H, self.n_x, self.n_u, self.n_r = H, n_x, n_u, n_r
+        self.n_weights = M if pred.is_embedding else 0
+        U, X = ca.SX.sym("U", n_u, H), ca.SX.sym("X", n_x, H)
+        x0, R, a = ca.SX.sym("x0", n_x), ca.SX.sym("R", n_r, H), ca.SX.sym("a", self.n_weights)
+        lay = _Layout()
+        low = np.full(n_u, -np.inf) if pb.input_box is None else pb.input_box.low
+        high = np.full(n_u, np.inf) if pb.input_box is None else pb.input_box.high
+        lay.lbw += [np.tile(low, H), np.full(n_x * H, -np.inf)]
+        lay.ubw += [np.tile(high, H), np.full(n_x * H, np.inf)]
+        lay.n_w = (n_u + n_x) * H
+        self.u_index, self.x_index = slice(0, n_u * H), slice(n_u * H, (n_u + n_x) * H)
+        slacks: list[Any] = []
+        g: list[Any] = []
+        f: Any = 0
+
+        def slack(n: int, name: str) -> Any:
+            s = ca.SX.sym(name, n)
+            slacks.append(s)
+            lay.lbw.append(np.zeros(n))
+            lay.ubw.append(np.full(n, np.inf))
+            lay.n_w += n
+            return s
+
+        # --- first step: embedded cost, mean prediction and chance constraints share K(x0, u0)
+        u0 = U[:, 0]
+        K0 = pred.features(x0, u0) if pred.is_embedding and M else None
+        x1_mean = pred.mean_expression(x0, u0, K0)
+        zero_x, zero_u = ca.DM.zeros(n_x), ca.DM.zeros(n_u)
+        if pred.is_embedding:
+            prior1 = pred.prior_expression(x0, u0)
+            f = f + (ca.dot(a, K0) if K0 is not None else 0)
+            if prior1 is not None:
+                f = f + pb.stage(prior1, zero_u, R[:, 0])
+            f = f + pb.stage(zero_x, u0, R[:, 0]) - pb.stage(zero_x, zero_u, R[:, 0])
+        else:
+            f = f + pb.stage(X[:, 0], u0, R[:, 0])
+        f_first = f
+        for k in range(1, H):
+            f = f + pb.stage(X[:, k], U[:, k], R[:, k])
+        if pb.terminal is not None:
+            f = f + pb.terminal(X[:, H - 1], R[:, H - 1])
+
+        # --- dynamics (multiple shooting)
+        g.append(X[:, 0] - x1_mean)
+        for k in range(1, H):
+            g.append(X[:, k] - pred.mean(X[:, k - 1], U[:, k]))
+        self.dynamics_index = lay.add_g(n_x * H, 0.0, 0.0)
+
+        # --- input rate: u_0 against the previous input (bounds set per step), then differences
+        self.rate_first_index = None
+        if pb.input_rate is not None:
+            g.append(u0)
+            self.rate_first_index = lay.add_g(n_u, -np.inf, np.inf)
+            for k in range(1, H):
+                g.append(U[:, k] - U[:, k - 1])
+                lay.add_g(n_u, -pb.input_rate, pb.input_rate)
+
+        # --- state constraints on x_1..x_H
+        for c in pb.state_constraints:
+            h = c.casadi_function(n_x)
+            m = h.numel_out(0)
+            s = slack(m * H, f"s_{c.name}") if c.soft else None
+            for k in range(H):
+                value = h(X[:, k])
+                if s is not None:
+                    sk = s[k * m : (k + 1) * m]
+                    value = value - sk
+                    f = f + c.penalty * (ca.sum1(sk) + ca.sumsqr(sk))
+                g.append(value)
+                lay.add_g(m, -np.inf, 0.0)
+
+        # --- chance constraints
+        first: list[Any] = []
+        self.chance_weights: list[np.ndarray] = []
+        self.chance_distance: list[ca.Function] = []
+        for c in pb.chance_constraints:
+            dist = c.distance_function(n_x)
+            self.chance_distance.append(dist)
+            if pred.is_embedding:
+                emb = pred.source
+                smooth = ca.Function("s", [x0], [c.smoothed(x0, dist)])
+                b = _sample_weights(emb, smooth)
+                self.chance_weights.append(b)
+                prob = ca.dot(ca.DM(b), K0) if K0 is not None else 0
+                prior1 = pred.prior_expression(x0, u0)
+                if prior1 is not None:
+                    prob = prob + c.smoothed(prior1, dist)
+            else:
+                prob = c.smoothed(X[:, 0], dist)
+            first.append(prob)
+            n_rows = H if c.steps == "all" else 1
+            s = slack(n_rows, f"s_{c.name}") if c.soft else None
+            rows = [prob] + [c.smoothed(X[:, k], dist) for k in range(1, n_rows)]
+            for k, value in enumerate(rows):
+                if s is not None:
+                    value = value - s[k]
+                    f = f + c.penalty * (s[k] + s[k] ** 2)
+                g.append(value)
+                lay.add_g(1, -np.inf, c.delta)
+
+        w = ca.vertcat(ca.vec(U), ca.vec(X), *slacks)
+        p = ca.vertcat(x0, ca.vec(R), a)
+        self.slack_index = slice((n_u + n_x) * H, lay.n_w)
+        self.n_w, self.n_g, self.n_p = lay.n_w, lay.n_g, p.numel()
+        self.lbw, self.ubw = np.concatenate(lay.lbw), np.concatenate(lay.ubw)
+        self.lbg = np.concatenate(lay.lbg) if lay.lbg else np.zeros(0)
+        self.ubg = np.concatenate(lay.ubg) if lay.ubg else np.zeros(0)
+        g_all = ca.vertcat(*g)
+        self.objective = ca.Function("mpc_objective", [w, p], [f], ["w", "p"], ["f"])
+        #: ``(w, p) -> J0``: the first-step (embedded) cost of a plan.
+        self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
+        self.constraints = ca.Function("mpc_constraints", [w, p], [g_all], ["w", "p"], ["g"])
+        self.chance_first = ca.Function("chance_first", [w, p], [ca.vertcat(*first)], ["w", "p"], ["prob"]) if first else None
+        opts = solver_options(solver, options)
+        try:
+            self.solver = ca.nlpsol("mpc", solver, {"x": w, "p": p, "f": f, "g": g_all}, opts)
+        except RuntimeError as exc:
+            raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
+
+    # ---------------------------------------------------------------- packing
+    def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+        """``p`` for a state (n_states,), reference rows (H, n_reference) and weights (n_samples,)."""
+        parts = [x0, reference.reshape(self.H, self.n_r).ravel()]  # column k of R is row k: vec(R) = rows stacked
+        if self.n_weights:
+            parts.append(weights)
+        return np.concatenate(parts)
+
+    def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:
+        """``w`` from inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks."""
+        n_s = self.slack_index.stop - self.slack_index.start
+        s = np.zeros(n_s) if slacks is None else slacks
+        return np.concatenate([U.ravel(), X.ravel(), s])
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks from ``w``."""
+        w = np.asarray(w, dtype=np.float64).ravel()
+        U = w[self.u_index].reshape(self.H, self.n_u)
+        X = w[self.x_index].reshape(self.H, self.n_x)
+        return U, X, w[self.slack_index]
+
+
+def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
+    """``W (g(Y) - g(F~))`` for a CasADi Function ``g(y) -> scalar``, shape (n_samples,)."""
+    if emb.n_samples_ == 0:
+        return np.zeros(0)
+    mapped = fn.map(emb.n_samples_)
+    values = np.asarray(mapped(to_dm(emb.Y_))).ravel()
+    if emb.prior_Y_ is not None:
+        values = values - np.asarray(mapped(to_dm(emb.prior_Y_))).ravel()
+    return emb._solve(values)
+
+
+def solver_options(solver: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Default ``nlpsol`` options (quiet, no exception on failure) merged with ``extra``."""
+    if solver == "ipopt":
+        opts: dict[str, Any] = {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "ipopt.tol": 1e-8,
+            "ipopt.max_iter": 200,
+        }
+    else:
+        opts = {
+            "qpsol": "qrqp",
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "convexify_strategy": "eigen-clip",
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
+            "max_iter": 100,
+        }
+    opts["error_on_fail"] = False
+    if extra:
+        opts.update(extra)
+    return opts
