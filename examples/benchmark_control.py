@@ -9,8 +9,9 @@ Prints, each as the median over repetitions:
 4. one continuous-u step at M = 500 with IPOPT and with sqpmethod.
 
 Targets of issue 3: (1) <= 0.2 ms, (2) <= 25 ms, (3) <= 1.0 s, (4) <= 5 ms.
-The figures depend on the machine's load (printed first): other processes competing for the
-two cores slow OpenBLAS's threads down a lot; ``--blas-threads 1`` avoids that contention.
+The figures depend on the machine's load (printed first). BLAS runs single-threaded by
+default (other processes competing for the two cores slow OpenBLAS's threads down by large
+factors); ``--blas-threads 2`` measures the threaded case.
 
 Usage::
 
@@ -27,11 +28,17 @@ import sys
 _parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
 _parser.add_argument("--quick", action="store_true", help="fewer repetitions")
 _parser.add_argument("--seed", type=int, default=0)
-_parser.add_argument("--blas-threads", type=int, default=None, help="set OPENBLAS/OMP threads before numpy loads")
+_parser.add_argument("--blas-threads", type=int, default=None, help="BLAS threads (default 1 unless set in the environment)")
 ARGS = _parser.parse_args() if __name__ == "__main__" else None
-if ARGS is not None and ARGS.blas_threads:
+if ARGS is not None:
+    # Single-threaded BLAS unless asked otherwise (as in examples/unicycle_tracking.py): on the
+    # shared 2-core machines OpenBLAS threads competing with other processes make a 500 x 500
+    # Cholesky factorisation ~100x slower. --blas-threads 2 measures the threaded case.
     for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[_var] = str(ARGS.blas_threads)
+        if ARGS.blas_threads:
+            os.environ[_var] = str(ARGS.blas_threads)
+        else:
+            os.environ.setdefault(_var, "1")
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import time  # noqa: E402
