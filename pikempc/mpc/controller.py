@@ -35,8 +35,8 @@ class MPCController(ControllerBase):
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``.
     warm_start : bool, default True
         Start each solve from the previous plan shifted by one step (its last input repeated,
-        its last state extended by the mean prediction). False: every solve starts from the
-        cold guess.
+        its last state extended by the mean prediction) and, with IPOPT, from its shifted
+        multipliers (``warm_start_init_point``). False: every solve starts from the cold guess.
     u_init : array_like of shape (n_inputs,), optional
         The input of the cold guess (repeated over the horizon, with the mean rollout as the
         state guess); default the centre of the input box (0 where unbounded).
@@ -76,7 +76,11 @@ class MPCController(ControllerBase):
         self.horizon = self.reference_horizon = problem.horizon
         self.warm_start = bool(warm_start)
         start = time.perf_counter()
-        self.transcription = Transcription(problem, solver, solver_options)
+        options = dict(solver_options or {})
+        if self.warm_start and solver == "ipopt":
+            # start from the shifted primal-dual point (the multipliers are shifted too)
+            options = {"ipopt.warm_start_init_point": "yes", **options}
+        self.transcription = Transcription(problem, solver, options)
         pred = problem.prediction
         self.embedded_cost: EmbeddedCost | None = None
         if pred.is_embedding:
@@ -111,6 +115,7 @@ class MPCController(ControllerBase):
         super().reset()
         self._plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._u_prev: np.ndarray | None = None
+        self._duals: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -168,8 +173,9 @@ class MPCController(ControllerBase):
             if self._u_prev is not None:
                 lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
                 ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
+        duals = {} if self._duals is None else {"lam_x0": self._duals[0], "lam_g0": self._duals[1]}
         try:
-            sol = tr.solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p)
+            sol = tr.solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
             stats = tr.solver.stats()
             success, solver_status = bool(stats.get("success", False)), str(stats.get("return_status", ""))
             iterations = int(stats.get("iter_count", 0))
@@ -180,6 +186,8 @@ class MPCController(ControllerBase):
             U, X, S = tr.unpack(w)
             U = self._feasible_inputs(U)
             status, fallback = OPTIMAL, False
+            if self.warm_start:
+                self._duals = tr.shift_duals(np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
         else:
             if self._plan is not None:
                 U, X, S = self._shifted(self._plan)

@@ -207,6 +207,16 @@ class Transcription:
         s = np.zeros(n_s) if slacks is None else slacks
         return np.concatenate([U.ravel(), X.ravel(), s])
 
+    def shift_duals(self, lam_x: np.ndarray, lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Multipliers of a solution shifted by one step (inputs, states and dynamics blocks)."""
+        lam_x, lam_g = lam_x.copy(), lam_g.copy()
+        for block, n in ((self.u_index, self.n_u), (self.x_index, self.n_x)):
+            v = lam_x[block]
+            lam_x[block] = np.concatenate([v[n:], v[-n:]])
+        v = lam_g[self.dynamics_index]
+        lam_g[self.dynamics_index] = np.concatenate([v[self.n_x :], v[-self.n_x :]])
+        return lam_x, lam_g
+
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks from ``w``."""
         w = np.asarray(w, dtype=np.float64).ravel()

@@ -1,0 +1,84 @@
+"""Constraints on the closed loop: input box and rate, hard and soft state constraints, chance constraints."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pikempc as pk
+from models import unicycle as uc
+from pikempc.mpc import ChanceConstraint, MPCController, MPCProblem, StateConstraint, disk, state_box
+from pikempc.simulate import simulate
+
+RATE = np.array([0.2, 3.0])
+
+
+def stage(x, u, r):
+    return ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
+
+
+def test_hard_constraints_hold_on_the_closed_loop():
+    """True model, no noise: the x2 <= 0.2 bound, the input box and the rate limit hold exactly."""
+    model = uc.true_model()
+    problem = MPCProblem(
+        model, 5, stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE,
+        state_constraints=[state_box(None, [np.inf, 0.2, np.inf])],
+    )
+    res = simulate(model, MPCController(problem), uc.X0, 25, reference=uc.target(25))
+    assert all(s == "optimal" for s in res.status)
+    assert np.max(res.states[:, 1]) <= 0.2 + 1e-6
+    assert np.max(res.states[:, 1]) > 0.15  # the bound is active: the target asks for x2 = 0.5
+    assert np.all(uc.INPUT_BOX.contains(res.inputs, tol=0.0))
+    assert np.all(np.abs(np.diff(res.inputs, axis=0)) <= RATE + 1e-9)
+
+
+def test_soft_state_constraint_trades_violation_for_penalty():
+    model = uc.true_model()
+    bound = lambda x: x[1] - 0.2  # noqa: E731
+    kw = dict(n_reference=2, input_box=uc.INPUT_BOX)
+    strict = MPCController(MPCProblem(model, 5, stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e4)], **kw))
+    loose = MPCController(MPCProblem(model, 5, stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e-2)], **kw))
+    ref = uc.target(5)
+    a, b = strict.step(uc.X0, 0, ref), loose.step(uc.X0, 0, ref)
+    assert np.max(a.info.predicted_states[:, 1]) <= 0.2 + 1e-3 and a.info.max_slack < 1e-3
+    assert np.max(b.info.predicted_states[:, 1]) > 0.22 and b.info.max_slack > 0.02
+
+
+@pytest.fixture(scope="module")
+def obstacle_setup():
+    data = uc.sample_data(300, rng=11)
+    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+    return emb, np.array([0.0, 0.0]), 0.3
+
+
+def test_chance_constraint_holds_in_embedded_probability(obstacle_setup):
+    emb, center, radius = obstacle_setup
+    delta = 0.05
+    goal = np.array([[0.8, 0.0]])
+    chance = ChanceConstraint(disk(center, radius), delta, sharpness=20.0)
+    problem = MPCProblem(emb, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=goal)
+    x0 = np.array([-0.8, 0.05, np.pi / 2])
+    res = simulate(uc.true_model(), MPCController(problem), x0, 25, reference=np.repeat(goal, 25, axis=0), disturbance=uc.disturbance, rng=4)
+    ok = [i for i in res.infos if i.status == "optimal"]
+    assert len(ok) >= 20
+    smoothed = np.array([i.smoothed_probability[0] for i in ok])
+    assert np.all(smoothed <= delta + 1e-6)
+    # the reported exact-indicator probability is the embedding's own expectation of the indicator
+    inside = lambda Y: (np.linalg.norm(Y[:, :2] - center, axis=1) < radius).astype(float)  # noqa: E731
+    for k in (0, 5, 10):
+        expected = emb.expectation(inside, res.states[k], res.inputs[k])[0]
+        assert res.infos[k].embedded_probability[0] == pytest.approx(expected, abs=1e-9)
+    # and the vehicle does not drive through the obstacle
+    assert np.min(np.linalg.norm(res.states[:, :2] - center, axis=1)) > radius - 0.05
+
+
+def test_chance_constraint_on_a_model_is_deterministic():
+    model = uc.true_model()
+    chance = ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, sharpness=30.0)
+    problem = MPCProblem(model, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
+    res = simulate(model, MPCController(problem), np.array([-0.8, 0.0, np.pi / 2]), 20, reference=np.tile([0.8, 0.0], (20, 1)))
+    d = np.linalg.norm(res.states[:, :2], axis=1)
+    # s(y) <= 0.1 means a margin of log(9)/30 = 0.073 outside the disk
+    assert np.min(d) >= 0.3 + np.log(9.0) / 30.0 - 1e-4
+    assert all(i.embedded_probability[0] == 0.0 for i in res.infos)

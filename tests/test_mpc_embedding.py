@@ -1,0 +1,87 @@
+"""The MPC on an embedding: symbolic pieces agree with the core, H = 1 equals the continuous-u controller,
+and the warm start saves IPOPT iterations."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pikempc as pk
+from models import unicycle as uc
+from pikempc.control import ActionSetController, ContinuousController, TrackingCost
+from pikempc.mpc import MPCController, MPCProblem, PredictionModel
+from pikempc.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def embedding():
+    data = uc.sample_data(200, rng=3)
+    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+
+
+@pytest.mark.parametrize("standardize", [False, True])
+def test_fused_features_and_mean_match_core(standardize):
+    data = uc.sample_data(60, rng=1)
+    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.6), standardize=standardize).fit(data.X, data.U, data.Y)
+    pred = PredictionModel(emb)
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    mine, core = pred.features(x, u), pk.symbolic_features(emb, x, u)
+    z = ca.vertcat(x, u)
+    f = ca.Function("f", [x, u], [mine, core, ca.jacobian(mine, z), ca.jacobian(core, z)])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        xv, uv = rng.uniform(-2, 2, 3), rng.uniform(-3, 3, 2)
+        a, b, ja, jb = (np.asarray(v) for v in f(xv, uv))
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(ja, jb, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(pred.mean(xv, uv)).ravel(), emb.predict(xv, uv)[0], rtol=1e-10, atol=1e-12)
+
+
+def test_first_step_cost_is_the_embedded_cost(embedding):
+    """The NLP's first-step cost equals the core EmbeddedCost (plus the input part) at any plan."""
+    stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 0.01 * ca.sumsqr(u)  # noqa: E731
+    ctrl = MPCController(MPCProblem(embedding, 3, stage, n_reference=2, input_box=uc.INPUT_BOX))
+    tr = ctrl.transcription
+    ec = embedding.embedded_cost(lambda y, r: ca.sumsqr(y[:2] - r), n_params=2)
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        x, ref = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, (3, 2))
+        U, X = uc.INPUT_BOX.sample(3, rng), rng.uniform(-1, 1, (3, 3))
+        p = tr.parameters(x, ref, ctrl.embedded_cost.weights(ref[0]))
+        expected = ec(x, U[0], ref[0])[0] + 0.01 * float(U[0] @ U[0])
+        assert float(tr.first_cost(tr.pack(U, X), p)) == pytest.approx(expected, rel=1e-10, abs=1e-12)
+
+
+def test_horizon_one_matches_continuous_controller(embedding):
+    cost = TrackingCost([0, 1])
+    continuous = ContinuousController(ActionSetController(embedding, uc.action_set(), cost), box=uc.INPUT_BOX)
+    mpc = MPCController(MPCProblem(embedding, 1, cost, input_box=uc.INPUT_BOX), warm_start=False, actions=uc.action_set())
+    kw = dict(x0=uc.X0, n_steps=15, reference=uc.target(15), disturbance=uc.disturbance)
+    a = simulate(uc.true_model(), continuous, rng=5, **kw)
+    b = simulate(uc.true_model(), mpc, rng=5, **kw)
+    assert all(s == "optimal" for s in b.status)
+    np.testing.assert_allclose(b.inputs, a.inputs, atol=1e-4)
+    np.testing.assert_allclose(b.costs, a.costs, rtol=1e-6, atol=1e-8)
+
+
+def test_warm_start_reduces_iterations(embedding):
+    stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
+    problem = MPCProblem(embedding, 5, stage, n_reference=2, input_box=uc.INPUT_BOX)
+    kw = dict(x0=uc.X0, n_steps=20, reference=uc.target(20), disturbance=uc.disturbance, rng=2)
+    warm = simulate(uc.true_model(), MPCController(problem, warm_start=True), **kw)
+    cold = simulate(uc.true_model(), MPCController(problem, warm_start=False), **kw)
+    its_warm = sum(i.iterations for i in warm.infos)
+    its_cold = sum(i.iterations for i in cold.infos)
+    assert its_warm < 0.9 * its_cold, (its_warm, its_cold)
+
+
+def test_plan_is_consistent_with_the_mean_prediction(embedding):
+    ctrl = MPCController(MPCProblem(embedding, 4, TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)))
+    step = ctrl.step(uc.X0, 0)
+    roll = embedding.rollout(uc.X0, inputs=step.info.predicted_inputs)[0]
+    np.testing.assert_allclose(step.info.predicted_states, roll, atol=1e-6)
+    assert step.info.predicted_states.shape == (5, 3) and step.info.predicted_inputs.shape == (4, 2)
+    # the stored reference shifts with t
+    np.testing.assert_array_equal(ctrl.problem.reference_window(3), uc.target(30)[3:7])
+    np.testing.assert_array_equal(ctrl.problem.reference_window(28), uc.target(30)[[28, 29, 29, 29]])
