@@ -19,6 +19,7 @@ from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_err
 from .tools import DiscreteModel, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, TrackingCost, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate
+from .mpc import ChanceConstraint, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, state_box
 
 __version__ = "0.1.0"
 
@@ -64,4 +65,12 @@ __all__ = [
     # simulate
     "SimulationResult",
     "simulate",
+    # mpc
+    "MPCProblem",
+    "MPCController",
+    "MPCStepInfo",
+    "StateConstraint",
+    "ChanceConstraint",
+    "state_box",
+    "disk",
 ]
