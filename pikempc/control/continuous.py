@@ -166,6 +166,8 @@ def _options(solver: str, jit: bool, extra: dict[str, Any] | None) -> dict[str, 
             "print_time": False,
             "ipopt.tol": 1e-8,
             "ipopt.max_iter": 100,
+            # the warm start is a good point already: a small initial barrier parameter saves iterations
+            "ipopt.mu_init": 1e-3,
         }
     else:
         opts = {
