@@ -36,7 +36,7 @@ import pikempc as pk
 
 READINGS = ("tables", "gravity", "tables+gravity", "literal")
 PRIMARY = "tables"
-LENGTH_SCALES = [1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 21.0, 34.0, 55.0, 89.0]
+LENGTH_SCALES = [1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 21.0, 34.0, 55.0, 89.0, 144.0, 233.0, 377.0]
 LAMBDAS = np.logspace(-8, 2, 21)
 PLOT_STATES = ("vt", "alpha", "phi", "theta", "psi", "h")
 
