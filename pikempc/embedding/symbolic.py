@@ -119,8 +119,11 @@ def _cost_function(cost: Any, n_outputs: int, n_params: int) -> ca.Function:
     elif callable(cost):
         try:
             value = cost(y, theta)
-        except TypeError as exc:
-            raise TypeError(f"cost: expected a callable cost(y, theta) on CasADi symbols, calling it failed: {exc}") from None
+        except (TypeError, ValueError, IndexError, RuntimeError, NotImplementedError) as exc:
+            raise TypeError(
+                f"cost: expected a callable cost(y, theta) written with CasADi operations (it is called on "
+                f"symbols y of shape ({n_outputs}, 1) and theta of shape ({n_params}, 1)); calling it failed: {exc}"
+            ) from None
     else:
         raise TypeError(f"cost: expected a callable cost(y, theta) or a casadi.Function, got {type(cost).__name__}")
     value = ca.SX(value) if not isinstance(value, (ca.SX, ca.MX)) else value
