@@ -134,7 +134,7 @@ def test_embedded_cost_bad_cost(fitted):
     with pytest.raises(TypeError, match="cost: expected a callable cost"):
         emb.embedded_cost(3.0)
     # a numpy-style cost over rows fails on CasADi symbols: the message says how it is called
-    with pytest.raises(TypeError, match=r"written with CasADi operations .* y of shape \(2, 1\)"):
+    with pytest.raises(TypeError, match=r"written with CasADi operations .* y of shape \(3, 1\)"):
         emb.embedded_cost(lambda Y, th: np.sum((Y[:, :2] - th) ** 2, axis=1), n_params=2)
     with pytest.raises(ValueError, match="n_params: expected a non-negative integer"):
         emb.embedded_cost(tracking, n_params=-1)
