@@ -108,3 +108,14 @@ def test_loo_grid_must_be_positive(problem):
         pk.KernelEmbedding(regularization="loo", regularization_grid=[0.0, 1e-3]).fit(X, U, Y)
     with pytest.raises(pk.ValidationError, match="length_scale_grid: expected positive finite values"):
         pk.KernelEmbedding(regularization="loo", length_scale_grid=[-1.0]).fit(X, U, Y)
+
+
+def test_loo_errors_with_more_outputs_than_samples_equal_explicit_loop():
+    # trajectory-valued targets (n_outputs > M) take the (M, M) target-Gram path
+    rng = np.random.default_rng(5)
+    X = rng.uniform(-1, 1, (15, 2))
+    T = np.sin(X @ rng.normal(size=(2, 40))) + 0.05 * rng.normal(size=(15, 40))
+    gram = rbf(X, X, 0.7)
+    lams = [1e-4, 1e-2, 1.0]
+    expected = [explicit_loo(gram, T, lam) for lam in lams]
+    np.testing.assert_allclose(pk.loo_errors(gram, T, lams), expected, rtol=1e-8)

@@ -55,12 +55,19 @@ def loo_errors(gram: np.ndarray, targets: np.ndarray, regularizations: Sequence[
     s = np.maximum(s, 0.0)
     qt = q.T @ targets
     q2 = q * q
+    # Many outputs (e.g. whole trajectories): work with the (M, M) Gram of the rotated targets
+    # instead of the (M, n_outputs) residuals, so that each lambda costs O(M^3), not O(M^2 n_outputs).
+    target_gram = qt @ qt.T if targets.shape[1] > targets.shape[0] else None
     out = np.empty(len(regularizations))
     for k, lam in enumerate(regularizations):
         shrink = lam / (s + lam)  # eigenvalues of I - H
-        residual = q @ (shrink[:, None] * qt)
         leverage = q2 @ shrink  # diagonal of I - H
-        out[k] = np.mean((residual / leverage[:, None]) ** 2)
+        if target_gram is None:
+            squared = np.sum((q @ (shrink[:, None] * qt)) ** 2, axis=1)
+        else:
+            rotated = q * shrink  # Q diag(shrink): the residuals are rotated @ qt
+            squared = np.einsum("ij,ij->i", rotated @ target_gram, rotated)
+        out[k] = np.sum(squared / leverage**2) / targets.size
     return out
 
 
