@@ -56,7 +56,9 @@ def test_first_step_cost_is_the_embedded_cost(embedding):
 def test_horizon_one_matches_continuous_controller(embedding):
     cost = TrackingCost([0, 1])
     continuous = ContinuousController(ActionSetController(embedding, uc.action_set(), cost), box=uc.INPUT_BOX)
-    mpc = MPCController(MPCProblem(embedding, 1, cost, input_box=uc.INPUT_BOX), warm_start=False, actions=uc.action_set())
+    mpc = MPCController(
+        MPCProblem(embedding, 1, cost, input_box=uc.INPUT_BOX), warm_start=False, actions=uc.action_set(), solver_options={"ipopt.tol": 1e-8}
+    )
     kw = dict(x0=uc.X0, n_steps=15, reference=uc.target(15), disturbance=uc.disturbance)
     a = simulate(uc.true_model(), continuous, rng=5, **kw)
     b = simulate(uc.true_model(), mpc, rng=5, **kw)

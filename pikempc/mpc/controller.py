@@ -41,12 +41,12 @@ class MPCController(ControllerBase):
         The input of the cold guess (repeated over the horizon, with the mean rollout as the
         state guess); default the centre of the input box (0 where unbounded).
     actions : ActionSet or array_like of shape (P, n_inputs), optional
-        Candidate first inputs (the first-step cost is nonconvex in u). At every step the
+        Candidate first inputs (the first-step cost is nonconvex in u). On a cold guess the
         action of lowest first-step expected cost (computed like the action-set controller,
-        O(M P)) replaces the first input of the guess when it beats the guess's own first input
-        (always on a cold start); the state guess is then re-rolled from ``x``. With H = 1
-        and ``warm_start=False`` this is the start of
-        :class:`~pikempc.control.ContinuousController`.
+        O(M P)) becomes the first input of the guess, and the state guess is re-rolled from
+        ``x``. With H = 1 (where the first-step cost is the whole objective) it also replaces a
+        warm guess whose first input it beats. With H = 1 and ``warm_start=False`` this is the
+        start of :class:`~pikempc.control.ContinuousController`.
 
     Notes
     -----
@@ -272,7 +272,13 @@ class _ActionStarts:
             J = values.values(x, r0)
         return J + np.asarray(self._input_map(to_dm(self.actions), r0)).ravel()
 
-    def improve(self, x, reference, weights, U, X, S, p, cold: bool):  # type: ignore[no-untyped-def]
+    def improve(
+        self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, U: np.ndarray, X: np.ndarray,
+        S: np.ndarray, p: np.ndarray, cold: bool,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The guess (U, X) with its first input replaced by the best action where that helps."""
+        if not cold and self.problem.horizon > 1:
+            return U, X
         J = self.costs(x, reference, weights)
         j = int(np.argmin(J))
         if not cold:

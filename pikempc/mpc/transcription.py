@@ -243,7 +243,7 @@ def solver_options(solver: str, extra: dict[str, Any] | None = None) -> dict[str
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "print_time": False,
-            "ipopt.tol": 1e-8,
+            "ipopt.tol": 1e-6,  # MPC accuracy: a step is re-solved 0.1 s later anyway
             "ipopt.max_iter": 200,
         }
     else:
