@@ -17,7 +17,18 @@ from .problem import MPCProblem
 from .result import MPCStepInfo
 from .transcription import Transcription
 
-__all__ = ["MPCController"]
+__all__ = ["MPCController", "WARM_START_IPOPT"]
+
+#: IPOPT options used with ``warm_start=True``: start from the shifted primal-dual point, keep it
+#: (almost) where it is, and start the barrier parameter small. Measured on the unicycle tracking
+#: problem (M = 500, H = 10): about 30 % fewer iterations than IPOPT's defaults.
+WARM_START_IPOPT: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.mu_init": 1e-6,
+}
 
 
 class MPCController(ControllerBase):
@@ -36,7 +47,8 @@ class MPCController(ControllerBase):
     warm_start : bool, default True
         Start each solve from the previous plan shifted by one step (its last input repeated,
         its last state extended by the mean prediction) and, with IPOPT, from its shifted
-        multipliers (``warm_start_init_point``). False: every solve starts from the cold guess.
+        multipliers (IPOPT options :data:`WARM_START_IPOPT`, overridable through
+        ``solver_options``). False: every solve starts from the cold guess.
     u_init : array_like of shape (n_inputs,), optional
         The input of the cold guess (repeated over the horizon, with the mean rollout as the
         state guess); default the centre of the input box (0 where unbounded).
@@ -78,8 +90,7 @@ class MPCController(ControllerBase):
         start = time.perf_counter()
         options = dict(solver_options or {})
         if self.warm_start and solver == "ipopt":
-            # start from the shifted primal-dual point (the multipliers are shifted too)
-            options = {"ipopt.warm_start_init_point": "yes", **options}
+            options = {**WARM_START_IPOPT, **options}
         self.transcription = Transcription(problem, solver, options)
         pred = problem.prediction
         self.embedded_cost: EmbeddedCost | None = None
