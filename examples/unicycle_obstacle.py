@@ -12,7 +12,10 @@ embedding (M = 500) and the constraint ``P(y in disk | x, u) <= delta`` on the n
   smoothed indicator on the mean prediction at later steps (:class:`pikempc.ChanceConstraint`).
 
 For both, the reported per-step probability is the embedded probability of the **exact**
-indicator at the applied input (an estimate; it can leave [0, 1] slightly).
+indicator at the applied input (an estimate; it can leave [0, 1] slightly); for the LP also the
+probability of its mixed policy (``G gamma``, what the LP constrains). When the LP is
+infeasible (no action meets ``delta``) issue 3's documented fallback applies: the action of least
+violation.
 
 Writes ``unicycle_obstacle.json`` and ``unicycle_obstacle.png`` into ``--out``.
 Run: ``python examples/unicycle_obstacle.py --out out [--quick] [--seed N]``.
@@ -78,8 +81,14 @@ def summarise(method: str, horizon: int, res: pk.SimulationResult, emb: pk.Kerne
         "delta": DELTA,
         "step_time_s": {"median": float(np.median(res.step_times)), "max": float(np.max(res.step_times))},
         "fallback_steps": int(np.sum(res.fallback)),
+        "fallback": [bool(f) for f in res.fallback],
+        "status": list(res.status),
         "status_counts": {s: int(sum(1 for x in res.status if x == s)) for s in sorted(set(res.status))},
     }
+    if method == "action_set_lp":
+        # the LP's (possibly mixed) policy: E_gamma[P] = G gamma, the quantity the LP constrains
+        out["policy_embedded_collision_probability"] = [float(info.details["constraint_values"][0]) for info in res.infos]
+        out["mixed_policy"] = "an action sampled from the LP weights gamma (honours the constraint in expectation)"
     if method == "mpc":
         out["max_smoothed_probability"] = float(max(info.smoothed_probability[0] for info in res.infos))
         out["smoothing"] = f"sigmoid of the signed distance, sharpness {SHARPNESS:g} per unit length"

@@ -1,0 +1,52 @@
+"""The MPC examples honour their JSON contracts (slow: they run the examples in quick mode)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_example(name: str, out: Path) -> None:
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, str(ROOT / "examples" / name), "--out", str(out), "--quick", "--seed", "1"], check=True, env=env, cwd=ROOT, timeout=900)
+
+
+@pytest.mark.slow
+def test_unicycle_mpc_contract(tmp_path):
+    run_example("unicycle_mpc.py", tmp_path)
+    data = json.loads((tmp_path / "unicycle_mpc.json").read_text())
+    runs = {(r["method"], r["horizon"]): r for r in data["runs"]}
+    assert set(runs) == {("action_set", 1), ("mpc", 1), ("mpc", 5), ("mpc", 10)}
+    for r in runs.values():
+        assert r["tracking_error"]["median"] >= 0 and r["step_time_s"]["median"] > 0
+        assert r["step_time_s"]["max"] >= r["step_time_s"]["median"]
+    # looking ahead pays on this problem
+    assert runs[("mpc", 10)]["tracking_error"]["median"] < runs[("action_set", 1)]["tracking_error"]["median"]
+    assert (tmp_path / "unicycle_mpc.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_unicycle_obstacle_contract(tmp_path):
+    run_example("unicycle_obstacle.py", tmp_path)
+    data = json.loads((tmp_path / "unicycle_obstacle.json").read_text())
+    methods = {r["method"]: r for r in data["runs"]}
+    assert set(methods) == {"action_set_lp", "mpc"}
+    delta = data["delta"]
+    for r in methods.values():
+        assert isinstance(r["goal_reached"], bool)
+        assert isinstance(r["min_distance_to_obstacle"], float)
+        assert isinstance(r["max_embedded_collision_probability"], float)
+    lp, mpc = methods["action_set_lp"], methods["mpc"]
+    # where the LP was feasible its policy meets delta in embedded probability
+    for p, fallback in zip(lp["policy_embedded_collision_probability"], lp["fallback"]):
+        assert fallback or p <= delta + 1e-7
+    # the NLP constrains the smoothed indicator; the smoothed probability meets delta at solved steps
+    assert mpc["fallback_steps"] > 0 or mpc["max_smoothed_probability"] <= delta + 1e-6
+    assert (tmp_path / "unicycle_obstacle.png").stat().st_size > 0
