@@ -90,6 +90,25 @@ def main() -> None:
                 first_runs[label] = res
             print(f"  {label:22s} E = {err:7.3f}  median step {1e3 * np.median(res.step_times):6.2f} ms  fallbacks {int(np.sum(res.fallback))}", flush=True)
 
+    # comparisons (kept out of "runs"): the same H = 10 MPC predicting with the prior alone
+    # (no data) and with the true model at its mean disturbance (an oracle)
+    comparisons = []
+    for name, model in (("prior", uc.prior_model()), ("oracle", uc.mean_model())):
+        problem = pk.MPCProblem(model, 10, stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
+        ctrl = pk.MPCController(problem, actions=uc.action_set())
+        E, times = [], []
+        for seed in seeds:
+            res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=target, disturbance=uc.disturbance, rng=1000 + seed)
+            E.append(uc.tracking_error(res.states, res.references))
+            times.append(res.step_times)
+        t = np.concatenate(times)
+        comparisons.append({
+            "method": "mpc", "model": name, "horizon": 10,
+            "tracking_error": {"median": float(np.median(E)), "min": float(np.min(E)), "max": float(np.max(E))},
+            "step_time_s": {"median": float(np.median(t)), "max": float(np.max(t))},
+        })
+        print(f"  MPC H=10 on the {name:6s} model: E median {np.median(E):.3f}, median step {1e3 * np.median(t):.2f} ms", flush=True)
+
     runs = []
     for (method, H), rec in records.items():
         t = np.concatenate(rec["times"])
@@ -115,6 +134,7 @@ def main() -> None:
         "n_steps": uc.N_STEPS,
         "stage_cost": "||(x1, x2) - z||^2 + 1e-3 ||(v, omega / 10)||^2 (MPC); ||(x1, x2) - z||^2 (action set)",
         "runs": runs,
+        "comparisons": comparisons,
     }
     (args.out / "unicycle_mpc.json").write_text(json.dumps(result, indent=2))
     print("\nmethod      H   E median  [min, max]         step median / max (ms)")

@@ -77,7 +77,7 @@ def test_other_arguments(model):
         StateConstraint(lambda x: x[0], soft=True, penalty=-1.0)
     with pytest.raises(pk.ValidationError, match=r"solver: expected one of \['ipopt', 'sqpmethod'\], got 'snopt'"):
         MPCController(MPCProblem(model, 2, stage, n_reference=2), solver="snopt")
-    with pytest.raises(ValueError, match=r"u_init: expected an input inside"):
+    with pytest.raises(pk.ValidationError, match=r"u_init: expected an input inside"):
         MPCController(MPCProblem(model, 2, stage, n_reference=2, input_box=uc.INPUT_BOX), u_init=[5.0, 0.0])
 
 

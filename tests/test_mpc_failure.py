@@ -51,3 +51,14 @@ def test_real_ipopt_failure_on_the_first_step_falls_back_to_u_init():
     assert step.info.solver_status == "Maximum_Iterations_Exceeded"
     np.testing.assert_array_equal(step.u, [0.5, 1.0])
     assert step.info.iterations == 1
+
+
+def test_fallback_plan_is_predicted_from_the_measured_state():
+    ctrl = MPCController(problem())
+    model = uc.true_model()
+    first = ctrl.step(uc.X0, 0)
+    x = model(uc.X0, first.u)[0] + np.array([0.05, -0.05, 0.1])  # a disturbed measurement
+    ctrl.transcription.solver = _FailingSolver()
+    second = ctrl.step(x, 1)
+    np.testing.assert_array_equal(second.info.predicted_states[0], x)
+    np.testing.assert_allclose(second.info.predicted_states, model.rollout(x, inputs=second.info.predicted_inputs)[0], atol=1e-12)

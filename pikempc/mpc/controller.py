@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm
+from ..base.errors import ValidationError
 from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import EmbeddedActionValues, action_values
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
@@ -65,9 +66,10 @@ class MPCController(ControllerBase):
     **Solver failure.** When the solver does not report success (or raises), the step's status is
     ``"solver_failed"`` (the solver's own status in ``solver_status``), ``fallback`` is True
     and the input applied is the previous plan shifted by one step, i.e. the previous plan's
-    second input, which satisfies the input box and rate limits. The shifted plan becomes the
-    current plan, so consecutive failures walk along it (its last input repeated past its end).
-    With no previous plan (first step of a run) the fallback is ``u_init``.
+    second input, which satisfies the input box and rate limits; its states are re-predicted from
+    the measured state. The shifted plan becomes the current plan, so consecutive failures walk
+    along it (its last input repeated past its end). With no previous plan (first step of a run)
+    the fallback is ``u_init`` repeated.
     """
 
     def __init__(
@@ -111,7 +113,7 @@ class MPCController(ControllerBase):
         else:
             u = as_point(u_init, "u_init", self.n_inputs)
             if box is not None and not bool(box.contains(u)[0]):
-                raise ValueError(f"u_init: expected an input inside {box!r}, got {u.tolist()}")
+                raise ValidationError(f"u_init: expected an input inside {box!r}, got {u.tolist()}")
         self.u_init = u
         self._actions = None if actions is None else _ActionStarts(problem, actions)
         if self._actions is not None:
@@ -200,12 +202,10 @@ class MPCController(ControllerBase):
             if self.warm_start:
                 self._duals = tr.shift_duals(np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
         else:
-            if self._plan is not None:
-                U, X, S = self._shifted(self._plan)
-            else:
-                U, X, S = U0, X0, S0
-                U = np.tile(self.u_init, (self.horizon, 1))
+            U, _, S = self._shifted(self._plan) if self._plan is not None else (np.tile(self.u_init, (self.horizon, 1)), None, S0)
+            X = self.problem.prediction.rollout(x, U)[1:]  # the fallback plan predicted from the measured state
             status, fallback = SOLVER_FAILED, True
+            self._duals = None
         w = tr.pack(U, X, S)
         self._plan = (U, X, S)
         u = U[0].copy()
