@@ -7,7 +7,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["to_dm", "to_numpy", "column", "rows_to_columns"]
+from .errors import ShapeError
+
+__all__ = ["to_dm", "to_numpy", "as_casadi_column"]
 
 # casadi >= 3.8 warns until a NumPy interoperability mode is chosen; we want the
 # casadi-aware mode (numpy ufuncs on CasADi objects stay symbolic).
@@ -27,11 +29,15 @@ def to_numpy(value: Any) -> np.ndarray:
     return np.asarray(value, dtype=np.float64).T
 
 
-def column(value: Any, n: int) -> ca.DM:
-    """Return a numeric vector as a DM column of length ``n``."""
-    return ca.DM(np.asarray(value, dtype=np.float64).reshape(n, 1))
-
-
-def rows_to_columns(x: np.ndarray) -> np.ndarray:
-    """Transpose a samples-as-rows array to a contiguous samples-as-columns array."""
-    return np.ascontiguousarray(x.T)
+def as_casadi_column(expr: Any, n: int, what: str) -> Any:
+    """A CasADi expression (or a list of them) as a column of ``n`` entries, or a clear error."""
+    if isinstance(expr, (list, tuple)):
+        expr = ca.vertcat(*expr)
+    if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
+        try:
+            expr = ca.SX(expr)
+        except (NotImplementedError, TypeError, RuntimeError):
+            raise TypeError(f"{what}: expected a CasADi expression, got {type(expr).__name__}") from None
+    if expr.numel() != n:
+        raise ShapeError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
+    return ca.reshape(expr, n, 1)

@@ -8,7 +8,15 @@ import numpy as np
 
 from .errors import NonFiniteError, ShapeError, ValidationError
 
-__all__ = ["as_samples", "as_point", "check_positive", "check_nonnegative", "check_kwargs_empty"]
+__all__ = [
+    "as_samples",
+    "as_point",
+    "check_positive",
+    "check_nonnegative",
+    "check_kwargs_empty",
+    "input_sequence",
+    "cost_values",
+]
 
 
 def as_samples(
@@ -85,3 +93,39 @@ def check_kwargs_empty(kwargs: dict, where: str) -> None:
     if kwargs:
         names = ", ".join(sorted(kwargs))
         raise TypeError(f"{where} got unexpected keyword argument(s): {names}")
+
+
+def input_sequence(inputs: Any, n: int, n_inputs: int, n_steps: int | None) -> list[np.ndarray | None]:
+    """Per-step inputs for ``n`` trajectories: a list of arrays (n, n_inputs), or of None when autonomous.
+
+    ``inputs`` has shape (n_steps, n_inputs) (shared) or (n, n_steps, n_inputs); without inputs
+    ``n_steps`` gives the length.
+    """
+    if inputs is None:
+        if n_steps is None or int(n_steps) < 0:
+            raise ValidationError(f"n_steps: expected a non-negative integer when no inputs are given, got {n_steps!r}")
+        if n_inputs:
+            raise ShapeError(f"inputs: expected an array of {n_inputs} inputs per step, got None")
+        return [None] * int(n_steps)
+    arr = np.asarray(inputs, dtype=np.float64)
+    if arr.ndim == 2:
+        arr = np.broadcast_to(arr[None], (n,) + arr.shape)
+    if arr.ndim != 3 or arr.shape[0] != n or arr.shape[2] != n_inputs:
+        raise ShapeError(f"inputs: expected shape (n_steps, {n_inputs}) or ({n}, n_steps, {n_inputs}), got {np.shape(inputs)}")
+    if n_steps is not None and arr.shape[1] != n_steps:
+        raise ShapeError(f"inputs: expected {n_steps} steps, got {arr.shape[1]}")
+    return [arr[:, k] for k in range(arr.shape[1])]
+
+
+def cost_values(values: Any, n: int, name: str = "cost") -> np.ndarray:
+    """A cost's output checked to hold one finite value per row: array of shape (n,)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape not in ((n,), (n, 1)):
+        raise ShapeError(
+            f"{name}: expected one value per row of Y, shape ({n},), got shape {values.shape}; "
+            "make the cost vectorised over rows, e.g. lambda Y: np.sum(Y**2, axis=1)"
+        )
+    values = values.reshape(n)
+    if not np.all(np.isfinite(values)):
+        raise NonFiniteError(f"{name}: expected finite values, got NaN or inf")
+    return values

@@ -8,6 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..base.casadi_bridge import as_casadi_column
 from ..base.errors import ValidationError
 
 __all__ = ["ContinuousModel", "NamedDimensions", "Signature", "parameter_defaults", "symbols"]
@@ -155,7 +156,7 @@ class ContinuousModel(NamedDimensions):
         self.name = str(name)
         t = ca.SX.sym("t")
         x, u, p, named = symbols(self.signature)
-        xdot = _as_column(rhs(t, x, u, named), self.signature.n_states, "rhs")
+        xdot = as_casadi_column(rhs(t, x, u, named), self.signature.n_states, "rhs")
         self.function = ca.Function(
             f"{self.name}_rhs", [t, x, u, p], [xdot], ["t", "x", "u", "p"], ["xdot"]
         )
@@ -204,16 +205,3 @@ class ContinuousModel(NamedDimensions):
         new.signature = self.signature.with_parameters(overrides)
         new.name, new.function = self.name, self.function
         return new
-
-
-def _as_column(expr: Any, n: int, what: str) -> Any:
-    if isinstance(expr, (list, tuple)):
-        expr = ca.vertcat(*expr)
-    if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
-        try:
-            expr = ca.SX(expr)
-        except (NotImplementedError, TypeError, RuntimeError):
-            raise TypeError(f"{what}: expected a CasADi expression, got {type(expr).__name__}") from None
-    if expr.numel() != n:
-        raise ValidationError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
-    return ca.reshape(expr, n, 1)

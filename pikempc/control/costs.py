@@ -8,8 +8,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.errors import NonFiniteError, ShapeError, ValidationError
-from ..base.validation import check_positive
+from ..base.errors import ShapeError, ValidationError
+from ..base.validation import check_positive, cost_values
 
 __all__ = ["TrackingCost", "evaluate_cost"]
 
@@ -67,21 +67,13 @@ def evaluate_cost(cost: Callable[[np.ndarray, np.ndarray], Any], Y: np.ndarray, 
     """``cost(Y, reference)`` checked to be finite with one value per row: shape (n,)."""
     n = Y.shape[0]
     try:
-        values = np.asarray(cost(Y, reference), dtype=np.float64)
+        values = cost(Y, reference)
     except (TypeError, ValueError, IndexError) as exc:
         raise TypeError(
             f"{name}: expected a vectorised callable cost(Y, reference) -> (n,) for Y of shape {Y.shape} "
             f"and reference of shape {np.shape(reference)}; calling it failed: {exc}"
         ) from None
-    if values.shape not in ((n,), (n, 1)):
-        raise ShapeError(
-            f"{name}: expected one value per row of Y, shape ({n},), got shape {values.shape}; "
-            "make it vectorised over rows, e.g. lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1)"
-        )
-    values = values.reshape(n)
-    if not np.all(np.isfinite(values)):
-        raise NonFiniteError(f"{name}: expected finite values, got NaN or inf")
-    return values
+    return cost_values(values, n, name)
 
 
 def casadi_cost(cost: Any) -> Callable[[Any, Any], Any]:

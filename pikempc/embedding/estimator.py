@@ -8,11 +8,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ..base.errors import NonFiniteError, NotFittedError, ShapeError, SingularGramError, ValidationError
-from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive
+from ..base.errors import NotFittedError, ShapeError, SingularGramError, ValidationError
+from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive, cost_values, input_sequence
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
-from ..tools.discrete_model import _input_sequence
-from .prior import Prior, as_prior
+from .prior import as_prior
 from .selection import LeaveOneOutResult, select_by_loo
 
 __all__ = ["KernelEmbedding"]
@@ -269,7 +268,7 @@ class KernelEmbedding:
             )
         x = as_samples(x0, "x0", n_dim=self.n_states_, allow_1d="point")
         traj = [x]
-        for u in _input_sequence(inputs, x.shape[0], self.n_inputs_, n_steps):
+        for u in input_sequence(inputs, x.shape[0], self.n_inputs_, n_steps):
             traj.append(self.predict(traj[-1], u))
         return np.stack(traj, axis=1)
 
@@ -288,14 +287,4 @@ def _feature_scale(Z: np.ndarray) -> np.ndarray:
 def _evaluate_cost(cost: Callable[[np.ndarray], Any], Y: np.ndarray) -> np.ndarray:
     if not callable(cost):
         raise TypeError(f"cost: expected a callable cost(Y) -> (n,), got {type(cost).__name__}")
-    values = np.asarray(cost(Y), dtype=np.float64)
-    n = Y.shape[0]
-    if values.shape not in ((n,), (n, 1)):
-        raise ShapeError(
-            f"cost: expected one value per row of Y, shape ({n},), got shape {values.shape}; "
-            "make the cost vectorised over rows, e.g. lambda Y: np.sum(Y**2, axis=1)"
-        )
-    values = values.reshape(n)
-    if not np.all(np.isfinite(values)):
-        raise NonFiniteError("cost: expected finite values, got NaN or inf")
-    return values
+    return cost_values(cost(Y), Y.shape[0])

@@ -8,10 +8,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm, to_numpy
-from ..base.errors import NonFiniteError, ShapeError, ValidationError
-from ..base.validation import as_samples
-from ..blocks.models import NamedDimensions, Signature, _as_column, symbols
+from ..base.casadi_bridge import as_casadi_column, to_dm, to_numpy
+from ..base.errors import NonFiniteError, ShapeError
+from ..base.validation import as_samples, input_sequence
+from ..blocks.models import NamedDimensions, Signature, symbols
 
 __all__ = ["DiscreteModel"]
 
@@ -64,7 +64,7 @@ class DiscreteModel(NamedDimensions):
             raise TypeError(f"step: expected a callable (x, u, p) -> x_next, got {type(step).__name__}")
         signature = Signature(states, inputs, parameters)
         x, u, p, named = symbols(signature)
-        x_next = _as_column(step(x, u, named), signature.n_states, "step")
+        x_next = as_casadi_column(step(x, u, named), signature.n_states, "step")
         function = ca.Function(f"{name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
         return cls(function, signature, dt=dt, name=name)
 
@@ -135,26 +135,8 @@ class DiscreteModel(NamedDimensions):
         autonomous models take ``n_steps`` instead.
         """
         x = as_samples(x0, "x0", n_dim=self.n_states, allow_1d="point")
-        steps = _input_sequence(inputs, x.shape[0], self.n_inputs, n_steps)
+        steps = input_sequence(inputs, x.shape[0], self.n_inputs, n_steps)
         traj = [x]
         for u in steps:
             traj.append(self(traj[-1], u))
         return np.stack(traj, axis=1)
-
-
-def _input_sequence(inputs: Any, n: int, n_inputs: int, n_steps: int | None) -> list[np.ndarray | None]:
-    """Per-step inputs of shape (n, n_inputs) (or None for autonomous models)."""
-    if inputs is None:
-        if n_steps is None or int(n_steps) < 0:
-            raise ValidationError(f"n_steps: expected a non-negative integer when no inputs are given, got {n_steps!r}")
-        if n_inputs:
-            raise ShapeError(f"inputs: expected an array of {n_inputs} inputs per step, got None")
-        return [None] * int(n_steps)
-    arr = np.asarray(inputs, dtype=np.float64)
-    if arr.ndim == 2:
-        arr = np.broadcast_to(arr[None], (n,) + arr.shape)
-    if arr.ndim != 3 or arr.shape[0] != n or arr.shape[2] != n_inputs:
-        raise ShapeError(f"inputs: expected shape (n_steps, {n_inputs}) or ({n}, n_steps, {n_inputs}), got {np.shape(inputs)}")
-    if n_steps is not None and arr.shape[1] != n_steps:
-        raise ShapeError(f"inputs: expected {n_steps} steps, got {arr.shape[1]}")
-    return [arr[:, k] for k in range(arr.shape[1])]
