@@ -82,3 +82,39 @@ def test_chance_constraint_on_a_model_is_deterministic():
     # s(y) <= 0.1 means a margin of log(9)/30 = 0.073 outside the disk
     assert np.min(d) >= 0.3 + np.log(9.0) / 30.0 - 1e-4
     assert all(i.embedded_probability[0] == 0.0 for i in res.infos)
+
+
+def test_soft_chance_constraint_stays_solvable_where_the_hard_one_is_infeasible():
+    """Starting inside the obstacle no input meets delta: the hard constraint fails (reported), the soft one pays a slack."""
+    model = uc.true_model()
+    x0 = np.array([0.0, 0.0, np.pi / 2])
+    kw = dict(n_reference=2, input_box=uc.INPUT_BOX)
+    hard = ChanceConstraint(disk([0.0, 0.0], 0.5), 0.05, steps="first")
+    soft = ChanceConstraint(disk([0.0, 0.0], 0.5), 0.05, steps="first", soft=True, penalty=10.0)
+    a = MPCController(MPCProblem(model, 3, stage, chance_constraints=[hard], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
+    b = MPCController(MPCProblem(model, 3, stage, chance_constraints=[soft], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
+    assert a.info.status == "solver_failed" and a.info.fallback
+    assert b.info.status == "optimal" and not b.info.fallback
+    assert b.info.max_slack == pytest.approx(b.info.smoothed_probability[0] - 0.05, abs=1e-6)
+    assert b.info.embedded_probability[0] == 1.0  # still inside after one step
+
+
+def test_callable_reference_and_terminal_cost_with_an_embedding(obstacle_setup):
+    emb = obstacle_setup[0]
+    ref = lambda k: np.array([0.1 * k - 1.0, 0.0])  # noqa: E731
+    problem = MPCProblem(emb, 4, stage, terminal_cost=lambda x, r: 10 * ca.sumsqr(x[:2] - r), n_reference=2, input_box=uc.INPUT_BOX, reference=ref)
+    np.testing.assert_allclose(problem.reference_window(2), [[-0.8, 0.0], [-0.7, 0.0], [-0.6, 0.0], [-0.5, 0.0]])
+    ctrl = MPCController(problem)
+    step = ctrl.step(uc.X0, 2)
+    assert step.info.status == "optimal"
+    # the objective reported is the NLP's: first-step embedded cost + mean-propagated stages + terminal
+    tr = ctrl.transcription
+    p = tr.parameters(uc.X0, problem.reference_window(2), ctrl.embedded_cost.weights(problem.reference_window(2)[0]))
+    w = tr.pack(step.info.predicted_inputs, step.info.predicted_states[1:])
+    assert step.info.cost == pytest.approx(float(tr.objective(w, p)), rel=1e-12)
+    X = step.info.predicted_states
+    R = problem.reference_window(2)
+    U = step.info.predicted_inputs
+    later = sum(float(np.sum((X[k + 1, :2] - R[k]) ** 2) + 1e-3 * np.sum((U[k] / [1.0, 10.0]) ** 2)) for k in range(1, 4))
+    first = float(ctrl.embedded_cost(uc.X0, U[0], R[0])[0]) + 1e-3 * float(np.sum((U[0] / [1.0, 10.0]) ** 2))
+    assert step.info.cost == pytest.approx(first + later + 10 * float(np.sum((X[4, :2] - R[3]) ** 2)), rel=1e-8)
