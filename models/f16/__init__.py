@@ -8,7 +8,8 @@ GCAS command law), simulated in batches by :class:`ClosedLoopSimulator` (fixed-s
 accurately by :func:`simulate_accurate` (adaptive, for validation).
 """
 
-from . import _casadi_mode  # noqa: F401  (NumPy interoperability mode of CasADi)
+import pikempc  # noqa: F401  (sets CasADi's NumPy interoperability mode, pikempc.base.casadi_bridge)
+
 from ._accurate import simulate_accurate
 from ._autopilot import MODES, advance_modes, wrap_angle
 from ._dataset import TrajectoryDataset, add_observation_noise, dataset_cache_dir, generate_dataset, sample_initial_conditions
