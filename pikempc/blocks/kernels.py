@@ -70,9 +70,13 @@ class GaussianKernel(Kernel):
     def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
         a = as_samples(a, "a")
         b = a if b is None else as_samples(b, "b", n_dim=a.shape[1])
-        sa, sb = self._scale(a), self._scale(b)
+        # Centre both sets (the kernel is translation invariant) so that the norm expansion
+        # below does not cancel catastrophically for points far from the origin.
+        centre = a.mean(axis=0) if a.shape[0] else 0.0
+        sa = self._scale(a - centre)
+        sb = sa if b is a else self._scale(b - centre)
         na = np.einsum("ij,ij->i", sa, sa)
-        nb = na if b is a else np.einsum("ij,ij->i", sb, sb)
+        nb = na if sb is sa else np.einsum("ij,ij->i", sb, sb)
         # One matrix product gives ||a_i||^2 + ||b_j||^2 - 2 a_i.b_j: no (n_a, n_b, d) temporary
         # and a single (n_a, n_b) buffer, transformed in place.
         left = np.column_stack([sa, na, np.ones_like(na)])
@@ -111,17 +115,21 @@ class ProductKernel(Kernel):
         if int(split) != split or split < 1:
             raise ValidationError(f"split: expected a positive integer, got {split!r}")
         self.first, self.second, self.split = first, second, int(split)
+        self._joint: dict[int, GaussianKernel | None] = {}
 
     def __repr__(self) -> str:
         return f"ProductKernel({self.first!r}, {self.second!r}, split={self.split})"
 
     def _joint_gaussian(self, d: int) -> GaussianKernel | None:
-        """Both factors Gaussian: their product is one Gaussian with per-dimension scales."""
-        if not (isinstance(self.first, GaussianKernel) and isinstance(self.second, GaussianKernel)):
-            return None
-        first = np.broadcast_to(self.first.length_scale, (self.split,))
-        second = np.broadcast_to(self.second.length_scale, (d - self.split,))
-        return GaussianKernel(np.concatenate([first, second]))
+        """Both factors Gaussian: their product is one Gaussian with per-dimension scales (cached per d)."""
+        if d not in self._joint:
+            joint = None
+            if isinstance(self.first, GaussianKernel) and isinstance(self.second, GaussianKernel):
+                first = np.broadcast_to(self.first.length_scale, (self.split,))
+                second = np.broadcast_to(self.second.length_scale, (d - self.split,))
+                joint = GaussianKernel(np.concatenate([first, second]))
+            self._joint[d] = joint
+        return self._joint[d]
 
     def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
         a = as_samples(a, "a")

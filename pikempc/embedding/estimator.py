@@ -43,7 +43,8 @@ class KernelEmbedding:
     input_kernel : Kernel, optional
         Kernel l on the control inputs; defaults to ``kernel`` with its length scale.
     regularization : float or "loo", default 1e-3
-        lambda >= 0, or ``"loo"`` to select it (and the length scale) by leave-one-out.
+        lambda >= 0, or ``"loo"`` to select it (and the length scale) by leave-one-out
+        (needs at least 2 samples; with none, lambda plays no role).
     standardize : bool, default False
         Divide every state and input dimension by its standard deviation over the sample
         before applying the kernels (for dimensions of very different magnitudes).
@@ -126,13 +127,15 @@ class KernelEmbedding:
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
         kernels = self._base_kernels()
         self.selection_: LeaveOneOutResult | None = None
+        if lam == "loo" and M == 1:
+            raise ValidationError("regularization='loo': leave-one-out needs at least 2 samples, got 1; give lambda explicitly")
         if lam == "loo" and M > 1:
             self.selection_ = self._select(kernels, targets)
             if self.length_scale_grid is not None:
                 kernels = self._kernels_with_length_scale(kernels, self.selection_.length_scale)
             lam = self.selection_.regularization
         elif lam == "loo":
-            lam = float(DEFAULT_REGULARIZATION_GRID[-1])
+            lam = 1.0  # no samples: lambda plays no role, the embedding is the prior
         self.kernel_ = kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
         self.regularization_ = float(lam)
         self.cholesky_ = self._factor(self.regularization_)
@@ -157,13 +160,19 @@ class KernelEmbedding:
     def _kernels_with_length_scale(self, kernels: tuple[Kernel, Kernel], ell: float) -> tuple[Kernel, Kernel]:
         if not all(isinstance(k, GaussianKernel) for k in kernels):
             raise TypeError("length_scale_grid: searching length scales needs Gaussian kernels")
+        if self.input_kernel is not None or any(k.length_scale.ndim for k in kernels):
+            raise ValidationError(
+                "length_scale_grid: a searched length scale replaces the scalar length scale shared by the state "
+                "and input kernels; got a separate input_kernel or per-dimension length scales, which the search "
+                "would discard (use standardize=True for per-dimension scaling, or leave length_scale_grid=None)"
+            )
         return GaussianKernel(ell), GaussianKernel(ell)
 
     def _select(self, kernels: tuple[Kernel, Kernel], targets: np.ndarray) -> LeaveOneOutResult:
         lams = DEFAULT_REGULARIZATION_GRID if self.regularization_grid is None else self.regularization_grid
         lams = check_positive(lams, "regularization_grid").ravel()
         if self.length_scale_grid is None:
-            return select_by_loo(lambda _: self._joint(kernels).gram(self.Z_), targets, [np.nan], lams)
+            return select_by_loo(lambda _: self._joint(kernels).gram(self.Z_), targets, [None], lams)
         ells = check_positive(self.length_scale_grid, "length_scale_grid").ravel()
         return select_by_loo(
             lambda ell: self._joint(self._kernels_with_length_scale(kernels, ell)).gram(self.Z_), targets, ells, lams

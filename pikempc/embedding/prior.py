@@ -55,7 +55,7 @@ class Prior:
         n = x.shape[0]
         try:
             raw = self._numeric(x, u)
-        except (TypeError, ValueError, IndexError) as exc:
+        except Exception as exc:  # noqa: BLE001 - any failure of user code is reported with context
             # keep the specific type of our own errors (ShapeError, NonFiniteError) for callers
             kind = type(exc) if isinstance(exc, ValidationError) else ValidationError
             raise kind(f"prior: calling it on X of shape {x.shape} and U of shape {u.shape} failed: {exc}") from exc
@@ -93,11 +93,14 @@ def as_prior(prior: Any) -> Prior | None:
 
         def numeric(x: np.ndarray, u: np.ndarray) -> np.ndarray:
             n = x.shape[0]
-            f = mapped.setdefault(n, prior.map(n))
+            if n not in mapped:
+                mapped[n] = prior.map(n)
+            f = mapped[n]
             args = [to_dm(x)] if prior.n_in() == 1 else [to_dm(x), to_dm(u)]
             return to_numpy(f(*args))
 
-        return Prior(numeric, lambda x, u: prior(x) if prior.n_in() == 1 else prior(x, u))
+        sizes = [prior.numel_in(i) for i in range(prior.n_in())] + [0]
+        return Prior(numeric, lambda x, u: prior(x) if prior.n_in() == 1 else prior(x, u), (sizes[0], sizes[1]))
     if callable(prior):
         return Prior(prior)
     raise TypeError(f"prior: expected None, a DiscreteModel, a casadi.Function or a callable, got {type(prior).__name__}")

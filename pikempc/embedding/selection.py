@@ -8,6 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..base.errors import SingularGramError
+from ..base.validation import as_samples, check_positive
+
 __all__ = ["LeaveOneOutResult", "loo_errors", "select_by_loo"]
 
 
@@ -17,8 +20,8 @@ class LeaveOneOutResult:
 
     Attributes
     ----------
-    length_scale : float
-        Selected length scale.
+    length_scale : float or None
+        Selected length scale (None when only lambda was searched).
     regularization : float
         Selected lambda.
     scores : ndarray of shape (n_length_scales, n_regularizations)
@@ -27,7 +30,7 @@ class LeaveOneOutResult:
         The grid.
     """
 
-    length_scale: float
+    length_scale: float | None
     regularization: float
     scores: np.ndarray
     length_scales: np.ndarray
@@ -51,6 +54,8 @@ def loo_errors(gram: np.ndarray, targets: np.ndarray, regularizations: Sequence[
     -------
     ndarray of shape (n_regularizations,)
     """
+    lams = check_positive(regularizations, "regularizations").ravel()
+    targets = as_samples(targets, "targets", n_samples=gram.shape[0])
     s, q = scipy.linalg.eigh(gram, check_finite=False)
     s = np.maximum(s, 0.0)
     qt = q.T @ targets
@@ -58,8 +63,8 @@ def loo_errors(gram: np.ndarray, targets: np.ndarray, regularizations: Sequence[
     # Many outputs (e.g. whole trajectories): work with the (M, M) Gram of the rotated targets
     # instead of the (M, n_outputs) residuals, so that each lambda costs O(M^3), not O(M^2 n_outputs).
     target_gram = qt @ qt.T if targets.shape[1] > targets.shape[0] else None
-    out = np.empty(len(regularizations))
-    for k, lam in enumerate(regularizations):
+    out = np.empty(len(lams))
+    for k, lam in enumerate(lams):
         shrink = lam / (s + lam)  # eigenvalues of I - H
         leverage = q2 @ shrink  # diagonal of I - H
         if target_gram is None:
@@ -86,8 +91,11 @@ def select_by_loo(
     targets : ndarray of shape (M, n_outputs)
         Regression targets (Y for the data-driven embedding, Y - F~ for PIKE).
     """
-    ells = np.asarray(length_scales, dtype=float)
-    lams = np.asarray(regularizations, dtype=float)
-    scores = np.vstack([loo_errors(gram_for(float(ell)), targets, lams) for ell in ells])
-    i, j = np.unravel_index(np.argmin(scores), scores.shape)
-    return LeaveOneOutResult(float(ells[i]), float(lams[j]), scores, ells, lams)
+    ells = list(length_scales)
+    lams = check_positive(regularizations, "regularizations").ravel()
+    scores = np.vstack([loo_errors(gram_for(ell), targets, lams) for ell in ells])
+    if not np.any(np.isfinite(scores)):
+        raise SingularGramError("leave-one-out: every score is non-finite; the Gram matrix is degenerate for this grid")
+    i, j = np.unravel_index(np.nanargmin(scores), scores.shape)
+    best = None if ells[i] is None else float(ells[i])
+    return LeaveOneOutResult(best, float(lams[j]), scores, np.array(ells, dtype=float), lams)

@@ -68,6 +68,7 @@ class EmbeddedCost:
         self.n_params = int(n_params)
         self.cost_function = _cost_function(cost, embedding.n_outputs_, self.n_params)
         self._sample_costs = self.cost_function.map(max(embedding.n_samples_, 1))
+        self._mapped: dict[int, ca.Function] = {}
         x = ca.SX.sym("x", embedding.n_states_)
         u = ca.SX.sym("u", embedding.n_inputs_)
         theta = ca.SX.sym("theta", self.n_params)
@@ -107,7 +108,10 @@ class EmbeddedCost:
         X, U = self.embedding._inputs(X, U)
         a = ca.DM(self.weights(theta))
         th = ca.DM(self._theta(theta))
-        f = self.function.map(X.shape[0])
+        n = X.shape[0]
+        if n not in self._mapped:
+            self._mapped[n] = self.function.map(n)
+        f = self._mapped[n]
         return to_numpy(f(to_dm(X), to_dm(U), th, a)).ravel()
 
 

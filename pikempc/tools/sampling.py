@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..base.errors import ValidationError
+from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_samples
 from .discrete_model import DiscreteModel
 
@@ -75,9 +75,11 @@ def sample_transitions(
     U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_dim=model.n_inputs, n_samples=M, allow_1d="point")
     p = None if parameters is None else parameters(gen, M)
     Y = model(X, U, p)
-    std = np.broadcast_to(np.asarray(noise_std, dtype=float), (model.n_states,))
-    if np.any(std < 0):
+    std = np.asarray(noise_std, dtype=float)
+    if std.ndim > 1 or (std.ndim == 1 and std.shape[0] != model.n_states):
+        raise ShapeError(f"noise_std: expected a scalar or {model.n_states} values (one per state), got shape {std.shape}")
+    if not np.all(np.isfinite(std)) or np.any(std < 0):
         raise ValidationError(f"noise_std: expected non-negative values, got {noise_std!r}")
     if np.any(std > 0):
-        Y = Y + gen.normal(size=Y.shape) * std
+        Y = Y + gen.normal(size=Y.shape) * np.broadcast_to(std, (model.n_states,))
     return TransitionData(X, U, Y)
