@@ -35,12 +35,12 @@ def box_indices() -> list[int]:
     return [STATE_NAMES.index(n) for n in load_data()["initial_conditions"]["box_for_random_draws"]["order"]]
 
 
-def _as_generator(rng: int | np.random.Generator | None) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if rng is None or isinstance(rng, (int, np.integer)):
+def _generator(rng: int | np.random.Generator | None) -> np.random.Generator:
+    """``np.random.default_rng(rng)`` (a Generator is returned as is), with the argument named on error."""
+    try:
         return np.random.default_rng(rng)
-    raise TypeError(f"rng: expected int, numpy Generator or None, got {type(rng).__name__}")
+    except TypeError:
+        raise TypeError(f"rng: expected int, numpy Generator or None, got {type(rng).__name__}") from None
 
 
 def sample_initial_conditions(n: int, rng: int | np.random.Generator | None = None) -> np.ndarray:
@@ -63,7 +63,7 @@ def sample_initial_conditions(n: int, rng: int | np.random.Generator | None = No
     if not (isinstance(n, (int, np.integer)) and n >= 1):
         raise ValueError(f"n: expected a positive int, got {n!r}")
     box = load_data()["initial_conditions"]["box_for_random_draws"]
-    draws = _as_generator(rng).uniform(box["low"], box["high"], size=(int(n), len(box["low"])))
+    draws = _generator(rng).uniform(box["low"], box["high"], size=(int(n), len(box["low"])))
     x0 = np.zeros((int(n), 13))
     x0[:, box_indices()] = draws
     return x0
@@ -87,7 +87,7 @@ def add_observation_noise(y: np.ndarray, rng: int | np.random.Generator | None =
     if not (np.isfinite(level) and level >= 0):
         raise ValueError(f"level: expected a non-negative number, got {level!r}")
     y = np.asarray(y, dtype=float)
-    return y + level * np.abs(y) * _as_generator(rng).standard_normal(y.shape)
+    return y + level * np.abs(y) * _generator(rng).standard_normal(y.shape)
 
 
 def dataset_cache_dir() -> Path:
@@ -208,7 +208,7 @@ def generate_dataset(
                 return TrajectoryDataset(x0=z["x0"], y=z["y"], y_clean=z["y_clean"], t=z["t"],
                                          n_requested=int(z["n_requested"]), dropped=dropped, settings=settings,
                                          from_cache=True)
-    gen = _as_generator(rng)
+    gen = _generator(rng)
     t0 = time.perf_counter()
     x0 = sample_initial_conditions(M, gen)
     sim = simulator if simulator is not None else ClosedLoopSimulator(dt=dt, gains=gains)
