@@ -12,13 +12,17 @@ the median over repeats of
   solves for the cost's sample weights, O(M^2)) and an ``EmbeddedCost`` whose weights are
   precomputed (O(M d) per point).
 
-    python examples/benchmark_embedding.py [--sizes 500 1000] [--repeats 5]
+    python examples/benchmark_embedding.py [--out DIR] [--quick] [--seed N] [--sizes 500 1000] [--repeats 5]
+
+With ``--out`` the figures are also written to ``DIR/benchmark_embedding.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -45,10 +49,17 @@ def prior_model() -> pk.DiscreteModel:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 5000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=None, help="sample sizes (default 500 1000 2000 5000)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="sizes 200 and 500, 2 repeats")
+    parser.add_argument("--out", type=Path, default=None, help="directory for benchmark_embedding.json")
     args = parser.parse_args(argv)
+    if args.sizes is None:
+        args.sizes = [200, 500] if args.quick else [500, 1000, 2000, 5000]
+    if args.quick:
+        args.repeats = min(args.repeats, 2)
+    rows = []
     rng = np.random.default_rng(args.seed)
     prior = prior_model()
     kernel = pk.GaussianKernel(0.75)
@@ -78,11 +89,19 @@ def main(argv: list[str] | None = None) -> None:
         weights = ca.DM(embedded.weights([0.3, 0.3]))
         t_embedded = median_time(lambda: embedded.function(x_new.T, u_new.T, [0.3, 0.3], weights), 20)
         floor = t_gram + t_cho
+        rows.append({
+            "M": m, "gram_s": t_gram, "cho_factor_s": t_cho, "fit_data_driven_s": t_fit_dd, "fit_pike_s": t_fit_pike,
+            "ratio_data_driven": t_fit_dd / floor, "ratio_pike": t_fit_pike / floor, "predict_s": t_predict,
+            "expectation_s": t_expect, "embedded_cost_s": t_embedded,
+        })
         print(
             f"{m:>5} {t_gram:9.4f} {t_cho:9.4f} {t_fit_dd:9.4f} {t_fit_pike:10.4f} {t_fit_dd / floor:9.2f}"
             f" {t_fit_pike / floor:10.2f} {t_predict * 1e3:7.3f}ms {t_expect * 1e3:7.3f}ms {t_embedded * 1e3:7.3f}ms"
         )
     print("times in seconds unless marked; ratio = fit / (gram + cho), goal <= 1.5")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "benchmark_embedding.json").write_text(json.dumps({"repeats": args.repeats, "results": rows}, indent=2))
 
 
 if __name__ == "__main__":
