@@ -9,7 +9,7 @@ import pytest
 
 import pikempc as pk
 from models import unicycle as uc
-from pikempc.control import ActionSetController, ContinuousController, TrackingCost
+from pikempc.control import ActionSetController, ContinuousController, Controller, TrackingCost
 from pikempc.mpc import MPCController, MPCProblem, PredictionModel
 from pikempc.simulate import simulate
 
@@ -80,6 +80,7 @@ def test_warm_start_reduces_iterations(embedding):
 
 def test_plan_is_consistent_with_the_mean_prediction(embedding):
     ctrl = MPCController(MPCProblem(embedding, 4, TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)))
+    assert isinstance(ctrl, Controller) and ctrl.reference_horizon == 4
     step = ctrl.step(uc.X0, 0)
     roll = embedding.rollout(uc.X0, inputs=step.info.predicted_inputs)[0]
     np.testing.assert_allclose(step.info.predicted_states, roll, atol=1e-6)

@@ -1,5 +1,13 @@
 """H-step model predictive control with a kernel embedding (or a model) as prediction model.
 
+:class:`MPCProblem` states the problem (prediction model, horizon, costs of (x, u, reference),
+input box and rate limits, state and chance constraints, a stored reference that shifts with
+the step index); :class:`MPCController` transcribes it once into a multiple-shooting CasADi NLP
+(IPOPT or sqpmethod) and implements the controller protocol of :mod:`pikempc.control`, so it runs
+in :func:`pikempc.simulate`. The first predicted step uses the embedded expectation of the stage
+cost exactly; later steps propagate the embedding's mean (an approximation, see
+:mod:`pikempc.mpc.prediction`).
+
 >>> problem = MPCProblem(embedding, horizon=10, stage_cost=TrackingCost([0, 1]),
 ...                      input_box=box, reference=target)          # doctest: +SKIP
 >>> controller = MPCController(problem)                               # doctest: +SKIP
@@ -8,7 +16,7 @@
 """
 
 from .constraints import ChanceConstraint, StateConstraint, disk, state_box
-from .controller import MPCController
+from .controller import WARM_START_IPOPT, MPCController
 from .prediction import PredictionModel
 from .problem import MPCProblem
 from .result import MPCStepInfo
@@ -17,6 +25,7 @@ from .transcription import NLP_SOLVERS, Transcription
 __all__ = [
     "MPCProblem",
     "MPCController",
+    "WARM_START_IPOPT",
     "MPCStepInfo",
     "PredictionModel",
     "Transcription",
