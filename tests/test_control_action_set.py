@@ -264,3 +264,71 @@ def test_batched_prior_cost_equals_cost_of_batched_prior(pike, actions):
         expected = tracking(values.prior_next_states(x), z)
         np.testing.assert_allclose(values.prior_part(x, z), expected, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(model_values.values(x, z), tracking(model_values.next_states(x), z), rtol=1e-12, atol=1e-14)
+
+
+# ------------------------------------------------------------------------- non-finite values
+def _sqrt_model():
+    """``y = sqrt(x + u)``: undefined (NaN) wherever x + u < 0."""
+    import casadi as ca
+
+    return pk.DiscreteModel.from_function(lambda x, u, p: ca.sqrt(x + u), 1, 1)
+
+
+SQRT_ACTIONS = np.array([[-2.0], [0.0], [1.0]])
+
+
+@pytest.fixture(scope="module")
+def sqrt_pike():
+    gen = np.random.default_rng(5)
+    X, U = gen.uniform(1.0, 2.0, (40, 1)), gen.uniform(0.0, 1.0, (40, 1))
+    Y = np.sqrt(X + U) + 0.01 * gen.standard_normal((40, 1))
+    return pk.KernelEmbedding(prior=_sqrt_model(), kernel=pk.GaussianKernel(0.5), regularization=1e-3).fit(X, U, Y)
+
+
+def _sqrt_controllers(sqrt_pike):
+    cost = pk.TrackingCost([0])
+    below = pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper=10.0, name="y below 10")
+    return {
+        "argmin": pk.greedy_controller(_sqrt_model(), SQRT_ACTIONS, cost),
+        "quadratic": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, cost),
+        "generic": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, lambda Y, z: (Y[:, 0] - z[0]) ** 2, n_reference=1),
+        "lp": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, cost, constraints=[below], mixed="argmax"),
+        "lp_scipy": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, cost, always_lp=True, lp_backend="scipy", mixed="argmax"),
+    }
+
+
+@pytest.mark.parametrize("which", ["argmin", "quadratic", "generic", "lp", "lp_scipy"])
+def test_no_finite_action_cost_is_reported_with_documented_fallback(sqrt_pike, which):
+    """x = -5: the prior is NaN for every action; never 'optimal' with a NaN cost."""
+    ctrl = _sqrt_controllers(sqrt_pike)[which]
+    step = ctrl.step([-5.0], 0, [1.0])
+    assert step.info.status == pk.control.NONFINITE == "nonfinite"
+    assert step.info.fallback and not step.info.success
+    assert np.isnan(step.info.cost) and np.all(np.isfinite(step.u))
+    # the documented fallback: the action nearest the centroid of the action set
+    assert ctrl.fallback_index == 1
+    np.testing.assert_array_equal(step.u, [0.0])
+    assert step.info.details["n_nonfinite"] == 3
+
+
+@pytest.mark.parametrize("which", ["argmin", "quadratic", "generic", "lp", "lp_scipy"])
+def test_nonfinite_actions_are_excluded_from_the_choice(sqrt_pike, which):
+    """x = 1: the action u = -2 has a NaN cost; the choice is the best of the other two."""
+    ctrl = _sqrt_controllers(sqrt_pike)[which]
+    for z, best in ((1.4, 2), (0.9, 1)):
+        J = ctrl.action_costs(np.array([1.0]), np.array([z]))
+        assert np.isnan(J[0]) and np.all(np.isfinite(J[1:]))
+        step = ctrl.step([1.0], 0, [z])
+        assert step.info.status == OPTIMAL and not step.info.fallback
+        assert step.info.details["action_index"] == best
+        assert step.info.cost == pytest.approx(J[best], rel=1e-9, abs=1e-12)
+        assert step.info.details["n_nonfinite"] == 1
+        if "gamma" in step.info.details:
+            assert step.info.details["gamma"][0] == 0.0
+
+
+def test_lp_respects_allowed_actions():
+    lp = ActionLP(3, 0)
+    sol = lp.solve(np.array([0.0, 2.0, 1.0]), np.zeros((0, 3)), np.zeros(0), allowed=np.array([False, True, True]))
+    assert sol.status == OPTIMAL
+    np.testing.assert_allclose(sol.gamma, [0.0, 0.0, 1.0], atol=1e-9)

@@ -114,3 +114,18 @@ def test_bad_arguments(warm):
     ctrl = pk.ContinuousController(warm)  # the box of the action set
     with pytest.raises(pk.NonFiniteError):
         ctrl.step([np.inf, 0, 0], 0, [0, 0])
+
+
+def test_no_finite_action_cost_gives_nonfinite_fallback():
+    """A prior undefined at the state (sqrt of a negative number): reported, never NaN as optimal."""
+    prior = pk.DiscreteModel.from_function(lambda x, u, p: ca.sqrt(x + u), 1, 1)
+    gen = np.random.default_rng(2)
+    X, U = gen.uniform(1.0, 2.0, (30, 1)), gen.uniform(0.0, 1.0, (30, 1))
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.5), regularization=1e-3).fit(X, U, np.sqrt(X + U))
+    warm = pk.ActionSetController(emb, pk.InputBox([-2.0], [1.0]).grid([4]), pk.TrackingCost([0]))
+    ctrl = pk.ContinuousController(warm)
+    step = ctrl.step([-5.0], 0, [1.0])
+    assert step.info.status == pk.control.NONFINITE and step.info.fallback and np.isnan(step.info.cost)
+    np.testing.assert_array_equal(step.u, warm.actions[warm.fallback_index])
+    ok = ctrl.step([1.5], 0, [1.3])
+    assert np.isfinite(ok.info.cost) and ok.info.status == OPTIMAL

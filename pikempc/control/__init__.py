@@ -14,6 +14,7 @@ from .costs import TrackingCost, evaluate_cost
 from .lp import ActionLP, LPSolution
 from .protocol import (
     INFEASIBLE,
+    NONFINITE,
     OPTIMAL,
     SOLVER_FAILED,
     WORSE_THAN_ACTION,
@@ -32,6 +33,7 @@ __all__ = [
     "INFEASIBLE",
     "SOLVER_FAILED",
     "WORSE_THAN_ACTION",
+    "NONFINITE",
     "TrackingCost",
     "evaluate_cost",
     "ActionValues",

@@ -22,7 +22,7 @@ from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
 from .action_values import ActionValues, action_values
 from .lp import ActionLP
-from .protocol import OPTIMAL, ControllerBase, ControlStep, StepInfo
+from .protocol import NONFINITE, OPTIMAL, ControllerBase, ControlStep, StepInfo
 
 __all__ = ["ExpectationConstraint", "chance_constraint", "ActionSetController", "greedy_controller"]
 
@@ -102,7 +102,14 @@ class ActionSetController(ControllerBase):
     Fallback when the constrained LP is infeasible (status ``"infeasible"``) or the LP solver
     fails (``"solver_failed"``): the action of least worst-case constraint violation
     ``max_k (G_kj - upper_k)^+``, ties broken by the lowest cost. ``details`` of every step
-    hold ``action_index`` and, for LP steps, ``gamma`` (P,) and ``constraint_values``.
+    hold ``action_index``, ``n_nonfinite`` and, for LP steps, ``gamma`` (P,) and
+    ``constraint_values``.
+
+    Non-finite values (e.g. a prior undefined at the state gives a NaN predicted cost): actions
+    whose expected cost or constraint values are not finite are excluded, the argmin / LP runs
+    over the others and ``details["n_nonfinite"]`` counts the excluded ones. When no action is
+    left the step returns the action nearest the centroid of the action set
+    (:attr:`fallback_index`) with status ``"nonfinite"``, ``fallback=True`` and cost NaN.
     """
 
     def __init__(
@@ -139,6 +146,9 @@ class ActionSetController(ControllerBase):
         self.lp = ActionLP(self.n_actions, len(self.constraints), lp_backend) if self.use_lp else None
         self.mixed = mixed
         self._rng = np.random.default_rng(rng)
+        #: Index of the fallback action when no action has a finite cost: the action nearest the
+        #: centroid of the action set (a mid-range input).
+        self.fallback_index = int(np.argmin(np.sum((self.actions - self.actions.mean(axis=0)) ** 2, axis=1)))
 
     @property
     def n_actions(self) -> int:
@@ -155,22 +165,47 @@ class ActionSetController(ControllerBase):
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
         J = self.values.values(x, reference)
+        G = self._constraint_matrix(x, reference) if self.use_lp else None
+        usable = np.isfinite(J)
+        if G is not None and G.shape[0]:
+            usable &= np.all(np.isfinite(G), axis=0)
+        n_usable = int(np.count_nonzero(usable))
+        if n_usable == 0:
+            return self._nonfinite_step(start)
+        all_usable = n_usable == self.n_actions
+        n_nonfinite = self.n_actions - n_usable
         if not self.use_lp:
-            j = int(np.argmin(J))
-            info = StepInfo(OPTIMAL, float(J[j]), time.perf_counter() - start, False, {"action_index": j})
+            j = int(np.argmin(J)) if all_usable else int(np.argmin(np.where(usable, J, np.inf)))
+            info = StepInfo(OPTIMAL, float(J[j]), time.perf_counter() - start, False, {"action_index": j, "n_nonfinite": n_nonfinite})
             return ControlStep(self.actions[j].copy(), info)
-        G = np.vstack([cv.values(x, reference) for cv in self._constraint_values]) if self.constraints else np.zeros((0, self.n_actions))
-        sol = self.lp.solve(J, G, self._upper)
+        if not all_usable:  # the LP sees only the usable actions (the others get weight 0)
+            J, G = np.where(usable, J, 0.0), np.where(usable, G, 0.0)
+        sol = self.lp.solve(J, G, self._upper, allowed=None if all_usable else usable)
         if sol.status == OPTIMAL:
             gamma = sol.gamma
             j = int(self._rng.choice(self.n_actions, p=gamma)) if self.mixed == "sample" else int(np.argmax(gamma))
-            details = {"action_index": j, "gamma": gamma, "constraint_values": G @ gamma, "lp_message": sol.message}
+            details = {"action_index": j, "gamma": gamma, "constraint_values": G @ gamma, "lp_message": sol.message, "n_nonfinite": n_nonfinite}
             info = StepInfo(OPTIMAL, float(J @ gamma), time.perf_counter() - start, False, details)
             return ControlStep(self.actions[j].copy(), info)
         violation = np.max(np.maximum(G - self._upper[:, None], 0.0), axis=0) if self.constraints else np.zeros(self.n_actions)
+        if not all_usable:
+            violation = np.where(usable, violation, np.inf)
         j = int(np.lexsort((J, violation))[0])
-        details = {"action_index": j, "constraint_values": G[:, j], "lp_message": sol.message}
+        details = {"action_index": j, "constraint_values": G[:, j], "lp_message": sol.message, "n_nonfinite": n_nonfinite}
         info = StepInfo(sol.status, float(J[j]), time.perf_counter() - start, True, details)
+        return ControlStep(self.actions[j].copy(), info)
+
+    def _constraint_matrix(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """``G`` of shape (n_constraints, P): the embedded expectation of every constraint for every action."""
+        if not self.constraints:
+            return np.zeros((0, self.n_actions))
+        return np.vstack([cv.values(x, reference) for cv in self._constraint_values])
+
+    def _nonfinite_step(self, start: float) -> ControlStep:
+        """The documented fallback when no action has a finite cost (and finite constraint values)."""
+        j = self.fallback_index
+        details = {"action_index": j, "n_nonfinite": self.n_actions}
+        info = StepInfo(NONFINITE, float("nan"), time.perf_counter() - start, True, details)
         return ControlStep(self.actions[j].copy(), info)
 
 

@@ -126,7 +126,11 @@ class ActionValues:
         return int(self.actions.shape[0])
 
     def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:  # pragma: no cover
-        """Expected value of the cost for every action, array of shape (P,)."""
+        """Expected value of the cost for every action, array of shape (P,).
+
+        Entries may be NaN or inf where the model (or prior) is undefined at ``x``: the
+        controllers check them (see :class:`~pikempc.control.ActionSetController`).
+        """
         raise NotImplementedError
 
     def sample_weights(self, reference: np.ndarray) -> np.ndarray | None:
@@ -171,7 +175,7 @@ class ModelActionValues(ActionValues):
     def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
         if self._cost_at_actions is not None:
             return to_numpy(self._cost_at_actions(x, reference)).ravel()
-        return evaluate_cost(self.cost, self.next_states(x), reference)
+        return evaluate_cost(self.cost, self.next_states(x), reference, finite=False)
 
 
 class EmbeddedActionValues(ActionValues):
@@ -252,7 +256,7 @@ class EmbeddedActionValues(ActionValues):
         if self._prior_cost is not None:
             return to_numpy(self._prior_cost(x, reference)).ravel()
         prior_y = self.prior_next_states(x)
-        return 0.0 if prior_y is None else evaluate_cost(self.cost, prior_y, reference)
+        return 0.0 if prior_y is None else evaluate_cost(self.cost, prior_y, reference, finite=False)
 
     def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
         return self.embedded_part(x, self.sample_weights(reference)) + self.prior_part(x, reference)

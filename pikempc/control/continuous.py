@@ -23,7 +23,7 @@ from ..embedding.symbolic import EmbeddedCost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
 from .costs import TrackingCost, casadi_cost
-from .protocol import OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
+from .protocol import NONFINITE, OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
 
 __all__ = ["ContinuousController", "NLP_SOLVERS"]
 
@@ -57,8 +57,10 @@ class ContinuousController(ControllerBase):
     -----
     Per-step fallback to the best action: when the solver reports failure (status
     ``"solver_failed"``, the solver's own status in ``details["solver_status"]``) or when it
-    converges to a worse point (status ``"worse_than_action"``). ``details`` hold
-    ``action_cost``, ``iterations`` and ``solver_status``.
+    converges to a worse point (status ``"worse_than_action"``). Actions of non-finite
+    embedded cost are not used as starts; when none is finite the warm start's
+    ``fallback_index`` action is returned with status ``"nonfinite"`` and cost NaN.
+    ``details`` hold ``action_cost``, ``iterations``, ``solver_status`` and ``n_nonfinite``.
     """
 
     def __init__(
@@ -130,7 +132,13 @@ class ContinuousController(ControllerBase):
         values = self.warm_start.values
         weights = values.sample_weights(reference)
         J_actions = values.embedded_part(x, weights) + values.prior_part(x, reference)
-        order = np.argsort(J_actions)[: self.n_starts]
+        usable = np.flatnonzero(np.isfinite(J_actions))
+        if usable.size == 0:
+            j = self.warm_start.fallback_index
+            details = {"action_index": j, "action_cost": float("nan"), "iterations": 0, "solver_status": "", "n_nonfinite": self.warm_start.n_actions}
+            info = StepInfo(NONFINITE, float("nan"), time.perf_counter() - start, True, details)
+            return ControlStep(self.warm_start.actions[j].copy(), info)
+        order = usable[np.argsort(J_actions[usable])[: self.n_starts]]
         best_action = self.warm_start.actions[order[0]]
         action_cost = float(self.objective(best_action, x, reference, weights))
         params = np.concatenate([x, reference, weights])
@@ -150,10 +158,16 @@ class ContinuousController(ControllerBase):
                 continue
             u = np.clip(np.asarray(sol["x"]).ravel(), self.box.low, self.box.high)
             J_u = float(self.objective(u, x, reference, weights))
-            if J_u <= best_J + self.tolerance:
+            if np.isfinite(J_u) and J_u <= best_J + self.tolerance:
                 best_u, best_J, status = u, min(J_u, best_J), OPTIMAL
         fallback = status != OPTIMAL
-        details = {"action_index": int(order[0]), "action_cost": action_cost, "iterations": iterations, "solver_status": solver_status}
+        details = {
+            "action_index": int(order[0]),
+            "action_cost": action_cost,
+            "iterations": iterations,
+            "solver_status": solver_status,
+            "n_nonfinite": self.warm_start.n_actions - int(usable.size),
+        }
         info = StepInfo(status, best_J, time.perf_counter() - start, fallback, details)
         return ControlStep(np.array(best_u, dtype=np.float64), info)
 

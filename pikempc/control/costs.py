@@ -63,8 +63,15 @@ class TrackingCost:
         return value
 
 
-def evaluate_cost(cost: Callable[[np.ndarray, np.ndarray], Any], Y: np.ndarray, reference: np.ndarray, name: str = "cost") -> np.ndarray:
-    """``cost(Y, reference)`` checked to be finite with one value per row: shape (n,)."""
+def evaluate_cost(
+    cost: Callable[[np.ndarray, np.ndarray], Any], Y: np.ndarray, reference: np.ndarray, name: str = "cost", finite: bool = True
+) -> np.ndarray:
+    """``cost(Y, reference)`` checked to have one value per row: shape (n,).
+
+    With ``finite=True`` (sample costs) non-finite values raise :class:`~pikempc.NonFiniteError`;
+    with ``finite=False`` (costs of predicted next states inside a control step) they are
+    returned, for the controller to report and fall back on.
+    """
     n = Y.shape[0]
     try:
         values = cost(Y, reference)
@@ -73,6 +80,10 @@ def evaluate_cost(cost: Callable[[np.ndarray, np.ndarray], Any], Y: np.ndarray, 
             f"{name}: expected a vectorised callable cost(Y, reference) -> (n,) for Y of shape {Y.shape} "
             f"and reference of shape {np.shape(reference)}; calling it failed: {exc}"
         ) from None
+    if not finite:
+        arr = np.asarray(values, dtype=np.float64)
+        if arr.shape in ((n,), (n, 1)):
+            return arr.reshape(n)
     return cost_values(values, n, name)
 
 

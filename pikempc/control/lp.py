@@ -65,14 +65,18 @@ class ActionLP:
             self._solver = ca.conic("action_lp", backend, structure, opts)
             self._lba = np.concatenate([[1.0], np.full(self.n_constraints, -np.inf)])
 
-    def solve(self, costs: np.ndarray, constraint_values: np.ndarray, upper: np.ndarray) -> LPSolution:
-        """Solve for ``costs`` (P,), ``constraint_values`` (n_constraints, P) and bounds ``upper`` (n_constraints,)."""
+    def solve(self, costs: np.ndarray, constraint_values: np.ndarray, upper: np.ndarray, allowed: np.ndarray | None = None) -> LPSolution:
+        """Solve for ``costs`` (P,), ``constraint_values`` (n_constraints, P) and bounds ``upper`` (n_constraints,).
+
+        ``allowed`` (bool, shape (P,)), when given, fixes the weight of every other action to 0.
+        """
+        ubx = np.inf if allowed is None else np.where(allowed, np.inf, 0.0)
         if self.backend == "scipy":
-            return self._solve_scipy(costs, constraint_values, upper)
+            return self._solve_scipy(costs, constraint_values, upper, allowed)
         A = np.vstack([np.ones((1, self.n_actions)), constraint_values])
         uba = np.concatenate([[1.0], upper])
         try:
-            sol = self._solver(g=costs, a=A, lba=self._lba, uba=uba, lbx=0.0, ubx=np.inf)
+            sol = self._solver(g=costs, a=A, lba=self._lba, uba=uba, lbx=0.0, ubx=ubx)
         except RuntimeError as exc:  # the plugin itself raised
             return LPSolution(None, SOLVER_FAILED, str(exc))
         stats = self._solver.stats()
@@ -82,16 +86,17 @@ class ActionLP:
             return LPSolution(None, INFEASIBLE if infeasible else SOLVER_FAILED, message)
         return LPSolution(_on_simplex(np.asarray(sol["x"]).ravel()), OPTIMAL, message)
 
-    def _solve_scipy(self, costs: np.ndarray, G: np.ndarray, upper: np.ndarray) -> LPSolution:
+    def _solve_scipy(self, costs: np.ndarray, G: np.ndarray, upper: np.ndarray, allowed: np.ndarray | None) -> LPSolution:
         from scipy.optimize import linprog
 
+        bounds = (0.0, None) if allowed is None else [(0.0, None if ok else 0.0) for ok in allowed]
         res = linprog(
             costs,
             A_ub=G if self.n_constraints else None,
             b_ub=upper if self.n_constraints else None,
             A_eq=np.ones((1, self.n_actions)),
             b_eq=[1.0],
-            bounds=(0.0, None),
+            bounds=bounds,
             method="highs",
         )
         if res.status == 0:

@@ -31,6 +31,7 @@ __all__ = [
     "INFEASIBLE",
     "SOLVER_FAILED",
     "WORSE_THAN_ACTION",
+    "NONFINITE",
 ]
 
 #: The step was solved to optimality (argmin, LP or NLP).
@@ -41,6 +42,9 @@ INFEASIBLE = "infeasible"
 SOLVER_FAILED = "solver_failed"
 #: The NLP converged to a point worse than the warm start; the warm start was returned.
 WORSE_THAN_ACTION = "worse_than_action"
+#: No action had a finite expected cost (e.g. the prior is undefined at the state); the
+#: controller's documented fallback input was returned and the reported cost is NaN.
+NONFINITE = "nonfinite"
 
 
 @dataclass(frozen=True)
@@ -50,7 +54,8 @@ class StepInfo:
     Attributes
     ----------
     status : str
-        ``"optimal"``, ``"infeasible"``, ``"solver_failed"``, ``"worse_than_action"``, or a
+        ``"optimal"``, ``"infeasible"``, ``"solver_failed"``, ``"worse_than_action"``,
+        ``"nonfinite"``, or a
         solver's own return status (e.g. IPOPT's ``"Maximum_Iterations_Exceeded"``).
     cost : float
         The controller's objective at the returned input (e.g. the embedded expected cost).
