@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import models.f16 as f16
+import pikempc as pk
 
 MANIFEST = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "f16" / "reference" / "manifest.json"
 
@@ -97,3 +98,20 @@ def test_argument_errors(sim):
         sim.simulate(f16.sample_initial_conditions(1, 0), 10, init_mode="cruise")
     with pytest.raises(TypeError, match="gains"):
         f16.ClosedLoopSimulator(gains="reference")
+
+
+def test_errors_are_pikempc_errors(sim):
+    with pytest.raises(pk.ShapeError, match=r"x0: expected shape \(n_traj, 13\)"):
+        sim.simulate(np.zeros((2, 5)), 10)
+    with pytest.raises(pk.NonFiniteError, match="x0: expected finite"):
+        sim.simulate(np.full((1, 13), np.nan), 10)
+    with pytest.raises(pk.ShapeError, match=r"params: expected shape \(4,\) or \(2, 4\), got \(2, 5\)"):
+        sim.parameters(np.zeros((2, 5)), 2)
+    with pytest.raises(pk.ValidationError, match="mode: expected one of"):
+        sim.simulate(f16.sample_initial_conditions(1, 0), 10, init_mode="cruise")
+    with pytest.raises(pk.ValidationError, match="reading: expected one of"):
+        f16.plant_parameters("halved")
+    with pytest.raises(pk.ShapeError, match=r"K: expected shape \(3, 8\)"):
+        f16.LqrGains(K=np.zeros((2, 8)), alpha_eq=0.0, u_eq=np.zeros(4))
+    with pytest.raises(pk.ValidationError, match="simulator: expected dt=0.02"):
+        f16.generate_dataset(2, n_steps=2, dt=0.02, simulator=sim, cache_dir=False)

@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from pikempc import ShapeError
+
 from ._autopilot import MODES, advance_modes, mode_code, mode_indicators
 from ._compile import compiled
 from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
@@ -68,7 +70,7 @@ def simulate_accurate(
     t_start = time.perf_counter()
     x = np.asarray(x0, dtype=float).reshape(-1)
     if x.shape not in ((13,), (16,)):
-        raise ValueError(f"x0: expected shape (13,) or (16,), got {np.shape(x0)}")
+        raise ShapeError(f"x0: expected shape (13,) or (16,), got {np.shape(x0)}")
     if x.size == 13:
         x = np.concatenate([x, np.zeros(3)])
     gains = gains if gains is not None else reference_gains()

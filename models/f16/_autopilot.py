@@ -12,6 +12,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from pikempc import ValidationError
+
 from ._tables import load_data
 
 __all__ = ["MODES", "mode_code", "mode_indicators", "autopilot_commands", "advance_modes", "wrap_angle"]
@@ -22,12 +24,12 @@ STANDBY, ROLL, PULL, WAITING = range(4)
 
 
 def mode_code(mode: str | int) -> int:
-    """Index of a mode given by name or index; raises ``ValueError`` for anything else."""
+    """Index of a mode given by name or index; raises :class:`pikempc.ValidationError` for anything else."""
     if isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(MODES):
         return int(mode)
     if isinstance(mode, str) and mode in MODES:
         return MODES.index(mode)
-    raise ValueError(f"mode: expected one of {MODES} (or its index), got {mode!r}")
+    raise ValidationError(f"mode: expected one of {MODES} (or its index), got {mode!r}")
 
 
 def mode_indicators(modes: np.ndarray) -> np.ndarray:

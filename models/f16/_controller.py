@@ -13,6 +13,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from pikempc import ShapeError
+
 from ._autopilot import autopilot_commands
 from ._plant import PARAM_NAMES, plant_expressions
 from ._tables import load_data
@@ -49,9 +51,9 @@ class LqrGains:
         K = np.asarray(self.K, dtype=float)
         u_eq = np.asarray(self.u_eq, dtype=float)
         if K.shape != (3, 8):
-            raise ValueError(f"K: expected shape (3, 8), got {K.shape}")
+            raise ShapeError(f"K: expected shape (3, 8), got {K.shape}")
         if u_eq.shape != (4,):
-            raise ValueError(f"u_eq: expected shape (4,), got {u_eq.shape}")
+            raise ShapeError(f"u_eq: expected shape (4,), got {u_eq.shape}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "u_eq", u_eq)
         object.__setattr__(self, "alpha_eq", float(self.alpha_eq))
@@ -77,7 +79,7 @@ def closed_loop_parameters(plant_params: np.ndarray, gains: LqrGains) -> np.ndar
     """Stack plant parameters (4,) and controller into the closed-loop vector (N_CL_PARAMS,)."""
     pp = np.asarray(plant_params, dtype=float).reshape(-1)
     if pp.shape != (len(PARAM_NAMES),):
-        raise ValueError(f"plant_params: expected shape ({len(PARAM_NAMES)},), got {pp.shape}")
+        raise ShapeError(f"plant_params: expected shape ({len(PARAM_NAMES)},), got {pp.shape}")
     return np.concatenate([pp, gains.K.reshape(-1), [gains.alpha_eq], gains.u_eq])
 
 

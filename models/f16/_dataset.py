@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pikempc import ValidationError
+
 from ._controller import LqrGains, reference_gains
 from ._plant import plant_parameters
 from ._simulate import INVALID_REASONS, ClosedLoopSimulator
@@ -61,7 +63,7 @@ def sample_initial_conditions(n: int, rng: int | np.random.Generator | None = No
     array of shape (n, 13)
     """
     if not (isinstance(n, (int, np.integer)) and n >= 1):
-        raise ValueError(f"n: expected a positive int, got {n!r}")
+        raise ValidationError(f"n: expected a positive int, got {n!r}")
     box = load_data()["initial_conditions"]["box_for_random_draws"]
     draws = _generator(rng).uniform(box["low"], box["high"], size=(int(n), len(box["low"])))
     x0 = np.zeros((int(n), 13))
@@ -85,7 +87,7 @@ def add_observation_noise(y: np.ndarray, rng: int | np.random.Generator | None =
     array of the shape of ``y``
     """
     if not (np.isfinite(level) and level >= 0):
-        raise ValueError(f"level: expected a non-negative number, got {level!r}")
+        raise ValidationError(f"level: expected a non-negative number, got {level!r}")
     y = np.asarray(y, dtype=float)
     return y + level * np.abs(y) * _generator(rng).standard_normal(y.shape)
 
@@ -213,7 +215,8 @@ def generate_dataset(
     x0 = sample_initial_conditions(M, gen)
     sim = simulator if simulator is not None else ClosedLoopSimulator(dt=dt, gains=gains)
     if sim.dt != float(dt) or not np.array_equal(sim.gains.K, gains.K):
-        raise ValueError(f"simulator: expected dt={dt} and the given gains, got dt={sim.dt}")
+        raise ValidationError(f"simulator: expected dt={float(dt)} and the gains of `gains`, got dt={sim.dt} "
+                              f"and {'the same' if np.array_equal(sim.gains.K, gains.K) else 'other'} gains")
     res = sim.simulate(x0, n_steps, params=pp, init_mode=init_mode, progress="f16 dataset" if progress else False)
     dropped = {}
     keep = np.ones(M, dtype=bool)

@@ -13,6 +13,8 @@ import casadi as ca
 import control
 import numpy as np
 
+from pikempc import SolverError
+
 from ._controller import LqrGains
 from ._plant import plant_expressions, plant_parameters
 from ._tables import load_data
@@ -86,7 +88,7 @@ def trim_wings_level(vt: float = 502.0, h: float = 1000.0, params: np.ndarray | 
     solver = ca.rootfinder("trim", "newton", g, {"abstol": 1e-13, "max_iter": 100})
     sol = np.asarray(solver(ca.DM([0.04, 0.14, -0.75])).full()).ravel()
     if sol[1] > tg["break_throttle"]:
-        raise RuntimeError(f"trim: expected a throttle below the afterburner break, got {sol[1]:.4f}")
+        raise SolverError(f"trim: expected a throttle below the afterburner break, got {sol[1]:.4f}")
     f = ca.Function("f", [z], [xdot, x, u])
     res, xs, us = (np.asarray(v.full()).ravel() for v in f(ca.DM(sol)))
     return TrimPoint(x=xs, u=us, residual=res)

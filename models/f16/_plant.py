@@ -17,6 +17,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from pikempc import ValidationError
+
 from ._aero import aero_coefficients
 from ._engine import air_data, commanded_power, power_rate, thrust
 from ._tables import build_tables, load_data
@@ -61,7 +63,7 @@ def plant_parameters(reading: str = "true", table_mode: str | None = None) -> np
     else:
         readings = data["prior_model_modifications"]["readings"]
         if reading not in readings:
-            raise ValueError(f"reading: expected one of {READINGS}, got {reading!r}")
+            raise ValidationError(f"reading: expected one of {READINGS}, got {reading!r}")
         rd = readings[reading]
         factor = float(rd["elevator_table_factor"])
         mode = rd.get("table_mode", "whole")
@@ -69,7 +71,7 @@ def plant_parameters(reading: str = "true", table_mode: str | None = None) -> np
     if table_mode is not None:
         mode = table_mode
     if mode not in ("whole", "increment"):
-        raise ValueError(f"table_mode: expected 'whole' or 'increment', got {mode!r}")
+        raise ValidationError(f"table_mode: expected 'whole' or 'increment', got {mode!r}")
     return np.array([g_grav, g_load, factor, 1.0 if mode == "increment" else 0.0])
 
 

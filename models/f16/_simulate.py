@@ -16,10 +16,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from pikempc import NonFiniteError, ShapeError, ValidationError
+
 from ._autopilot import MODES, advance_modes, mode_code, mode_indicators
 from ._compile import compiled
 from ._controller import LqrGains, N_CL_PARAMS, closed_loop_function, closed_loop_parameters, reference_gains
-from ._plant import plant_parameters
+from ._plant import PARAM_NAMES, plant_parameters
+
+N_PLANT_PARAMS = len(PARAM_NAMES)
 
 __all__ = ["ClosedLoopResult", "ClosedLoopSimulator", "INVALID_REASONS", "ProgressBar"]
 
@@ -134,9 +138,9 @@ class ClosedLoopSimulator:
         vt_range: tuple[float, float] = (50.0, 2500.0),
     ) -> None:
         if not (isinstance(dt, (int, float)) and dt > 0):
-            raise ValueError(f"dt: expected a positive number, got {dt!r}")
+            raise ValidationError(f"dt: expected a positive number, got {dt!r}")
         if not (isinstance(substeps, int) and substeps >= 1):
-            raise ValueError(f"substeps: expected a positive int, got {substeps!r}")
+            raise ValidationError(f"substeps: expected a positive int, got {substeps!r}")
         if gains is not None and not isinstance(gains, LqrGains):
             raise TypeError(f"gains: expected LqrGains or None, got {type(gains).__name__}")
         self.dt, self.substeps, self.mode_period = float(dt), substeps, float(mode_period)
@@ -176,8 +180,8 @@ class ClosedLoopSimulator:
         pp = np.asarray(params, dtype=float)
         if pp.ndim == 1:
             pp = np.broadcast_to(pp, (n, pp.size))
-        if pp.shape[0] != n:
-            raise ValueError(f"params: expected shape (4,) or ({n}, 4), got {pp.shape}")
+        if pp.shape != (n, N_PLANT_PARAMS):
+            raise ShapeError(f"params: expected shape ({N_PLANT_PARAMS},) or ({n}, {N_PLANT_PARAMS}), got {np.shape(params)}")
         return np.stack([closed_loop_parameters(row, self.gains) for row in pp], axis=1)
 
     def simulate(
@@ -213,13 +217,13 @@ class ClosedLoopSimulator:
         t_start = time.perf_counter()
         x = np.array(x0, dtype=float, ndmin=2)
         if x.ndim != 2 or x.shape[1] not in (13, 16):
-            raise ValueError(f"x0: expected shape (n_traj, 13) or (n_traj, 16), got {np.shape(x0)}")
+            raise ShapeError(f"x0: expected shape (n_traj, 13) or (n_traj, 16), got {np.shape(x0)}")
         if not np.all(np.isfinite(x)):
-            raise ValueError("x0: expected finite initial states, got NaN or inf")
+            raise NonFiniteError("x0: expected finite initial states, got NaN or inf")
         if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 1):
-            raise ValueError(f"n_steps: expected a positive int, got {n_steps!r}")
+            raise ValidationError(f"n_steps: expected a positive int, got {n_steps!r}")
         if not (isinstance(record_every, (int, np.integer)) and record_every >= 1):
-            raise ValueError(f"record_every: expected a positive int, got {record_every!r}")
+            raise ValidationError(f"record_every: expected a positive int, got {record_every!r}")
         n = x.shape[0]
         if x.shape[1] == 13:
             x = np.hstack([x, np.zeros((n, 3))])

@@ -17,6 +17,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from pikempc import ShapeError, ValidationError
+
 __all__ = ["load_data", "Tables", "build_tables", "edge_rule_interp", "STATE_NAMES", "INPUT_NAMES"]
 
 STATE_NAMES: tuple[str, ...] = (
@@ -63,8 +65,9 @@ def edge_rule_interp(grids: list[np.ndarray], values: np.ndarray, points: np.nda
     pts = np.asarray(points, dtype=float)
     vals = np.asarray(values, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != len(grids) or vals.ndim != len(grids):
-        raise ValueError(
-            f"expected points of shape (n, {vals.ndim}) for a {vals.ndim}-D table, got {pts.shape}"
+        raise ShapeError(
+            f"points, values: expected points of shape (n, {len(grids)}) and a {len(grids)}-D table (one axis "
+            f"per grid), got points of shape {pts.shape} and values of shape {vals.shape}"
         )
     idx, wts = [], []
     for k, grid in enumerate(grids):
@@ -127,7 +130,7 @@ def _lut(name: str, grids: list[list[float]], values: Any) -> ca.Function:
     arr = np.asarray(values, dtype=float)
     expected = tuple(len(g) for g in grids)
     if arr.shape != expected:
-        raise ValueError(f"table {name}: expected shape {expected}, got {arr.shape}")
+        raise ShapeError(f"table {name}: expected shape {expected}, got {arr.shape}")
     return ca.interpolant(name, "linear", [list(map(float, g)) for g in grids], arr.ravel(order="F"))
 
 
@@ -135,7 +138,8 @@ def _odd_reflection(abs_grid: list[float], values: Any) -> tuple[list[float], np
     """Signed grid and values of ``sign(beta) T(alpha, |beta|)`` (beta = 0 column must be 0)."""
     vals = np.asarray(values, dtype=float)
     if abs_grid[0] != 0.0 or np.any(vals[:, 0] != 0.0):
-        raise ValueError("odd reflection needs a |beta| grid starting at 0 with a zero first column")
+        raise ValidationError(f"odd reflection: expected a |beta| grid starting at 0 with a zero first column, got "
+                              f"grid start {abs_grid[0]} and first column {vals[:, 0].tolist()}")
     grid = [-b for b in abs_grid[:0:-1]] + list(abs_grid)
     signed = np.hstack([-vals[:, :0:-1], vals])
     return grid, signed
@@ -158,7 +162,7 @@ def build_tables() -> Tables:
     cn_grid, cn_vals = _odd_reflection(beta_abs, aero["cn"]["values"])
     damp = np.asarray(aero["damping"]["values"], dtype=float)  # (12, 9)
     if damp.shape != (len(alpha), 9):
-        raise ValueError(f"damping table: expected shape ({len(alpha)}, 9), got {damp.shape}")
+        raise ShapeError(f"damping table: expected shape ({len(alpha)}, 9), got {damp.shape}")
     # A vector-valued 1-D interpolant: value index fastest, then the grid point.
     damping = ca.interpolant("f16_damping", "linear", [list(map(float, alpha))], damp.ravel(order="C"))
     th = data["engine"]["thrust"]
