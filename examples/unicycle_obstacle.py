@@ -132,6 +132,8 @@ def main() -> None:
                 label = "action-set LP" if method == "action_set_lp" else f"NLP MPC H={args.horizon}"
                 shown[label] = res
                 shown_prob[label] = np.asarray(summary["embedded_collision_probability"])
+                if method == "action_set_lp":
+                    shown_prob["action-set LP (mixed policy, G gamma)"] = np.asarray(summary["policy_embedded_collision_probability"])
     first = [r for r in all_runs if r["seed"] == seeds[0]]
     result = {
         "problem": "unicycle: goal past a circular obstacle with an embedded chance constraint",
