@@ -115,8 +115,10 @@ class TrajectoryDataset:
     n_requested : int
         Number of initial conditions simulated.
     dropped : dict of str to int
-        Trajectories dropped per reason (non-finite state, altitude below zero, airspeed out of
-        range); a trajectory is dropped once, under its first listed reason.
+        Trajectories dropped per reason, keyed by the names of :data:`INVALID_REASONS`: "non-finite
+        state", "altitude below zero", "airspeed out of range", "alpha or beta beyond 90 deg" (every
+        key is present, 0 when nothing was dropped for it); a trajectory is dropped once, under its
+        first listed reason.
     settings : dict
         Everything that generated the data set (also the cache key).
     generation_time_s : float
@@ -159,6 +161,11 @@ def generate_dataset(
     simulator: ClosedLoopSimulator | None = None,
 ) -> TrajectoryDataset:
     """Simulate ``M`` closed-loop trajectories from the box, add noise, drop invalid runs.
+
+    A run is dropped if it left the valid set at any step, for one of the four reasons of
+    :data:`INVALID_REASONS` (non-finite state, altitude below zero, airspeed outside the
+    simulator's ``vt_range``, ``|alpha|`` or ``|beta|`` beyond 90 deg); the counts are in
+    :attr:`TrajectoryDataset.dropped`.
 
     Parameters
     ----------
