@@ -129,3 +129,14 @@ def test_no_finite_action_cost_gives_nonfinite_fallback():
     np.testing.assert_array_equal(step.u, warm.actions[warm.fallback_index])
     ok = ctrl.step([1.5], 0, [1.3])
     assert np.isfinite(ok.info.cost) and ok.info.status == OPTIMAL
+
+
+def test_casadi_cost_checked_away_from_zero_reference_and_on_sample_values(warm):
+    emb = warm.values.embedding
+    numeric = pk.ActionSetController(emb, warm.actions, lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1), n_reference=2)
+    # equal to the numeric cost at z = 0 only: caught at the seeded random references
+    with pytest.raises(pk.ValidationError, match="sample weights differ"):
+        pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, th: (y[0] - 3 * th[0]) ** 2 + (y[1] - 3 * th[1]) ** 2)
+    # a constant offset cancels in c - c~ (same sample weights) but changes the prior term
+    with pytest.raises(pk.ValidationError, match="values differ on the samples"):
+        pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, th: ca.sumsqr(y[:2] - th) + 1.0)

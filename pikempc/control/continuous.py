@@ -15,6 +15,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import SolverError, ValidationError
 from ..base.validation import check_kwargs_empty
 from ..blocks.spaces import InputBox
@@ -22,7 +23,7 @@ from ..embedding.estimator import KernelEmbedding
 from ..embedding.symbolic import EmbeddedCost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
-from .costs import TrackingCost, casadi_cost
+from .costs import TrackingCost, casadi_cost, evaluate_cost
 from .protocol import NONFINITE, OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
 
 __all__ = ["ContinuousController", "NLP_SOLVERS"]
@@ -117,11 +118,31 @@ class ContinuousController(ControllerBase):
             raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
 
     def _check_same_cost(self, values: EmbeddedActionValues) -> None:
-        z = np.zeros(self.n_reference)
-        mine = self.embedded_cost.weights(z)
-        theirs = values.sample_weights(z)
-        if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * max(1.0, float(np.max(np.abs(theirs), initial=0.0)))):
-            raise ValidationError("cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ")
+        """The CasADi cost must be the warm start's numeric cost: compare at z = 0 and at two
+        seeded random references, the sample weights and the cost values on a few samples."""
+        gen = np.random.default_rng(0)
+        references = [np.zeros(self.n_reference)] + [gen.standard_normal(self.n_reference) for _ in range(2)]
+        Y = values.embedding.Y_
+        rows = np.unique(np.linspace(0, Y.shape[0] - 1, min(5, Y.shape[0])).astype(int)) if Y.shape[0] else np.zeros(0, int)
+        cost_on_rows = self.embedded_cost.cost_function.map(max(rows.size, 1))
+        for z in references:
+            mine = self.embedded_cost.weights(z)
+            theirs = values.sample_weights(z)
+            if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * max(1.0, float(np.max(np.abs(theirs), initial=0.0)))):
+                raise ValidationError(
+                    f"cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ "
+                    f"(at reference {np.round(z, 4).tolist()})"
+                )
+            if rows.size:
+                numeric = evaluate_cost(values.cost, Y[rows], z)
+                symbolic = to_numpy(cost_on_rows(to_dm(Y[rows]), ca.DM(z))).ravel()
+                if not np.allclose(symbolic, numeric, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(numeric))))):
+                    i = int(np.argmax(np.abs(symbolic - numeric)))
+                    raise ValidationError(
+                        f"cost: expected the CasADi form of the warm start's cost, got one whose values differ on the "
+                        f"samples: at Y_[{rows[i]}] with reference {np.round(z, 4).tolist()} the numeric cost is {numeric[i]:.6g}, "
+                        f"the CasADi cost {symbolic[i]:.6g}"
+                    )
 
     def reset(self) -> None:
         super().reset()
