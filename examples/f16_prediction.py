@@ -6,13 +6,13 @@ carry 1 % observation noise; held-out test initial conditions from the same box 
 against their noise-free true trajectories. The prior is the prior plant flown by the same
 controller; all four prior readings of the spec (section 18) are run on the same samples.
 Both embeddings use a Gaussian kernel on standardised x0 and select their length scale and
-lambda by leave-one-out on their own targets (Y for data-driven, Y - prior for PIKE). The
-targets are divided by a per-state scale (the state's standard deviation over the sample) before
-fitting and the predictions multiplied back: for fixed hyperparameters this changes nothing,
-but the leave-one-out score then weighs all 13 states alike instead of being dominated by the
-positions and the altitude (in feet). The selection runs on every 10th time step of the
-targets (the trajectories are smooth in time, so the scores barely change and it is ten times
-cheaper); the final fit with the selected pair uses every time step.
+lambda by leave-one-out on their own targets (Y for data-driven, Y - prior for PIKE). For the
+selection only, the targets are divided by a per-state scale (the state's standard deviation
+over the sample), so that the leave-one-out score weighs all 13 states alike instead of being
+dominated by the positions and the altitude (in feet), and restricted to every 10th time step
+(the trajectories are smooth in time, so the scores barely change and it is ten times cheaper).
+The final fit with the selected pair uses every time step in model units (for fixed
+hyperparameters the scaling would change nothing); see :class:`ScaledEmbedding`.
 
 Writes into ``--out``: ``f16_prediction.json`` (per-state RMSE per method and reading, prior
 divergence counts, timings) and ``f16_prediction_<reading>.png`` (states vs time: true, prior,
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -75,10 +74,6 @@ class TrajectoryPrior:
         self.precompute(X)
         return np.stack([self._traj[row.tobytes()] for row in X])
 
-    def scaled(self, scale: np.ndarray):
-        """The prior divided by ``scale`` (shape (N * 13,)), as a callable ``(X, U) -> (n, N * 13)``."""
-        return lambda X, U: self(X, U) / scale
-
     def invalid(self, X: np.ndarray) -> np.ndarray:
         """Status bit masks of the prior runs from the rows of X, shape (n,)."""
         return np.array([self.status[np.ascontiguousarray(row, dtype=float).tobytes()] for row in X])
@@ -91,33 +86,35 @@ def rmse_per_state(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
 
 
 class ScaledEmbedding:
-    """A KernelEmbedding fitted to targets divided by a per-output scale, predicting in model units.
+    """PIKE (with a prior) or the data-driven embedding (without), hyperparameters chosen on scaled targets.
 
-    Hyperparameters (length scale, lambda) are selected by leave-one-out on the targets at every
-    ``select_every``-th time step; the embedding is then refitted on all outputs.
+    Why: ``KernelEmbedding(regularization="loo")`` scores the summed squared leave-one-out error
+    over all outputs, which for raw trajectories is dominated by the states measured in feet.
+    The selection therefore runs on the targets divided by ``scale`` (one value per output,
+    shape (N * 13,)), restricted to every ``select_every``-th time step (smooth in time, so the
+    scores barely change, ten times cheaper). The target of the selection is ``Y - prior(X)``:
+    the leave-one-out error of PIKE equals that of a data-driven fit to the prior's residuals.
+    The final fit uses the selected pair on all outputs in model units; for fixed
+    hyperparameters dividing the targets by a scale and multiplying the prediction back changes
+    nothing, so no scaling is needed there. Only public ``KernelEmbedding`` API is used.
     """
 
     def __init__(self, prior: TrajectoryPrior | None, scale: np.ndarray, select_every: int = 10) -> None:
         self.prior, self.scale, self.select_every = prior, scale, select_every
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "ScaledEmbedding":
-        n_out = Y.shape[1]
-        cols = (np.arange(n_out).reshape(-1, 13)[self.select_every - 1::self.select_every]).ravel()
-
-        def sub_prior(Xq: np.ndarray, U: np.ndarray) -> np.ndarray:
-            return self.prior(Xq, U)[:, cols] / self.scale[cols]
-
-        sel = pk.KernelEmbedding(prior=None if self.prior is None else sub_prior, kernel=pk.GaussianKernel(3.0),
-                                 regularization="loo", standardize=True, regularization_grid=LAMBDAS,
-                                 length_scale_grid=LENGTH_SCALES).fit(X, None, Y[:, cols] / self.scale[cols])
+        T = Y if self.prior is None else Y - self.prior(X, np.zeros((len(X), 0)))
+        cols = np.arange(Y.shape[1]).reshape(-1, 13)[self.select_every - 1::self.select_every].ravel()
+        sel = pk.KernelEmbedding(kernel=pk.GaussianKernel(3.0), regularization="loo", standardize=True,
+                                 regularization_grid=LAMBDAS, length_scale_grid=LENGTH_SCALES)
+        sel.fit(X, None, T[:, cols] / self.scale[cols])
         self.length_scale, self.regularization = float(sel.selection_.length_scale), float(sel.regularization_)
-        self.model = pk.KernelEmbedding(prior=None if self.prior is None else self.prior.scaled(self.scale),
-                                        kernel=pk.GaussianKernel(self.length_scale), regularization=self.regularization,
-                                        standardize=True).fit(X, None, Y / self.scale)
+        self.model = pk.KernelEmbedding(prior=self.prior, kernel=pk.GaussianKernel(self.length_scale),
+                                        regularization=self.regularization, standardize=True).fit(X, None, Y)
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:
-        return self.model.predict(X) * self.scale
+        return self.model.predict(X)
 
 
 def plot(out: Path, reading: str, t: np.ndarray, curves: dict[str, np.ndarray], cases: list[int]) -> Path:
@@ -249,4 +246,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    sys.exit(0 if main() else 1)
+    main()  # an exception exits with status 1; a completed run with 0
