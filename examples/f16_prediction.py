@@ -221,6 +221,8 @@ def main(argv: list[str] | None = None) -> dict:
     claims = {
         "h_pike_below_data_driven": prim["pike"]["h"] < prim["data_driven"]["h"],
         "psi_pike_below_data_driven": prim["pike"]["psi"] < prim["data_driven"]["psi"],
+        "h_pike_below_prior": prim["pike"]["h"] < prim["prior"]["h"],
+        "psi_pike_below_prior": prim["pike"]["psi"] < prim["prior"]["psi"],
         "pike_no_worse_than_prior_on_every_state": all(prim["pike"][s] <= prim["prior"][s] for s in f16.STATE_NAMES),
         "states_where_pike_worse_than_prior": {s: [prim["pike"][s], prim["prior"][s]] for s in f16.STATE_NAMES
                                                if prim["pike"][s] > prim["prior"][s]},

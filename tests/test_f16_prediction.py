@@ -54,3 +54,13 @@ def test_example_quick_writes_the_json_contract(tmp_path):
     for r in rep["rmse_by_prior"].values():
         assert isinstance(r["prior_diverged"], int) and set(r["pike"]) == set(f16.STATE_NAMES)
     assert len(list(tmp_path.glob("f16_prediction_*.png"))) == 4
+    # The measured claims for the primary ("tables") prior. At these settings (quick, seeds 0 to 3)
+    # PIKE beats the data-driven embedding on h and psi by factors 1.7 to 5, and the prior on psi by
+    # 1.3 to 2.2. It does NOT beat the prior on h (RMSE about 7-9 ft against 4-5 ft; the 1 % noise on
+    # h is about 40 ft per sample, large next to the prior's error, with M = 100), nor on pow (the
+    # prior's engine is exact), so neither is asserted.
+    prim, claims = rep["rmse"], rep["claims_primary"]
+    for s in ("h", "psi"):
+        assert prim["pike"][s] < prim["data_driven"][s]
+    assert claims["h_pike_below_data_driven"] and claims["psi_pike_below_data_driven"]
+    assert prim["pike"]["psi"] < prim["prior"]["psi"] and claims["psi_pike_below_prior"]
