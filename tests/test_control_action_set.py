@@ -230,22 +230,50 @@ def test_unconstrained_step_is_fast_path(pike, actions):
     assert ctrl.last_info is step.info
 
 
+def _counting_symbolic(model):
+    """Count the traces of ``model``'s symbolic step (each build of a batched function traces it once)."""
+    calls = []
+    step = model.symbolic
+
+    def counted(*args):
+        calls.append(1)
+        return step(*args)
+
+    model.symbolic = counted
+    return calls
+
+
 def test_batched_prior_is_built_once_per_prior_and_action_set(data, actions):
     prior = uc.prior_model()
+    traces = _counting_symbolic(prior)
     fits = [pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(s)).fit(data.X, data.U, data.Y) for s in (0.5, 0.75)]
     a, b = (QuadraticActionValues(e, actions, COST) for e in fits)
-    assert a._prior_at_actions is not None
-    from pikempc.control.action_values import _batched_model
-
-    A = np.asarray(actions.actions)
-    assert _batched_model(prior.symbolic, 3, A, owner=prior) is _batched_model(prior.symbolic, 3, A.copy(), owner=prior)
     x = np.array([0.1, 0.2, 0.3])
+    assert a.prior_next_states(x) is not None
+    n_traces = len(traces)
+    # a refit, an equal (copied) action array and a new controller reuse the prior's batched functions
+    QuadraticActionValues(fits[0], np.asarray(actions.actions).copy(), COST)
+    pk.ActionSetController(fits[1], actions, COST)
+    assert len(traces) == n_traces
     np.testing.assert_array_equal(a.prior_next_states(x), b.prior_next_states(x))
     np.testing.assert_allclose(a.prior_next_states(x), prior(np.repeat(x[None], len(actions), 0), actions.actions), rtol=1e-12)
     # a prior with other parameter defaults is a different model: no stale reuse
     shifted = prior.with_parameters(w1=0.5)
     c = QuadraticActionValues(pk.KernelEmbedding(prior=shifted).fit(data.X, data.U, data.Y), actions, COST)
     np.testing.assert_allclose(c.prior_next_states(x)[:, 0] - a.prior_next_states(x)[:, 0], 0.5 * uc.DT, atol=1e-12)
+
+
+def test_discarded_models_are_not_kept_alive(actions):
+    import gc
+    import weakref
+
+    model = uc.prior_model()
+    ref = weakref.ref(model)
+    ctrl = pk.greedy_controller(model, actions, COST)
+    assert np.all(np.isfinite(ctrl.action_costs(uc.X0, np.zeros(2))))
+    del ctrl, model
+    gc.collect()
+    assert ref() is None
 
 
 @pytest.mark.slow

@@ -18,6 +18,7 @@ The input-kernel matrix :math:`L(U, \mathcal A)` of shape (M, P) is computed onc
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -59,8 +60,9 @@ def as_actions(actions: Any, n_inputs: int, box: InputBox | None = None) -> np.n
     return arr
 
 
-_BATCHED_CACHE: dict[tuple, tuple[Any, ca.Function]] = {}
-_BATCHED_CACHE_SIZE = 16
+#: Batched functions per model object: weakly keyed (a discarded model takes its functions
+#: with it), then keyed by (action bytes, cost, jit).
+_BATCHED_CACHE: weakref.WeakKeyDictionary[Any, dict[tuple, ca.Function]] = weakref.WeakKeyDictionary()
 _JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
 
 
@@ -79,13 +81,17 @@ def _batched_model(
     back to numpy, which is most of the per-step cost of a CasADi call here).
 
     The function depends only on the model, the actions and the cost, not on the data: it is
-    cached per (``owner`` model object, actions, cost), so refitting an embedding does not
-    rebuild it. ``jit=True`` compiles it with CasADi's JIT (seconds once; needs a C compiler).
+    cached with the ``owner`` model object (``step`` must be that model's step), so refitting
+    an embedding does not rebuild it. ``jit=True`` compiles it with CasADi's JIT (seconds
+    once; needs a C compiler).
     """
     cost_key = None if cost is None else (cost.indices.tobytes(), cost.weights.tobytes())
-    key = None if owner is None else (id(owner), actions.shape, actions.tobytes(), bool(jit), cost_key)
-    if key is not None and key in _BATCHED_CACHE and _BATCHED_CACHE[key][0] is owner:
-        return _BATCHED_CACHE[key][1]
+    key = (actions.shape, np.ascontiguousarray(actions).tobytes(), bool(jit), cost_key)
+    cache = None
+    if owner is not None:
+        cache = _BATCHED_CACHE.setdefault(owner, {})
+        if key in cache:
+            return cache[key]
     x = ca.SX.sym("x", n_states)
     u = ca.SX.sym("u", actions.shape[1])
     one = ca.Function("one_step", [x, u], [step(x, u)])
@@ -100,10 +106,8 @@ def _batched_model(
         for k, i in enumerate(cost.indices):
             C = C + float(cost.weights[k]) * (Y[int(i), :] - z[k]) ** 2
         fn = ca.Function("cost_at_actions", [x, z], [C], ["x", "z"], ["C"], opts)
-    if key is not None:
-        if len(_BATCHED_CACHE) >= _BATCHED_CACHE_SIZE:
-            _BATCHED_CACHE.pop(next(iter(_BATCHED_CACHE)))
-        _BATCHED_CACHE[key] = (owner, fn)
+    if cache is not None:
+        cache[key] = fn
     return fn
 
 
