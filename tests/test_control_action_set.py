@@ -360,3 +360,14 @@ def test_lp_respects_allowed_actions():
     sol = lp.solve(np.array([0.0, 2.0, 1.0]), np.zeros((0, 3)), np.zeros(0), allowed=np.array([False, True, True]))
     assert sol.status == OPTIMAL
     np.testing.assert_allclose(sol.gamma, [0.0, 0.0, 1.0], atol=1e-9)
+
+
+def test_action_values_with_per_dimension_scales_and_standardized_features(data, actions):
+    """The embedding's own state kernel (per-dimension length scales) on standardised features."""
+    emb = pk.KernelEmbedding(
+        prior=uc.prior_model(), kernel=pk.GaussianKernel([0.5, 0.8, 1.2]), input_kernel=pk.GaussianKernel(0.6), standardize=True
+    ).fit(data.X, data.U, data.Y)
+    values = QuadraticActionValues(emb, actions, COST)
+    for x, z in zip(*_queries(3, 4)):
+        ref = emb.expectation(lambda Y: tracking(Y, z), np.repeat(x[None], len(actions), axis=0), actions.actions)
+        np.testing.assert_allclose(values.values(x, z), ref, rtol=1e-9, atol=1e-9)

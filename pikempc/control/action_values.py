@@ -28,7 +28,7 @@ import numpy as np
 from ..base.casadi_bridge import to_numpy
 from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_samples
-from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
+from ..blocks.kernels import ProductKernel
 from ..blocks.spaces import ActionSet, InputBox
 from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
@@ -101,10 +101,9 @@ def _batched_model(
     if cost is None:
         fn = ca.Function("at_actions", [x], [Y], ["x"], ["Y"], opts)
     else:
-        z = ca.SX.sym("z", cost.n_reference)
-        C = 0
-        for k, i in enumerate(cost.indices):
-            C = C + float(cost.weights[k]) * (Y[int(i), :] - z[k]) ** 2
+        y, z = ca.SX.sym("y", Y.shape[0]), ca.SX.sym("z", cost.n_reference)
+        one_cost = ca.Function("cost", [y, z], [cost.symbolic(y, z)])
+        C = one_cost.map(P)(Y, ca.repmat(z, 1, P))
         fn = ca.Function("cost_at_actions", [x, z], [C], ["x", "z"], ["C"], opts)
     if cache is not None:
         cache[key] = fn
@@ -220,7 +219,10 @@ class EmbeddedActionValues(ActionValues):
         kernel = emb.kernel_
         if not isinstance(kernel, ProductKernel):  # pragma: no cover - the estimator always builds one
             raise TypeError(f"embedding.kernel_: expected a ProductKernel of state and input kernels, got {kernel!r}")
-        self._state_kernel = _StateKernel(kernel.first, emb.Z_[:, : self.n_states], scale[: self.n_states])
+        #: The state kernel k (the embedding's own), the scaled sample states and the state scaling.
+        self._state_kernel = kernel.first
+        self._state_centres = np.ascontiguousarray(emb.Z_[:, : self.n_states])
+        self._state_scale = scale[: self.n_states]
         #: L(U, A), shape (M, P): input kernel between the sample inputs and the actions.
         self.input_gram = kernel.second(emb.Z_[:, self.n_states :], self.actions / scale[self.n_states :]) if emb.n_samples_ else np.zeros((0, self.n_actions))
         prior = emb.prior_
@@ -253,7 +255,10 @@ class EmbeddedActionValues(ActionValues):
 
     def embedded_part(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """``R(x)^T weights``, shape (P,): O(M P)."""
-        return (weights * self._state_kernel(x)) @ self.input_gram
+        if not self._state_centres.shape[0]:
+            return np.zeros(self.n_actions)
+        k = self._state_kernel((x / self._state_scale)[None, :], self._state_centres)[0]
+        return (weights * k) @ self.input_gram
 
     def prior_part(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray | float:
         """``c(f~(x, a_j); z)`` for every action, shape (P,), or 0.0 without a prior."""
@@ -301,27 +306,6 @@ class QuadraticActionValues(EmbeddedActionValues):
         wz = cost.weights * reference
         coeff = np.concatenate([[1.0], -2.0 * wz, [float(wz @ reference)]])
         return self.weight_basis @ coeff
-
-
-class _StateKernel:
-    """``k(x_i, x)`` for the M sample states, shape (M,), with the scaling done once."""
-
-    def __init__(self, kernel: Kernel, scaled_states: np.ndarray, scale: np.ndarray) -> None:
-        self.kernel, self.centres, self.scale = kernel, scaled_states, scale
-        self._gauss: tuple[np.ndarray, np.ndarray] | None = None
-        if isinstance(kernel, GaussianKernel):
-            ell = np.broadcast_to(kernel.length_scale, (scaled_states.shape[1],))
-            # exp(-||(c - x/scale)/ell||^2/2) with c and 1/(scale*ell) precomputed
-            self._gauss = (scaled_states / ell, 1.0 / (scale * ell))
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        if self.centres.shape[0] == 0:
-            return np.zeros(0)
-        if self._gauss is not None:
-            centres, inv = self._gauss
-            diff = centres - x * inv
-            return np.exp(-0.5 * np.einsum("ij,ij->i", diff, diff))
-        return self.kernel((x / self.scale)[None, :], self.centres)[0]
 
 
 def _check_cost(cost: Any, n_reference: int | None, n_outputs: int) -> tuple[Any, int]:
