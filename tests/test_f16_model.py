@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import models.f16 as f16
+import pikempc as pk
 from models.f16._plant import plant_expressions
 
 X_EQ = np.array([502.0, 0.0389, 0, 0, 0.0389, 0, 0, 0, 0, 0, 0, 1000.0, 9.0567])
@@ -149,3 +150,26 @@ def test_gravity_prior_changes_only_the_gravity_terms():
         o_tg = np.array([float(v) for v in po(0, x, u, f16.plant_parameters("tables+gravity"))])
         assert (o_lit[0] + 1) == pytest.approx((o_tg[0] + 1) * 32.17 / 7.0, rel=1e-12)
         assert o_lit[1] == pytest.approx(o_tg[1] * 32.17 / 7.0, rel=1e-12, abs=1e-15)
+
+
+def test_plant_model_is_a_pikempc_model_of_the_same_plant():
+    model = f16.plant_model("tables")
+    assert isinstance(model, pk.ContinuousModel)
+    assert model.state_names == f16.STATE_NAMES and model.input_names == f16.INPUT_NAMES
+    np.testing.assert_array_equal(model.signature.parameter_vector(), f16.plant_parameters("tables"))
+    xs, us = _random_states(np.random.default_rng(8), 5)
+    for x, u in zip(xs, us):
+        np.testing.assert_array_equal(np.asarray(model.function(0.0, x, u, f16.plant_parameters("tables"))).ravel(),
+                                      _xdot(x, u, f16.plant_parameters("tables")))
+    # discretised like any pikempc model: one RK4 step from trim stays near trim
+    step = pk.discretize(f16.plant_model(), 0.01, method="rk4")
+    x1 = step(X_EQ, U_EQ)
+    assert x1.shape == (1, 13) and x1[0, 9] == pytest.approx(0.01 * 502.0, rel=1e-4)
+
+
+def test_closed_loop_model_discretised_is_the_simulator_step():
+    x0 = f16.sample_initial_conditions(3, 2)  # phi >= 0.55 rad: GCAS stays in "roll" at t = 0
+    step = pk.discretize(f16.closed_loop_model("gravity", mode="roll"), 0.01, method="rk4")
+    want = f16.ClosedLoopSimulator(dt=0.01, compile=False).simulate(x0, 1, params="gravity").states[:, 1]
+    np.testing.assert_allclose(step(np.hstack([x0, np.zeros((3, 3))])), want, rtol=1e-13, atol=1e-12)
+    assert f16.closed_loop_model().parameter_names == f16.CLOSED_LOOP_PARAM_NAMES

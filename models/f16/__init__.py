@@ -1,11 +1,14 @@
 """The AeroBench F-16 (Stevens & Lewis tables) with its LQR inner loop and GCAS autopilot.
 
 Plant: :func:`plant_function` ``(t, x, u, p) -> xdot`` (13 states, 4 inputs, 4 parameters) and
-:func:`outputs_function` (Nz, Ny). The true model and the four prior readings of the spec
-(``"tables"``, ``"gravity"``, ``"tables+gravity"``, ``"literal"``) differ only in the parameter
-vector :func:`plant_parameters`. Closed loop: :func:`closed_loop_function` (plant + LQR +
-GCAS command law), simulated in batches by :class:`ClosedLoopSimulator` (fixed-step RK4) or
-accurately by :func:`simulate_accurate` (adaptive, for validation).
+:func:`outputs_function` (Nz, Ny); the same plant as a ``pikempc.ContinuousModel`` is
+:func:`plant_model` (e.g. ``pikempc.discretize(plant_model("tables"), 0.01)``). The true model and
+the four prior readings of the spec (``"tables"``, ``"gravity"``, ``"tables+gravity"``,
+``"literal"``) differ only in the parameter vector :func:`plant_parameters`. Closed loop:
+:func:`closed_loop_function` (plant + LQR + GCAS command law), also as a ``pikempc.ContinuousModel``
+with the mode and the gains as parameters (:func:`closed_loop_model`); simulated in batches by
+:class:`ClosedLoopSimulator` (fixed-step RK4 of ``pikempc.discretize``) or accurately by
+:func:`simulate_accurate` (adaptive, for validation).
 """
 
 import pikempc  # noqa: F401  (sets CasADi's NumPy interoperability mode, pikempc.base.casadi_bridge)
@@ -16,6 +19,7 @@ from ._dataset import TrajectoryDataset, add_observation_noise, dataset_cache_di
 from ._design import Q_LAT_MASTER, Q_LAT_SPEC, Q_LONG, Linearization, TrimPoint, design_gains, linearize, trim_wings_level
 from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
 from ._plant import PARAM_NAMES, READINGS, outputs_function, plant_function, plant_parameters
+from ._models import CLOSED_LOOP_PARAM_NAMES, CLOSED_LOOP_STATE_NAMES, closed_loop_model, plant_model
 from ._simulate import INVALID_REASONS, ClosedLoopResult, ClosedLoopSimulator
 from ._tables import INPUT_NAMES, STATE_NAMES, build_tables, edge_rule_interp, load_data
 
@@ -32,6 +36,10 @@ __all__ = [
     "plant_function",
     "outputs_function",
     "plant_parameters",
+    "plant_model",
+    "closed_loop_model",
+    "CLOSED_LOOP_STATE_NAMES",
+    "CLOSED_LOOP_PARAM_NAMES",
     "LqrGains",
     "reference_gains",
     "closed_loop_function",

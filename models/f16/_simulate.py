@@ -1,6 +1,7 @@
 """Batched closed-loop simulation of the F-16 (plant + LQR + GCAS) with a fixed-step RK4.
 
-Many trajectories are stepped together: one compiled CasADi RK4 step, ``map``-ped over the
+Many trajectories are stepped together: one compiled CasADi RK4 step (the ``DiscreteModel.function``
+of ``pikempc.discretize(closed_loop_model(), dt, method="rk4", substeps=k)``), ``map``-ped over the
 batch, is called once per time step; the GCAS mode logic runs in numpy between steps at the
 autopilot's own 30 Hz clock (spec section 10 and PAPER.md 5.2: it is evaluated at the first
 simulation step at or after each 1/30 s tick and the mode is held in between).
@@ -16,11 +17,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+import pikempc as pk
 from pikempc import NonFiniteError, ShapeError, ValidationError
 
 from ._autopilot import MODES, advance_modes, mode_code, mode_indicators
 from ._compile import compiled
-from ._controller import LqrGains, N_CL_PARAMS, closed_loop_function, closed_loop_parameters, reference_gains
+from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
+from ._models import closed_loop_model
 from ._plant import PARAM_NAMES, plant_parameters
 
 N_PLANT_PARAMS = len(PARAM_NAMES)
@@ -150,19 +153,13 @@ class ClosedLoopSimulator:
         self._mapped: dict[int, ca.Function] = {}
 
     def _build_step(self) -> ca.Function:
-        """One RK4 step ``(x, mode, p, h) -> x_next``; compiled once for every step size."""
-        f = closed_loop_function()
-        x = ca.SX.sym("x", 16)
-        ind = ca.SX.sym("mode", 2)
-        p = ca.SX.sym("p", N_CL_PARAMS)
-        h = ca.SX.sym("h")
-        k1 = f(0, x, ind, p)[0]
-        k2 = f(0, x + h / 2 * k1, ind, p)[0]
-        k3 = f(0, x + h / 2 * k2, ind, p)[0]
-        k4 = f(0, x + h * k3, ind, p)[0]
-        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        step = ca.Function("f16_rk4_step", [x, ind, p, h], [x_next], ["x", "mode", "p", "h"], ["x_next"])
-        return compiled(step) if self.compile else step
+        """``x_next = step(x, u, p)`` of ``pikempc.discretize(closed_loop_model(), dt, "rk4", substeps)``.
+
+        ``u`` is empty (the closed loop is autonomous) and ``p`` stacks the mode indicators and
+        the closed-loop parameters (:data:`CLOSED_LOOP_PARAM_NAMES`); compiled to C when asked.
+        """
+        model = pk.discretize(closed_loop_model(), self.dt, method="rk4", substeps=self.substeps)
+        return compiled(model.function) if self.compile else model.function
 
     def _mapped_step(self, n: int) -> ca.Function:
         if n not in self._mapped:
@@ -230,7 +227,7 @@ class ClosedLoopSimulator:
         xt = np.ascontiguousarray(x.T)  # (16, n): CasADi columns are trajectories
         pmat = self.parameters(params, n)
         step = self._mapped_step(n)
-        h_sub = self.dt / self.substeps
+        no_input = np.zeros((0, n))
 
         modes = np.full(n, mode_code(init_mode), dtype=int)
         t_pull = np.full(n, np.nan)
@@ -261,11 +258,7 @@ class ClosedLoopSimulator:
                 rec_x[:, k, :], rec_m[:, k], rec_t[k] = xt.T, modes, tj
             if j == n_steps:
                 break
-            ind = mode_indicators(modes)
-            x_new = xt
-            for _ in range(self.substeps):
-                x_new = step(x_new, ind, pmat, h_sub)
-            x_new = x_new.full()
+            x_new = step(xt, no_input, np.vstack([mode_indicators(modes), pmat])).full()
             bad = self._leaves_validity(x_new, status) | frozen
             if np.any(bad):
                 first_bad[bad & ~frozen & np.isnan(first_bad)] = tj + self.dt
