@@ -371,3 +371,47 @@ def test_action_values_with_per_dimension_scales_and_standardized_features(data,
     for x, z in zip(*_queries(3, 4)):
         ref = emb.expectation(lambda Y: tracking(Y, z), np.repeat(x[None], len(actions), axis=0), actions.actions)
         np.testing.assert_allclose(values.values(x, z), ref, rtol=1e-9, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------- hot path
+class _Counting:
+    """A cost that records the number of rows of every Y it is called on."""
+
+    def __init__(self, function):
+        self.function, self.rows = function, []
+
+    def __call__(self, Y, z):
+        self.rows.append(Y.shape[0])
+        return self.function(Y, z)
+
+
+def test_cost_without_reference_solves_its_weights_once(pike, actions):
+    cost = _Counting(lambda Y, z: Y[:, 0] ** 2)
+    values = EmbeddedActionValues(pike, actions, cost)
+    assert values.n_reference == 0
+    cost.rows.clear()
+    X, _ = _queries(4, 3)
+    J = [values.values(x, np.zeros(0)) for x in X]
+    assert pike.n_samples_ not in cost.rows  # never evaluated on the samples inside a step
+    ref = [pike.expectation(lambda Y: Y[:, 0] ** 2, np.repeat(x[None], len(actions), 0), actions.actions) for x in X]
+    np.testing.assert_allclose(J, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_chance_constraint_weights_solved_once_and_gram_shared(pike, actions):
+    indicator = _Counting(lambda Y, z: _unsafe(Y))
+    chance = pk.chance_constraint(lambda Y: indicator(Y, None), 0.3)
+    assert not chance.uses_reference
+    ctrl = pk.ActionSetController(pike, actions, COST, constraints=[chance], rng=0)
+    indicator.rows.clear()
+    reference_values = EmbeddedActionValues(pike, actions, lambda Y, r: _unsafe(Y).astype(float), n_reference=2)
+    for x, z in zip(*_queries(4, 5)):
+        step = ctrl.step(x, 0, z)
+        P = reference_values.values(x, z)
+        expected = P @ step.info.details["gamma"] if step.info.success else P[step.info.details["action_index"]]
+        assert step.info.details["constraint_values"][0] == pytest.approx(expected, abs=1e-9)
+    assert pike.n_samples_ not in indicator.rows
+    # values of another cost on the same actions share the M x P input Gram
+    other = ctrl.values.for_cost(lambda Y, z: Y[:, 1], 0)
+    assert other.input_gram is ctrl.values.input_gram
+    x = np.array([0.1, 0.0, 0.2])
+    np.testing.assert_allclose(other.values(x, np.zeros(0)), pike.expectation(lambda Y: Y[:, 1], np.repeat(x[None], len(actions), 0), actions.actions), rtol=1e-9, atol=1e-12)

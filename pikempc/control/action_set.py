@@ -27,6 +27,7 @@ from .protocol import NONFINITE, OPTIMAL, ControllerBase, ControlStep, StepInfo
 __all__ = ["ExpectationConstraint", "chance_constraint", "ActionSetController", "greedy_controller"]
 
 MIXED_RULES = ("sample", "argmax")
+_NO_REFERENCE = np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -40,11 +41,15 @@ class ExpectationConstraint:
     upper : float
         The bound (e.g. the risk level delta of a chance constraint).
     name : str
+    uses_reference : bool, default True
+        False when ``g`` ignores the reference (e.g. a chance constraint): its sample weights
+        are then solved once when the controller is built instead of at every step.
     """
 
     function: Callable[[np.ndarray, np.ndarray], Any]
     upper: float
     name: str = "constraint"
+    uses_reference: bool = True
 
     def __post_init__(self) -> None:
         if not callable(self.function):
@@ -63,7 +68,7 @@ def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name
         raise ValidationError(f"delta: expected a probability in [0, 1], got {delta!r}")
     if not callable(indicator):
         raise TypeError(f"indicator: expected a callable indicator(Y) -> (n,) of bools, got {type(indicator).__name__}")
-    return ExpectationConstraint(lambda Y, z: np.asarray(indicator(Y), dtype=np.float64), delta, name)
+    return ExpectationConstraint(lambda Y, z: np.asarray(indicator(Y), dtype=np.float64), delta, name, uses_reference=False)
 
 
 class ActionSetController(ControllerBase):
@@ -140,7 +145,10 @@ class ActionSetController(ControllerBase):
         for c in self.constraints:
             if not isinstance(c, ExpectationConstraint):
                 raise TypeError(f"constraints: expected ExpectationConstraint entries, got {type(c).__name__}")
-        self._constraint_values = [action_values(source, self.actions, c.function, self.n_reference, None, jit) for c in self.constraints]
+        # every constraint shares the cost's input Gram and batched prior; one that ignores the
+        # reference gets n_reference = 0, so that its sample weights are solved once, here
+        self._constraint_values = [self.values.for_cost(c.function, self.n_reference if c.uses_reference else 0) for c in self.constraints]
+        self._constraint_uses_reference = tuple(bool(c.uses_reference) for c in self.constraints)
         self._upper = np.array([float(c.upper) for c in self.constraints])
         self.use_lp = bool(always_lp or self.constraints)
         self.lp = ActionLP(self.n_actions, len(self.constraints), lp_backend) if self.use_lp else None
@@ -199,7 +207,9 @@ class ActionSetController(ControllerBase):
         """``G`` of shape (n_constraints, P): the embedded expectation of every constraint for every action."""
         if not self.constraints:
             return np.zeros((0, self.n_actions))
-        return np.vstack([cv.values(x, reference) for cv in self._constraint_values])
+        return np.vstack(
+            [cv.values(x, reference if uses else _NO_REFERENCE) for cv, uses in zip(self._constraint_values, self._constraint_uses_reference)]
+        )
 
     def _nonfinite_step(self, start: float) -> ControlStep:
         """The documented fallback when no action has a finite cost (and finite constraint values)."""

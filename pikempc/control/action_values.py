@@ -140,6 +140,10 @@ class ActionValues:
         """The embedding's sample weights ``a(z)`` (M,), or None without an embedding."""
         return None
 
+    def for_cost(self, cost: Any, n_reference: int | None = None) -> "ActionValues":  # pragma: no cover
+        """Values of another cost on the same source and actions, sharing the precomputed parts."""
+        raise NotImplementedError
+
 
 class ModelActionValues(ActionValues):
     """``J_j = c(f(x, a_j); z)``: the cost along a (deterministic) model, no embedding.
@@ -169,7 +173,12 @@ class ModelActionValues(ActionValues):
         self._cost_at_actions = None
         if isinstance(self.cost, TrackingCost):
             self._cost_at_actions = _batched_model(model.symbolic, self.n_states, self.actions, owner=model, jit=jit, cost=self.cost)
+        self._jit = jit
         _ = evaluate_cost(self.cost, np.zeros((2, model.n_states)), np.zeros(self.n_reference))
+
+    def for_cost(self, cost: Any, n_reference: int | None = None) -> "ModelActionValues":
+        """The same model and actions with another cost (e.g. a constraint function); the batched model is reused."""
+        return ModelActionValues(self.model, self.actions, cost, n_reference, None, self._jit)
 
     def next_states(self, x: np.ndarray) -> np.ndarray:
         """``f(x, a_j)`` for every action, array of shape (P, n_states)."""
@@ -214,39 +223,82 @@ class EmbeddedActionValues(ActionValues):
         self.embedding = emb = embedding
         self.n_states, self.n_inputs = emb.n_states_, emb.n_inputs_
         self.actions = as_actions(actions, self.n_inputs, box)
-        self.cost, self.n_reference = _check_cost(cost, n_reference, emb.n_outputs_)
         scale = emb.feature_scale_
         kernel = emb.kernel_
         if not isinstance(kernel, ProductKernel):  # pragma: no cover - the estimator always builds one
             raise TypeError(f"embedding.kernel_: expected a ProductKernel of state and input kernels, got {kernel!r}")
+        # ---- everything below up to _set_cost depends on the embedding and the actions only, and is
+        # shared with the values of other costs on the same actions (see for_cost)
         #: The state kernel k (the embedding's own), the scaled sample states and the state scaling.
         self._state_kernel = kernel.first
         self._state_centres = np.ascontiguousarray(emb.Z_[:, : self.n_states])
         self._state_scale = scale[: self.n_states]
         #: L(U, A), shape (M, P): input kernel between the sample inputs and the actions.
         self.input_gram = kernel.second(emb.Z_[:, self.n_states :], self.actions / scale[self.n_states :]) if emb.n_samples_ else np.zeros((0, self.n_actions))
+        self._jit = jit
         prior = emb.prior_
+        self._prior_owner = emb.prior if isinstance(emb.prior, (DiscreteModel, ca.Function)) else None
         self._prior_at_actions: Callable[[np.ndarray], np.ndarray] | None = None
-        self._prior_cost: ca.Function | None = None
         if prior is not None:
             if prior.has_symbolic:
-                owner = emb.prior if isinstance(emb.prior, (DiscreteModel, ca.Function)) else None
-                fn = _batched_model(prior.symbolic, self.n_states, self.actions, owner=owner, jit=jit)
+                fn = _batched_model(prior.symbolic, self.n_states, self.actions, owner=self._prior_owner, jit=jit)
                 self._prior_at_actions = lambda x: to_numpy(fn(x))
-                if isinstance(self.cost, TrackingCost):
-                    self._prior_cost = _batched_model(prior.symbolic, self.n_states, self.actions, owner=owner, jit=jit, cost=self.cost)
             else:
                 self._prior_at_actions = lambda x: prior(np.repeat(x[None, :], self.n_actions, axis=0), self.actions, emb.n_outputs_)
+        #: The last state and its prior next states, shared by every cost on these actions
+        #: (the cost and each constraint of one control step need them once).
+        self._prior_memo: list[Any] = [None, None]
+        self._set_cost(cost, n_reference)
+
+    def _set_cost(self, cost: Any, n_reference: int | None) -> None:
+        """Attach a cost: checked on the samples; its sample weights precomputed when it takes no reference."""
+        emb = self.embedding
+        self.cost, self.n_reference = _check_cost(cost, n_reference, emb.n_outputs_)
+        self._prior_cost: ca.Function | None = None
+        if isinstance(self.cost, TrackingCost) and emb.prior_ is not None and emb.prior_.has_symbolic:
+            self._prior_cost = _batched_model(
+                emb.prior_.symbolic, self.n_states, self.actions, owner=self._prior_owner, jit=self._jit, cost=self.cost
+            )
         self._check_on_samples()
+        #: a(z) of a cost without a reference (n_reference = 0): solved once here, not every step.
+        self._fixed_weights: np.ndarray | None = None
+        if self.n_reference == 0:
+            self._fixed_weights = self._solve_weights(np.zeros(0))
+            self._fixed_weights.setflags(write=False)
+
+    def for_cost(self, cost: Any, n_reference: int | None = None) -> "EmbeddedActionValues":
+        """Values of another cost (e.g. a constraint function) on the same embedding and actions.
+
+        The input Gram ``L(U, A)``, the state kernel's centres and the prior's batched step
+        are shared with ``self``, not rebuilt.
+        """
+        other = object.__new__(EmbeddedActionValues)
+        other.__dict__.update({k: v for k, v in self.__dict__.items() if k in _SHARED})
+        other._set_cost(cost, n_reference)
+        return other
 
     def _check_on_samples(self) -> None:
         _ = evaluate_cost(self.cost, self.embedding.Y_, np.zeros(self.n_reference))
 
     def prior_next_states(self, x: np.ndarray) -> np.ndarray | None:
         """``f~(x, a_j)`` for every action, shape (P, n_outputs), or None without a prior."""
-        return None if self._prior_at_actions is None else self._prior_at_actions(x)
+        if self._prior_at_actions is None:
+            return None
+        memo = self._prior_memo
+        if memo[0] is not None and np.array_equal(memo[0], x):
+            return memo[1]
+        y = self._prior_at_actions(x)
+        y.setflags(write=False)
+        memo[0], memo[1] = np.array(x, dtype=np.float64), y
+        return y
 
     def sample_weights(self, reference: np.ndarray) -> np.ndarray:
+        """``a(z)``, shape (M,): precomputed when the cost takes no reference, else one O(M^2) solve."""
+        if self._fixed_weights is not None:
+            return self._fixed_weights
+        return self._solve_weights(reference)
+
+    def _solve_weights(self, reference: np.ndarray) -> np.ndarray:
         emb = self.embedding
         c = evaluate_cost(self.cost, emb.Y_, reference)
         if emb.prior_Y_ is not None:
@@ -306,6 +358,15 @@ class QuadraticActionValues(EmbeddedActionValues):
         wz = cost.weights * reference
         coeff = np.concatenate([[1.0], -2.0 * wz, [float(wz @ reference)]])
         return self.weight_basis @ coeff
+
+
+#: Attributes of EmbeddedActionValues that depend on the embedding and the actions only.
+_SHARED = frozenset(
+    {
+        "embedding", "n_states", "n_inputs", "actions", "_state_kernel", "_state_centres", "_state_scale",
+        "input_gram", "_jit", "_prior_owner", "_prior_at_actions", "_prior_memo",
+    }
+)
 
 
 def _check_cost(cost: Any, n_reference: int | None, n_outputs: int) -> tuple[Any, int]:
