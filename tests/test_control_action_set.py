@@ -415,3 +415,17 @@ def test_chance_constraint_weights_solved_once_and_gram_shared(pike, actions):
     assert other.input_gram is ctrl.values.input_gram
     x = np.array([0.1, 0.0, 0.2])
     np.testing.assert_allclose(other.values(x, np.zeros(0)), pike.expectation(lambda Y: Y[:, 1], np.repeat(x[None], len(actions), 0), actions.actions), rtol=1e-9, atol=1e-12)
+
+
+def test_make_action_values_and_unshadowed_module(pike, data_driven, actions):
+    import types
+
+    import pikempc.control
+
+    assert isinstance(pikempc.control.action_values, types.ModuleType)
+    make = pikempc.control.make_action_values
+    assert type(make(pike, actions, COST)) is QuadraticActionValues
+    assert type(make(data_driven, actions, tracking, n_reference=2)) is EmbeddedActionValues
+    assert type(make(uc.prior_model(), actions, COST)) is ModelActionValues
+    with pytest.raises(pk.ShapeError, match="n_reference"):
+        make(pike, actions, COST, n_reference=3)

@@ -6,7 +6,7 @@ from .action_values import (
     EmbeddedActionValues,
     ModelActionValues,
     QuadraticActionValues,
-    action_values,
+    make_action_values,
     as_actions,
 )
 from .continuous import ContinuousController
@@ -40,7 +40,7 @@ __all__ = [
     "EmbeddedActionValues",
     "QuadraticActionValues",
     "ModelActionValues",
-    "action_values",
+    "make_action_values",
     "as_actions",
     "ActionLP",
     "LPSolution",

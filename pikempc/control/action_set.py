@@ -20,7 +20,7 @@ from ..base.validation import check_kwargs_empty
 from ..blocks.spaces import ActionSet, InputBox
 from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
-from .action_values import ActionValues, action_values
+from .action_values import ActionValues, make_action_values
 from .lp import ActionLP
 from .protocol import NONFINITE, OPTIMAL, ControllerBase, ControlStep, StepInfo
 
@@ -135,7 +135,7 @@ class ActionSetController(ControllerBase):
         check_kwargs_empty(kwargs, "ActionSetController()")
         if mixed not in MIXED_RULES:
             raise ValidationError(f"mixed: expected one of {list(MIXED_RULES)}, got {mixed!r}")
-        self.values: ActionValues = action_values(source, actions, cost, n_reference, box, jit)
+        self.values: ActionValues = make_action_values(source, actions, cost, n_reference, box, jit)
         self.source = source
         #: The input box the actions were checked against (given, or the ActionSet's own), or None.
         self.source_box = box if box is not None else (actions.box if isinstance(actions, ActionSet) else None)

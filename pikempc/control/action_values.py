@@ -34,7 +34,7 @@ from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
 from .costs import TrackingCost, evaluate_cost
 
-__all__ = ["ActionValues", "EmbeddedActionValues", "QuadraticActionValues", "ModelActionValues", "action_values", "as_actions"]
+__all__ = ["ActionValues", "EmbeddedActionValues", "QuadraticActionValues", "ModelActionValues", "make_action_values", "as_actions"]
 
 
 def as_actions(actions: Any, n_inputs: int, box: InputBox | None = None) -> np.ndarray:
@@ -383,7 +383,7 @@ def _check_cost(cost: Any, n_reference: int | None, n_outputs: int) -> tuple[Any
     return cost, n_ref
 
 
-def action_values(
+def make_action_values(
     source: Any, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, jit: bool = False
 ) -> ActionValues:
     """The right :class:`ActionValues` for ``source``: an embedding (quadratic fast path for a
@@ -397,3 +397,8 @@ def action_values(
     if isinstance(source, DiscreteModel):
         return ModelActionValues(source, actions, cost, n_reference, box, jit)
     raise TypeError(f"source: expected a fitted KernelEmbedding or a DiscreteModel, got {type(source).__name__}")
+
+
+#: Transitional alias of :func:`make_action_values` for ``pikempc.mpc`` (being updated); not
+#: exported, to be removed once nothing imports it.
+action_values = make_action_values
