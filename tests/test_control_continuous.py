@@ -36,7 +36,7 @@ def test_symbolic_objective_equals_numeric_action_costs(warm, continuous):
     for x, z in zip(*_cases()):
         J = warm.action_costs(x, z)
         a = warm.values.sample_weights(z)
-        sym = np.array([float(continuous.objective(u, x, z, a)) for u in warm.actions])
+        sym = np.array([float(continuous.embedded_cost.function(x, u, z, a)) for u in warm.actions])
         np.testing.assert_allclose(sym, J, rtol=1e-10, atol=1e-10)
 
 
@@ -44,9 +44,9 @@ def test_objective_jacobian_matches_finite_differences(warm, continuous):
     x, z = np.array([0.1, 0.2, 0.3]), np.array([0.3, 0.4])
     a = warm.values.sample_weights(z)
     u = ca.SX.sym("u", 2)
-    grad = ca.Function("g", [u], [ca.jacobian(continuous.objective(u, x, z, a), u)])
+    grad = ca.Function("g", [u], [ca.jacobian(continuous.embedded_cost.function(x, u, z, a), u)])
     u0 = np.array([0.7, 1.3])
-    fd = np.array([(float(continuous.objective(u0 + h, x, z, a)) - float(continuous.objective(u0 - h, x, z, a))) / 2e-6 for h in 1e-6 * np.eye(2)])
+    fd = np.array([(float(continuous.embedded_cost.function(x, u0 + h, z, a)) - float(continuous.embedded_cost.function(x, u0 - h, z, a))) / 2e-6 for h in 1e-6 * np.eye(2)])
     np.testing.assert_allclose(np.asarray(grad(u0)).ravel(), fd, rtol=1e-5, atol=1e-7)
 
 

@@ -102,14 +102,13 @@ class ContinuousController(ControllerBase):
                 "cost: the warm start's cost is a numeric callable; pass its CasADi form as cost=lambda y, theta: ..."
             )
         symbolic_cost = casadi_cost(values.cost if cost is None else cost)
-        #: The embedded cost J(x, u, theta, weights) (core EmbeddedCost).
+        #: The embedded cost (core EmbeddedCost); its ``function(x, u, theta, weights) -> J`` is the NLP objective.
         self.embedded_cost = EmbeddedCost(emb, symbolic_cost, self.n_reference)
         if cost is not None:
             self._check_same_cost(values)
         x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
         theta, a = ca.SX.sym("theta", self.n_reference), ca.SX.sym("weights", emb.n_samples_)
-        J = self.embedded_cost.expression(x, u, theta, a)
-        self.objective = ca.Function("J", [u, x, theta, a], [J], ["u", "x", "theta", "weights"], ["J"])
+        J = self.embedded_cost.function(x, u, theta, a)
         nlp = {"x": u, "p": ca.vertcat(x, theta, a), "f": J}
         opts = _options(solver, jit, solver_options)
         try:
@@ -161,7 +160,7 @@ class ContinuousController(ControllerBase):
             return ControlStep(self.warm_start.actions[j].copy(), info)
         order = usable[np.argsort(J_actions[usable])[: self.n_starts]]
         best_action = self.warm_start.actions[order[0]]
-        action_cost = float(self.objective(best_action, x, reference, weights))
+        action_cost = float(self.embedded_cost.function(x, best_action, reference, weights))
         params = np.concatenate([x, reference, weights])
         best_u, best_J, status, iterations = best_action, action_cost, WORSE_THAN_ACTION, 0
         solver_status = ""
@@ -178,7 +177,7 @@ class ContinuousController(ControllerBase):
                     status = SOLVER_FAILED
                 continue
             u = np.clip(np.asarray(sol["x"]).ravel(), self.box.low, self.box.high)
-            J_u = float(self.objective(u, x, reference, weights))
+            J_u = float(self.embedded_cost.function(x, u, reference, weights))
             if np.isfinite(J_u) and J_u <= best_J + self.tolerance:
                 best_u, best_J, status = u, min(J_u, best_J), OPTIMAL
         fallback = status != OPTIMAL
