@@ -145,8 +145,8 @@ def run(args: argparse.Namespace) -> dict:
                 lam, loo_time = lams[key]
             ctrl, fit_time = build_controller(spec, data, lam)
             res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
-            E = uc.tracking_error(res.states, ref)
             per_step = res.tracking_errors()
+            E = float(per_step.sum())
             rec = per_run[spec]
             rec["E"].append(E)
             rec["E_in"].append(float(per_step[INSIDE].sum()))

@@ -119,9 +119,17 @@ def target(n_steps: int = N_STEPS) -> np.ndarray:
     return np.column_stack([s, tri(s)])
 
 
-def tracking_error(states: np.ndarray, reference: np.ndarray) -> float:
-    """``E = sum_t ||(x1, x2)_{t+1} - z_t||^2`` for states (N + 1, 3) and reference (N, 2)."""
+def tracking_error(states: np.ndarray | pk.SimulationResult, reference: np.ndarray | None = None) -> float:
+    """``E = sum_t ||(x1, x2)_{t+1} - z_t||^2`` of a run: a SimulationResult, or states (N + 1, 3) and reference (N, 2).
+
+    The sum of :meth:`pikempc.SimulationResult.tracking_errors` (the library's one
+    implementation, :func:`pikempc.tracking_errors`).
+    """
+    if isinstance(states, pk.SimulationResult):
+        if reference is not None:
+            raise TypeError("tracking_error: a SimulationResult carries its own references; pass no reference")
+        return float(np.sum(states.tracking_errors((0, 1))))
     states, reference = np.asarray(states), np.asarray(reference)
     if states.ndim != 2 or reference.ndim != 2 or states.shape[0] != reference.shape[0] + 1:
         raise pk.ShapeError(f"states, reference: expected shapes (N + 1, 3) and (N, 2), got {states.shape} and {reference.shape}")
-    return float(np.sum((states[1:, :2] - reference) ** 2))
+    return float(np.sum(pk.tracking_errors(states, reference, (0, 1))))

@@ -18,7 +18,7 @@ from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel
 from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import DiscreteModel, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, TrackingCost, chance_constraint, greedy_controller
-from .simulate import SimulationResult, simulate
+from .simulate import SimulationResult, simulate, tracking_errors
 from .mpc import ChanceConstraint, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, state_box
 
 __version__ = "0.1.0"
@@ -65,6 +65,7 @@ __all__ = [
     # simulate
     "SimulationResult",
     "simulate",
+    "tracking_errors",
     # mpc
     "MPCProblem",
     "MPCController",

@@ -173,3 +173,18 @@ def test_controllers_satisfy_the_protocol(pike_controller):
     res = pk.simulate(uc.true_model(), cont, uc.X0, 6, reference=uc.target(6), disturbance=uc.disturbance, rng=0)
     assert res.inputs.shape == (6, 2) and np.all(uc.INPUT_BOX.contains(res.inputs))
     assert all(isinstance(info.details["iterations"], int) for info in res.infos)
+
+
+def test_tracking_errors_function_and_method_agree():
+    states = np.array([[0.0, 0.0, 9.0], [1.0, 2.0, 9.0], [3.0, -1.0, 9.0]])
+    refs = np.array([[1.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(pk.tracking_errors(states, refs), [4.0, 10.0])
+    np.testing.assert_allclose(pk.tracking_errors(states, refs, (0, 2)), [0.0 + 81.0, 9.0 + 81.0])
+    res = pk.simulate(integrator(), Proportional(), [0.5], 4, reference=np.ones((4, 1)))
+    np.testing.assert_array_equal(res.tracking_errors(), pk.tracking_errors(res.states, res.references))
+    with pytest.raises(pk.ShapeError, match="expected shapes"):
+        pk.tracking_errors(states, refs[:1])
+    with pytest.raises(pk.ShapeError, match="indices"):
+        pk.tracking_errors(states, refs, (0,))
+    with pytest.raises(pk.ShapeError, match="indices"):
+        pk.tracking_errors(states, refs, (0, 3))

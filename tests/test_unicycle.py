@@ -100,3 +100,15 @@ def test_paper_claims_on_one_seed():
         errors[name] = uc.tracking_error(res.states, ref)
     assert errors["pike"] < 3 * errors["oracle"]
     assert errors["dd"] > 5 * errors["pike"]
+
+
+def test_tracking_error_of_a_simulation_result_is_the_sum_of_its_per_step_errors():
+    plant = uc.true_model()
+    greedy = pk.greedy_controller(uc.prior_model(), uc.action_set((3, 5)), pk.TrackingCost([0, 1]))
+    ref = uc.target(6)
+    res = pk.simulate(plant, greedy, uc.X0, 6, reference=ref, disturbance=uc.disturbance, rng=0)
+    independent = sum(float(np.sum((res.states[k + 1, :2] - ref[k]) ** 2)) for k in range(6))
+    assert uc.tracking_error(res) == pytest.approx(independent, rel=1e-12)
+    assert uc.tracking_error(res.states, ref) == pytest.approx(independent, rel=1e-12)
+    with pytest.raises(TypeError, match="no reference"):
+        uc.tracking_error(res, ref)

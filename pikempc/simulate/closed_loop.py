@@ -14,7 +14,7 @@ from ..base.validation import as_point, as_samples, check_kwargs_empty
 from ..control.protocol import ControlStep, Controller, StepInfo
 from ..tools.discrete_model import DiscreteModel
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["SimulationResult", "simulate", "tracking_errors"]
 
 Rng = int | np.random.Generator | None
 
@@ -73,20 +73,47 @@ class SimulationResult:
 
         ``indices`` default to the first ``n_reference`` states.
         """
-        n_ref = self.references.shape[1]
-        if n_ref == 0:
+        if self.references.shape[1] == 0:
             raise ValidationError("tracking_errors: the run has no reference")
-        idx = tuple(range(n_ref)) if indices is None else tuple(int(i) for i in indices)
-        if len(idx) != n_ref:
-            raise ShapeError(f"indices: expected {n_ref} state indices (one per reference column), got {len(idx)}")
-        diff = self.states[1:, list(idx)] - self.references
-        return np.sum(diff**2, axis=1)
+        return tracking_errors(self.states, self.references, indices)
 
     def plot(self, **kwargs: Any) -> Any:
         """Figure of states, inputs, costs and step times; see :func:`pikempc.plotting.closed_loop.plot_simulation`."""
         from ..plotting.closed_loop import plot_simulation
 
         return plot_simulation(self, **kwargs)
+
+
+def tracking_errors(states: Any, references: Any, indices: tuple[int, ...] | None = None) -> np.ndarray:
+    """Per-step squared error ``||states[k + 1][indices] - references[k]||^2``, shape (n_steps,).
+
+    The one implementation of the tracking error (:meth:`SimulationResult.tracking_errors`
+    uses it); its sum over the steps is the tracking error E of a run.
+
+    Parameters
+    ----------
+    states : array_like of shape (n_steps + 1, n_states)
+        ``states[0]`` is x0.
+    references : array_like of shape (n_steps, n_reference)
+        The reference of each step, compared with the state it leads to.
+    indices : sequence of int, optional
+        The n_reference state coordinates compared; default the first n_reference.
+    """
+    states = np.asarray(states, dtype=np.float64)
+    references = np.asarray(references, dtype=np.float64)
+    if states.ndim != 2 or references.ndim != 2 or states.shape[0] != references.shape[0] + 1 or references.shape[1] == 0:
+        raise ShapeError(
+            f"states, references: expected shapes (n_steps + 1, n_states) and (n_steps, n_reference) with "
+            f"n_reference >= 1, got {states.shape} and {references.shape}"
+        )
+    n_ref = references.shape[1]
+    idx = tuple(range(n_ref)) if indices is None else tuple(int(i) for i in indices)
+    if len(idx) != n_ref:
+        raise ShapeError(f"indices: expected {n_ref} state indices (one per reference column), got {len(idx)}")
+    if any(i < 0 or i >= states.shape[1] for i in idx):
+        raise ShapeError(f"indices: expected state indices in [0, {states.shape[1]}), got {list(idx)}")
+    diff = states[1:, list(idx)] - references
+    return np.sum(diff**2, axis=1)
 
 
 def simulate(
