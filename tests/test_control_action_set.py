@@ -429,3 +429,20 @@ def test_make_action_values_and_unshadowed_module(pike, data_driven, actions):
     assert type(make(uc.prior_model(), actions, COST)) is ModelActionValues
     with pytest.raises(pk.ShapeError, match="n_reference"):
         make(pike, actions, COST, n_reference=3)
+
+
+def test_constraint_bound_and_sample_count_validation():
+    with pytest.raises(pk.ValidationError, match=r"upper: expected a finite number \(the bound\), got 'abc'"):
+        pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper="abc")
+    with pytest.raises(pk.ValidationError, match="upper: expected a finite bound, got inf"):
+        pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper=np.inf)
+    with pytest.raises(pk.ValidationError, match="delta: expected a probability"):
+        pk.chance_constraint(_unsafe, "x")
+    with pytest.raises(pk.ValidationError, match="got '0.5'"):
+        pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper="0.5")
+    assert pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper=np.float32(0.5)).upper == 0.5
+    with pytest.raises(pk.ValidationError, match="n: expected a non-negative integer number of samples, got -1"):
+        uc.INPUT_BOX.sample(-1)
+    with pytest.raises(pk.ValidationError, match="got 2.5"):
+        uc.INPUT_BOX.sample(2.5)
+    assert uc.INPUT_BOX.sample(0).shape == (0, 2) and uc.INPUT_BOX.sample(3.0, rng=0).shape == (3, 2)

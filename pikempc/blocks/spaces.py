@@ -47,6 +47,12 @@ class InputBox:
 
     def sample(self, n: int, rng: int | np.random.Generator | None = None) -> np.ndarray:
         """``n`` inputs drawn uniformly from the box, shape (n, n_inputs)."""
+        try:
+            ok = int(n) == n and n >= 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ValidationError(f"n: expected a non-negative integer number of samples, got {n!r}")
         return np.random.default_rng(rng).uniform(self.low, self.high, size=(int(n), self.n_inputs))
 
     def grid(self, counts: Sequence[int], low: Sequence[float] | None = None, high: Sequence[float] | None = None) -> "ActionSet":

@@ -54,8 +54,15 @@ class ExpectationConstraint:
     def __post_init__(self) -> None:
         if not callable(self.function):
             raise TypeError(f"function: expected a callable g(Y, reference) -> (n,), got {type(self.function).__name__}")
-        if not np.isfinite(float(self.upper)):
+        try:
+            if isinstance(self.upper, (str, bytes)):
+                raise TypeError
+            upper = float(self.upper)
+        except (TypeError, ValueError):
+            raise ValidationError(f"upper: expected a finite number (the bound), got {self.upper!r}") from None
+        if not np.isfinite(upper):
             raise ValidationError(f"upper: expected a finite bound, got {self.upper!r}")
+        object.__setattr__(self, "upper", upper)
 
 
 def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name: str = "chance") -> ExpectationConstraint:
@@ -63,7 +70,10 @@ def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name
 
     The embedded probability is an estimate: it can leave [0, 1] slightly.
     """
-    delta = float(delta)
+    try:
+        delta = float(delta)
+    except (TypeError, ValueError):
+        raise ValidationError(f"delta: expected a probability in [0, 1], got {delta!r}") from None
     if not 0.0 <= delta <= 1.0:
         raise ValidationError(f"delta: expected a probability in [0, 1], got {delta!r}")
     if not callable(indicator):
