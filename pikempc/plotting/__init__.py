@@ -1,1 +1,9 @@
 """Top layer: figures built from result objects (matplotlib is imported inside the functions)."""
+
+from .closed_loop import plot_planar_tracking, plot_simulation
+
+__all__ = [
+    # closed loop
+    "plot_simulation",
+    "plot_planar_tracking",
+]
