@@ -2,7 +2,8 @@
 
 Prints, each as the median over repetitions:
 
-1. one action-set control step at M = 500, P = 210 (PIKE, quadratic fast path);
+1. one action-set control step at M = 500, P = 210 (PIKE, quadratic fast path), also with
+   the JIT-compiled prior (1b) and as the LP with two chance constraints (1c);
 2. a whole 60-step closed-loop run at M = 500 including the fit (fixed lambda) and the
    controller's precomputation, for PIKE and for the data-driven embedding;
 3. the same for the data-driven embedding at M = 5000, with the Gram / Cholesky breakdown;
@@ -15,7 +16,9 @@ factors); ``--blas-threads 2`` measures the threaded case.
 
 Usage::
 
-    python3 examples/benchmark_control.py [--quick] [--blas-threads K] [--seed N]
+    python3 examples/benchmark_control.py --out DIR [--quick] [--seed N] [--blas-threads K]
+
+Writes the figures (and the machine's load) to ``DIR/benchmark_control.json``.
 """
 
 from __future__ import annotations
@@ -25,22 +28,19 @@ import os
 import shutil
 import sys
 
+import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
+
 _parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+_parser.add_argument("--out", required=True, help="output directory for benchmark_control.json")
 _parser.add_argument("--quick", action="store_true", help="fewer repetitions")
 _parser.add_argument("--seed", type=int, default=0)
-_parser.add_argument("--blas-threads", type=int, default=None, help="BLAS threads (default 1 unless set in the environment)")
+_blas.add_argument(_parser)
 ARGS = _parser.parse_args() if __name__ == "__main__" else None
 if ARGS is not None:
-    # Single-threaded BLAS unless asked otherwise (as in examples/unicycle_tracking.py): on the
-    # shared 2-core machines OpenBLAS threads competing with other processes make a 500 x 500
-    # Cholesky factorisation ~100x slower. --blas-threads 2 measures the threaded case.
-    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        if ARGS.blas_threads:
-            os.environ[_var] = str(ARGS.blas_threads)
-        else:
-            os.environ.setdefault(_var, "1")
+    _blas.configure(ARGS.blas_threads)
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import json  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -70,10 +70,27 @@ def whole_run(data, M, prior, rng):
     return built + res.control_time, wall, built, res
 
 
-def main(args: argparse.Namespace) -> None:
+def _ms(values) -> float:
+    return float(np.median(values) * 1e3)
+
+
+def main(args: argparse.Namespace) -> dict:
+    os.makedirs(args.out, exist_ok=True)
     reps = 3 if args.quick else 7
-    print(f"load average: {', '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores; "
+    load = os.getloadavg()
+    print(f"load average: {', '.join(f'{v:.2f}' for v in load)} on {os.cpu_count()} cores; "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+    out: dict = {
+        "benchmark": "control layer on the unicycle tracking problem (PAPER.md 5.3)",
+        "seed": args.seed,
+        "quick": bool(args.quick),
+        "repetitions": reps,
+        "load_average": list(load),
+        "cpu_count": os.cpu_count(),
+        "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "regularization": LAMBDA,
+        "targets_ms": {"action_set_step": 0.2, "run_M500": 25.0, "run_M5000": 1000.0, "continuous_step": 5.0},
+    }
     data = uc.sample_data(5000, rng=args.seed)
     prior = uc.prior_model()
     ref = uc.target()
@@ -85,6 +102,7 @@ def main(args: argparse.Namespace) -> None:
         res = pk.simulate(uc.true_model(), ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r)
         steps.append(res.step_times)
     steps = np.concatenate(steps)
+    out["action_set_step_M500_P210"] = {"median_ms": _ms(steps), "p10_ms": float(np.percentile(steps, 10) * 1e3)}
     print(f"[1] action-set step, M=500, P=210 (PIKE): median {np.median(steps) * 1e3:.3f} ms, "
           f"10th percentile {np.percentile(steps, 10) * 1e3:.3f} ms  (target <= 0.2 ms)")
 
@@ -96,7 +114,17 @@ def main(args: argparse.Namespace) -> None:
         steps = np.concatenate(
             [pk.simulate(uc.true_model(), jitted, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
         )
+        out["action_set_step_M500_P210_jit"] = {"median_ms": _ms(steps), "compile_s": compile_time}
         print(f"[1b] the same with jit=True: median {np.median(steps) * 1e3:.3f} ms (one-off compilation {compile_time:.1f} s)")
+
+    # 1c. the constrained LP step (two chance constraints)
+    chance = [pk.chance_constraint(lambda Y: Y[:, 0] > 0.5, 0.2), pk.chance_constraint(lambda Y: Y[:, 1] > 0.5, 0.2)]
+    lp = pk.ActionSetController(ctrl.values.embedding, uc.action_set(), pk.TrackingCost([0, 1]), constraints=chance, rng=0)
+    steps = np.concatenate(
+        [pk.simulate(uc.true_model(), lp, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
+    )
+    out["lp_step_M500_P210_two_chance_constraints"] = {"median_ms": _ms(steps)}
+    print(f"[1c] LP step with two chance constraints, M=500, P=210: median {np.median(steps) * 1e3:.3f} ms")
 
     # 2. whole 60-step run including the fit
     for name, p in (("PIKE", prior), ("data-driven", None)):
@@ -104,16 +132,21 @@ def main(args: argparse.Namespace) -> None:
         ctl = np.array([r[0] for r in runs])
         wall = np.array([r[1] for r in runs])
         built = np.array([r[2] for r in runs])
+        out[f"run_M500_{'pike' if p is not None else 'data_driven'}"] = {
+            "median_ms": _ms(ctl), "fit_precompute_ms": _ms(built), "wall_with_plant_ms": _ms(wall)
+        }
         print(f"[2] 60-step run incl. fit, M=500 {name}: median {np.median(ctl) * 1e3:.1f} ms (fit+precompute "
               f"{np.median(built) * 1e3:.1f} ms; wall incl. plant {np.median(wall) * 1e3:.1f} ms)  (target <= 25 ms)")
 
-    from pikempc.control.action_values import _batched_model
-
+    # the one-off build of a fresh prior's batched step and cost over the actions (public API: a
+    # greedy controller on a new prior object builds both; later controllers on it reuse them)
     fresh = uc.prior_model()
     start = time.perf_counter()
-    _batched_model(fresh.symbolic, 3, uc.action_set().actions, owner=fresh)
-    print(f"    (not included above: the one-off build of the prior's batched step over the 210 actions, "
-          f"cached per prior and action set: {(time.perf_counter() - start) * 1e3:.1f} ms)")
+    pk.greedy_controller(fresh, uc.action_set(), pk.TrackingCost([0, 1]))
+    build = time.perf_counter() - start
+    out["batched_prior_build_ms"] = build * 1e3
+    print(f"    (not included above: the one-off build of the prior's batched step and cost over the 210 actions, "
+          f"cached with the prior object: {build * 1e3:.1f} ms)")
 
     # 3. M = 5000 data-driven run including the fit, with the breakdown
     runs = [whole_run(data, 5000, None, r) for r in range(max(2, reps // 2))]
@@ -127,6 +160,10 @@ def main(args: argparse.Namespace) -> None:
     scipy.linalg.cho_factor(gram, lower=True, overwrite_a=True, check_finite=False)
     t2 = time.perf_counter()
     step5000 = np.concatenate([r[3].step_times for r in runs])
+    out["run_M5000_data_driven"] = {
+        "median_s": float(np.median(ctl)), "fit_precompute_s": float(np.median(built)), "gram_s": t1 - t0,
+        "cholesky_s": t2 - t1, "step_median_ms": _ms(step5000),
+    }
     print(f"[3] 60-step run incl. fit, M=5000 data-driven: median {np.median(ctl):.3f} s (fit+precompute {np.median(built):.3f} s: "
           f"Gram {t1 - t0:.3f} s, Cholesky {t2 - t1:.3f} s; step median {np.median(step5000) * 1e3:.3f} ms)  (target <= 1.0 s)")
 
@@ -139,8 +176,15 @@ def main(args: argparse.Namespace) -> None:
             times.append(res.step_times)
             iters += [info.details["iterations"] for info in res.infos]
         times = np.concatenate(times)
+        out[f"continuous_step_M500_{solver}"] = {"median_ms": _ms(times), "max_ms": float(times.max() * 1e3), "mean_iterations": float(np.mean(iters))}
         print(f"[4] continuous-u step, M=500, {solver}: median {np.median(times) * 1e3:.2f} ms, max {times.max() * 1e3:.2f} ms, "
               f"mean iterations {np.mean(iters):.1f}  (target <= 5 ms)")
+
+    path = os.path.join(args.out, "benchmark_control.json")
+    with open(path, "w") as fh:
+        json.dump(out, fh, indent=2)
+    print(f"wrote {path}")
+    return out
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ import argparse
 import os
 import sys
 
+import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
+
 
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -35,21 +37,13 @@ def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--quick", action="store_true", help="two seeds, the M=5000 runs on the first only (well under a minute)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
-    parser.add_argument("--blas-threads", type=int, default=None, help="BLAS threads (default 1 unless set in the environment)")
+    _blas.add_argument(parser)
     return parser.parse_args(argv)
 
 
 ARGS = _parse() if __name__ == "__main__" else None
 if ARGS is not None:
-    # Single-threaded BLAS unless asked otherwise: the per-step work is small, and on shared
-    # 2-core machines OpenBLAS threads competing with other processes slow the O(M^3)
-    # factorisations down by large factors. --blas-threads K (or the variables set in the
-    # environment) override this.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        if ARGS.blas_threads:
-            os.environ[var] = str(ARGS.blas_threads)
-        else:
-            os.environ.setdefault(var, "1")
+    _blas.configure(ARGS.blas_threads)
 os.environ.setdefault("MPLBACKEND", "Agg")
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -214,7 +208,7 @@ def run(args: argparse.Namespace) -> dict:
 def figure(results: dict, ref: np.ndarray, data: pk.TransitionData, path: str) -> None:
     import matplotlib.pyplot as plt
 
-    from pikempc.plotting.closed_loop import plot_planar_tracking
+    from pikempc.plotting import plot_planar_tracking
 
     fig = plot_planar_tracking(
         results, ref, data=data.X[:500], region=(uc.STATE_LOW[0], uc.STATE_HIGH[0], uc.STATE_LOW[1], uc.STATE_HIGH[1]),
