@@ -146,7 +146,7 @@ def test_plot(pike_controller):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pikempc.plotting.closed_loop import plot_planar_tracking
+    from pikempc.plotting import plot_planar_tracking
 
     ref = uc.target(8)
     res = pk.simulate(uc.true_model(), pike_controller, uc.X0, 8, reference=ref, disturbance=uc.disturbance, rng=0)
