@@ -99,3 +99,16 @@ def test_noise_std_must_be_finite_and_one_per_state():
         pk.sample_transitions(model, X, noise_std=[0.1, 0.1, 0.1], rng=0)
     per_state = pk.sample_transitions(model, np.zeros((2000, 2)), noise_std=[0.0, 0.1], rng=0)
     assert per_state.Y[:, 0].std() == 0.0 and 0.09 < per_state.Y[:, 1].std() < 0.11
+
+
+def test_direct_and_matrix_product_cross_grams_agree(monkeypatch):
+    import pikempc.blocks.kernels as kernels
+
+    k = pk.GaussianKernel([0.3, 0.7, 1.1])
+    g = np.random.default_rng(2)
+    a, b = g.uniform(-1, 1, (3, 3)), g.uniform(-1, 1, (50, 3))
+    direct = k(a, b)  # small: explicit differences
+    monkeypatch.setattr(kernels, "_DIRECT_LIMIT", 0)
+    np.testing.assert_allclose(k(a, b), direct, rtol=1e-12, atol=1e-15)
+    diff = (a[:, None, :] - b[None, :, :]) / np.array([0.3, 0.7, 1.1])
+    np.testing.assert_allclose(direct, np.exp(-0.5 * np.sum(diff**2, axis=2)), rtol=1e-14)

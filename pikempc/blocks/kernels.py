@@ -13,6 +13,10 @@ from ..base.validation import as_samples, check_positive
 
 __all__ = ["Kernel", "GaussianKernel", "ProductKernel"]
 
+# Below this many (n_a * n_b * d) entries a cross-Gram is computed from explicit differences
+# (exact, and cheaper for a handful of query points); above it through one matrix product.
+_DIRECT_LIMIT = 1 << 16
+
 
 class Kernel(ABC):
     """A positive-definite kernel on R^d.
@@ -21,9 +25,17 @@ class Kernel(ABC):
     symbolic evaluation takes numeric centres and one CasADi column vector.
     """
 
-    @abstractmethod
     def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
         """Cross-Gram matrix ``k(a_i, b_j)`` of shape (n_a, n_b); ``b=None`` gives the Gram of ``a``."""
+        a = as_samples(a, "a")
+        return self.evaluate(a, None if b is None else as_samples(b, "b", n_dim=a.shape[1]))
+
+    @abstractmethod
+    def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        """Like calling the kernel, without validation: ``a``, ``b`` are finite float arrays (n, d).
+
+        For hot paths whose arrays are already checked (an embedding's own samples).
+        """
 
     @abstractmethod
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
@@ -61,20 +73,25 @@ class GaussianKernel(Kernel):
         ell = self.length_scale
         return f"GaussianKernel(length_scale={ell.item() if ell.ndim == 0 else ell.tolist()})"
 
-    def _scale(self, a: np.ndarray) -> np.ndarray:
+    def length_scales(self, d: int) -> np.ndarray:
+        """The length scale of each of ``d`` dimensions, shape (d,)."""
         ell = self.length_scale
-        if ell.ndim == 1 and ell.shape[0] != a.shape[1]:
-            raise ValidationError(f"length_scale: expected {a.shape[1]} entries (one per dimension), got {ell.shape[0]}")
-        return a / ell
+        if ell.ndim == 1 and ell.shape[0] != d:
+            raise ValidationError(f"length_scale: expected {d} entries (one per dimension), got {ell.shape[0]}")
+        return np.broadcast_to(ell, (d,))
 
-    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-        a = as_samples(a, "a")
-        b = a if b is None else as_samples(b, "b", n_dim=a.shape[1])
+    def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        b = a if b is None else b
+        if b is not a and a.shape[0] * b.shape[0] * a.shape[1] <= _DIRECT_LIMIT:
+            # few queries (e.g. one state against the samples): exact squared distances
+            diff = (a[:, None, :] - b[None, :, :]) / self.length_scales(a.shape[1])
+            return np.exp(-0.5 * np.einsum("ijk,ijk->ij", diff, diff))
         # Centre both sets (the kernel is translation invariant) so that the norm expansion
         # below does not cancel catastrophically for points far from the origin.
         centre = a.mean(axis=0) if a.shape[0] else 0.0
-        sa = self._scale(a - centre)
-        sb = sa if b is a else self._scale(b - centre)
+        ell = self.length_scales(a.shape[1])
+        sa = (a - centre) / ell
+        sb = sa if b is a else (b - centre) / ell
         na = np.einsum("ij,ij->i", sa, sa)
         nb = na if sb is sa else np.einsum("ij,ij->i", sb, sb)
         # One matrix product gives ||a_i||^2 + ||b_j||^2 - 2 a_i.b_j: no (n_a, n_b, d) temporary
@@ -91,7 +108,7 @@ class GaussianKernel(Kernel):
         n, d = centres.shape
         if z.shape != (d, 1):
             raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
-        ell = np.broadcast_to(self.length_scale, (d,))
+        ell = self.length_scales(d)
         scaled_centres = ca.DM(np.ascontiguousarray((centres / ell).T))  # (d, n)
         scaled_z = z / ca.DM(ell)
         diff = scaled_centres - ca.repmat(scaled_z, 1, n)
@@ -131,15 +148,14 @@ class ProductKernel(Kernel):
             self._joint[d] = joint
         return self._joint[d]
 
-    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-        a = as_samples(a, "a")
+    def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
         joint = self._joint_gaussian(a.shape[1])
         if joint is not None:  # one pass over the (n_a, n_b) output instead of three
-            return joint(a, b)
+            return joint.evaluate(a, b)
         s = self.split
-        b = a if b is None else as_samples(b, "b", n_dim=a.shape[1])
-        out = self.first(a[:, :s], b[:, :s])
-        out *= self.second(a[:, s:], b[:, s:])
+        b = a if b is None else b
+        out = self.first.evaluate(a[:, :s], b[:, :s])
+        out *= self.second.evaluate(a[:, s:], b[:, s:])
         return out
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:

@@ -309,7 +309,7 @@ class EmbeddedActionValues(ActionValues):
         """``R(x)^T weights``, shape (P,): O(M P)."""
         if not self._state_centres.shape[0]:
             return np.zeros(self.n_actions)
-        k = self._state_kernel((x / self._state_scale)[None, :], self._state_centres)[0]
+        k = self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
         return (weights * k) @ self.input_gram
 
     def prior_part(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray | float:

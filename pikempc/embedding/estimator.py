@@ -233,7 +233,7 @@ class KernelEmbedding:
     def _features(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         if self.n_samples_ == 0:
             return np.zeros((X.shape[0], 0))
-        return self.kernel_(np.hstack([X, U]) / self.feature_scale_, self.Z_)
+        return self.kernel_.evaluate(np.hstack([X, U]) / self.feature_scale_, self.Z_)
 
     def weights(self, X: Any, U: Any = None) -> np.ndarray:
         """The weights ``beta(x, u) = W K(x, u)`` over the samples, array of shape (n, n_samples)."""
