@@ -398,7 +398,3 @@ def make_action_values(
         return ModelActionValues(source, actions, cost, n_reference, box, jit)
     raise TypeError(f"source: expected a fitted KernelEmbedding or a DiscreteModel, got {type(source).__name__}")
 
-
-#: Transitional alias of :func:`make_action_values` for ``pikempc.mpc`` (being updated); not
-#: exported, to be removed once nothing imports it.
-action_values = make_action_values

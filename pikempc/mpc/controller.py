@@ -8,10 +8,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm
+from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import ValidationError
 from ..base.validation import as_point, check_kwargs_empty
-from ..control.action_values import EmbeddedActionValues, action_values
+from ..control.action_values import EmbeddedActionValues, make_action_values
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
 from ..embedding.symbolic import EmbeddedCost
 from .problem import MPCProblem
@@ -266,10 +266,12 @@ class _ActionStarts:
         maps: dict[int, ca.Function] = {}
 
         def cost(Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
-            fn = maps.setdefault(Y.shape[0], state_part.map(Y.shape[0]))
-            return np.asarray(fn(to_dm(Y), reference)).ravel()
+            n = Y.shape[0]
+            if n not in maps:
+                maps[n] = state_part.map(n)
+            return to_numpy(maps[n](to_dm(Y), reference)).ravel()
 
-        self.values = action_values(pb.model, actions, cost, pb.n_reference, pb.input_box)
+        self.values = make_action_values(pb.model, actions, cost, pb.n_reference, pb.input_box)
         self.actions = self.values.actions
         self._input_map = self._input_part.map(self.actions.shape[0])
 
@@ -281,7 +283,7 @@ class _ActionStarts:
             J = values.embedded_part(x, weights) + values.prior_part(x, r0)
         else:
             J = values.values(x, r0)
-        return J + np.asarray(self._input_map(to_dm(self.actions), r0)).ravel()
+        return J + to_numpy(self._input_map(to_dm(self.actions), r0)).ravel()
 
     def improve(
         self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, U: np.ndarray, X: np.ndarray,
@@ -291,7 +293,9 @@ class _ActionStarts:
         if not cold and self.problem.horizon > 1:
             return U, X
         J = self.costs(x, reference, weights)
-        j = int(np.argmin(J))
+        if not np.any(np.isfinite(J)):  # no action has a finite cost here: keep the guess
+            return U, X
+        j = int(np.argmin(np.where(np.isfinite(J), J, np.inf)))
         if not cold:
             tr = self.transcription
             if float(tr.first_cost(tr.pack(U, X, S), p)) <= J[j]:
