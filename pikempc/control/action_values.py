@@ -217,7 +217,7 @@ class EmbeddedActionValues(ActionValues):
     ):
         if not isinstance(embedding, KernelEmbedding):
             raise TypeError(f"embedding: expected a fitted KernelEmbedding, got {type(embedding).__name__}")
-        embedding._check_fitted()
+        embedding.check_fitted()
         if embedding.n_inputs_ == 0:
             raise ValidationError("embedding: expected an embedding fitted with inputs U, got an autonomous one")
         self.embedding = emb = embedding
@@ -303,7 +303,7 @@ class EmbeddedActionValues(ActionValues):
         c = evaluate_cost(self.cost, emb.Y_, reference)
         if emb.prior_Y_ is not None:
             c = c - evaluate_cost(self.cost, emb.prior_Y_, reference)
-        return emb._solve(c)
+        return emb.solve(c)
 
     def embedded_part(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """``R(x)^T weights``, shape (P,): O(M P)."""
@@ -348,7 +348,7 @@ class QuadraticActionValues(EmbeddedActionValues):
             s = s - s_prior
         ones = np.ones((emb.n_samples_, 1)) if emb.prior_Y_ is None else np.zeros((emb.n_samples_, 1))
         #: W [q, S, 1], shape (M, n_reference + 2).
-        self.weight_basis = emb._solve(np.hstack([q[:, None], s, ones]))
+        self.weight_basis = emb.solve(np.hstack([q[:, None], s, ones]))
 
     def _check_on_samples(self) -> None:
         self.cost.check_outputs(self.embedding.n_outputs_)

@@ -24,6 +24,7 @@ from ..embedding.symbolic import EmbeddedCost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
 from .costs import TrackingCost, casadi_cost, evaluate_cost
+from .nlp_options import quiet_nlp_options
 from .protocol import NONFINITE, OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
 
 __all__ = ["ContinuousController", "NLP_SOLVERS"]
@@ -193,30 +194,7 @@ class ContinuousController(ControllerBase):
 
 
 def _options(solver: str, jit: bool, extra: dict[str, Any] | None) -> dict[str, Any]:
-    if solver == "ipopt":
-        opts: dict[str, Any] = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
-            "ipopt.tol": 1e-8,
-            "ipopt.max_iter": 100,
-            # the warm start is a good point already: a small initial barrier parameter saves iterations
-            "ipopt.mu_init": 1e-3,
-        }
-    else:
-        opts = {
-            "qpsol": "qrqp",
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "print_time": False,
-            "convexify_strategy": "regularize",
-            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
-            "max_iter": 50,
-        }
-    opts["error_on_fail"] = False
-    if jit:
-        opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
-    if extra:
-        opts.update(extra)
-    return opts
+    # one-step problems from a good warm start: tight tolerance, few iterations, small initial barrier
+    tuning = {"ipopt": {"ipopt.tol": 1e-8, "ipopt.max_iter": 100, "ipopt.mu_init": 1e-3},
+              "sqpmethod": {"max_iter": 50, "convexify_strategy": "regularize"}}[solver]
+    return quiet_nlp_options(solver, {**tuning, **(extra or {})}, jit=jit)

@@ -139,7 +139,7 @@ class KernelEmbedding:
         self.kernel_ = kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
         self.regularization_ = float(lam)
         self.cholesky_ = self._factor(self.regularization_)
-        self.coef_ = self._solve(targets)
+        self.coef_ = self._cho_solve(targets)
         return self
 
     def _check_regularization(self) -> float | str:
@@ -196,8 +196,18 @@ class KernelEmbedding:
                 f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
             ) from None
 
-    def _solve(self, rhs: np.ndarray) -> np.ndarray:
-        """``W rhs`` for rhs of shape (M, k) through the Cholesky factor."""
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """``W rhs = (G + lambda I)^{-1} rhs`` through the Cholesky factor (W is never formed).
+
+        Parameters
+        ----------
+        rhs : ndarray of shape (n_samples,) or (n_samples, k)
+            E.g. a cost evaluated on the samples, for weights ``a = W c`` that are reused.
+        """
+        self.check_fitted()
+        return self._cho_solve(rhs)
+
+    def _cho_solve(self, rhs: np.ndarray) -> np.ndarray:
         if self.n_samples_ == 0:
             return np.zeros_like(rhs)
         return scipy.linalg.cho_solve(self.cholesky_, rhs, check_finite=False)
@@ -207,12 +217,13 @@ class KernelEmbedding:
             delattr(self, name)
 
     # ------------------------------------------------------------------------- queries
-    def _check_fitted(self) -> None:
+    def check_fitted(self) -> None:
+        """Raise :class:`NotFittedError` unless ``fit`` has been called."""
         if not hasattr(self, "coef_"):
             raise NotFittedError("this KernelEmbedding is not fitted yet: call fit(X, U, Y) first")
 
     def _inputs(self, X: Any, U: Any) -> tuple[np.ndarray, np.ndarray]:
-        self._check_fitted()
+        self.check_fitted()
         X = as_samples(X, "X", n_dim=self.n_states_, allow_1d="point")
         if U is None:
             if self.n_inputs_:
@@ -238,7 +249,7 @@ class KernelEmbedding:
     def weights(self, X: Any, U: Any = None) -> np.ndarray:
         """The weights ``beta(x, u) = W K(x, u)`` over the samples, array of shape (n, n_samples)."""
         X, U = self._inputs(X, U)
-        return self._solve(self._features(X, U).T).T
+        return self._cho_solve(self._features(X, U).T).T
 
     def _prior(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
@@ -261,7 +272,7 @@ class KernelEmbedding:
         prior = self._prior(X, U)
         if prior is not None:
             sample_cost = sample_cost - _evaluate_cost(cost, self.prior_Y_)
-        value = self._features(X, U) @ self._solve(sample_cost)
+        value = self._features(X, U) @ self._cho_solve(sample_cost)
         return value if prior is None else value + _evaluate_cost(cost, prior)
 
     def rollout(self, x0: Any, n_steps: int | None = None, inputs: Any = None) -> np.ndarray:
@@ -270,7 +281,7 @@ class KernelEmbedding:
         ``inputs`` has shape (n_steps, n_inputs) or (n, n_steps, n_inputs); autonomous
         embeddings take ``n_steps``. Needs outputs that are next states.
         """
-        self._check_fitted()
+        self.check_fitted()
         if self.n_outputs_ != self.n_states_:
             raise ShapeError(
                 f"rollout needs outputs that are next states ({self.n_states_} columns), got {self.n_outputs_} outputs"

@@ -18,7 +18,7 @@ __all__ = ["EmbeddedCost", "symbolic_features", "symbolic_mean"]
 
 def symbolic_features(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
     """``K(x, u)`` as a CasADi column of shape (n_samples, 1) for CasADi columns ``x``, ``u``."""
-    embedding._check_fitted()
+    embedding.check_fitted()
     z = x if embedding.n_inputs_ == 0 else ca.vertcat(x, u)
     if embedding.n_samples_ == 0:
         return ca.DM(0, 1)
@@ -61,7 +61,7 @@ class EmbeddedCost:
     """
 
     def __init__(self, embedding: KernelEmbedding, cost: Callable[..., Any] | ca.Function, n_params: int = 0) -> None:
-        embedding._check_fitted()
+        embedding.check_fitted()
         if int(n_params) != n_params or n_params < 0:
             raise ValidationError(f"n_params: expected a non-negative integer, got {n_params!r}")
         self.embedding = embedding
@@ -101,7 +101,7 @@ class EmbeddedCost:
             costs = costs - to_numpy(self._sample_costs(to_dm(emb.prior_Y_), th)).ravel()
         if not np.all(np.isfinite(costs)):
             raise NonFiniteError("cost: non-finite values on the samples")
-        return emb._solve(costs)
+        return emb.solve(costs)
 
     def __call__(self, X: Any, U: Any = None, theta: Any = None) -> np.ndarray:
         """Numeric ``J`` for every row of X (and U), array of shape (n,)."""

@@ -313,4 +313,4 @@ def _exact_weights(pred: Any, indicator: Any) -> tuple[np.ndarray, Any]:
     values = indicator(emb.Y_)
     if emb.prior_Y_ is not None:
         values = values - indicator(emb.prior_Y_)
-    return emb._solve(values), indicator
+    return emb.solve(values), indicator

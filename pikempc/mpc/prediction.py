@@ -56,7 +56,7 @@ class PredictionModel:
     def __init__(self, source: KernelEmbedding | DiscreteModel) -> None:
         self.source = source
         if isinstance(source, KernelEmbedding):
-            source._check_fitted()
+            source.check_fitted()
             if source.n_inputs_ == 0:
                 raise ValidationError("model: expected an embedding fitted with inputs U, got an autonomous one")
             if source.n_outputs_ != source.n_states_:

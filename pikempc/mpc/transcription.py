@@ -19,6 +19,7 @@ import numpy as np
 
 from ..base.casadi_bridge import to_dm
 from ..base.errors import SolverError, ValidationError
+from ..control.nlp_options import quiet_nlp_options
 from .problem import MPCProblem
 
 __all__ = ["Transcription", "NLP_SOLVERS", "solver_options"]
@@ -233,31 +234,12 @@ def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
     values = np.asarray(mapped(to_dm(emb.Y_))).ravel()
     if emb.prior_Y_ is not None:
         values = values - np.asarray(mapped(to_dm(emb.prior_Y_))).ravel()
-    return emb._solve(values)
+    return emb.solve(values)
 
 
 def solver_options(solver: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Default ``nlpsol`` options (quiet, no exception on failure) merged with ``extra``."""
-    if solver == "ipopt":
-        opts: dict[str, Any] = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
-            "ipopt.tol": 1e-6,  # MPC accuracy: a step is re-solved 0.1 s later anyway
-            "ipopt.max_iter": 200,
-        }
-    else:
-        opts = {
-            "qpsol": "qrqp",
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "print_time": False,
-            "convexify_strategy": "eigen-clip",
-            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
-            "max_iter": 100,
-        }
-    opts["error_on_fail"] = False
-    if extra:
-        opts.update(extra)
-    return opts
+    # MPC accuracy: a step is re-solved one sampling time later anyway
+    tuning = {"ipopt": {"ipopt.tol": 1e-6, "ipopt.max_iter": 200},
+              "sqpmethod": {"max_iter": 100, "convexify_strategy": "eigen-clip"}}[solver]
+    return quiet_nlp_options(solver, {**tuning, **(extra or {})})
