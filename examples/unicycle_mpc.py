@@ -142,7 +142,7 @@ def main() -> None:
         e, s = r["tracking_error"], r["step_time_s"]
         print(f"{r['method']:10s} {r['horizon']:2d}   {e['median']:7.3f}  [{e['min']:.3f}, {e['max']:.3f}]   {1e3 * s['median']:7.2f} / {1e3 * s['max']:7.2f}")
 
-    from pikempc.plotting.mpc import plot_mpc_tracking
+    from pikempc.plotting import plot_mpc_tracking
 
     fig = plot_mpc_tracking(first_runs, target, (uc.STATE_LOW, uc.STATE_HIGH), data0.X)
     fig.savefig(args.out / "unicycle_mpc.png", dpi=120)

@@ -147,7 +147,7 @@ def main() -> None:
     }
     (args.out / "unicycle_obstacle.json").write_text(json.dumps(result, indent=2))
 
-    from pikempc.plotting.mpc import plot_obstacle_avoidance
+    from pikempc.plotting import plot_obstacle_avoidance
 
     fig = plot_obstacle_avoidance(shown, shown_prob, CENTER, RADIUS, GOAL, DELTA, START[:2])
     fig.savefig(args.out / "unicycle_obstacle.png", dpi=120)

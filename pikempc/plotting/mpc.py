@@ -52,7 +52,7 @@ def plot_mpc_tracking(
     ax.plot(reference[:, 0], reference[:, 1], "k--", lw=1, label="target")
     for label, res in runs.items():
         ax.plot(res.states[:, 0], res.states[:, 1], lw=1.4, label=label)
-        err = np.sum((res.states[1:, :2] - res.references) ** 2, axis=1)
+        err = res.tracking_errors()
         axes[1].semilogy(np.arange(1, err.shape[0] + 1), np.maximum(err, 1e-12), lw=1.2, label=label)
         axes[2].semilogy(np.arange(res.step_times.shape[0]), 1e3 * res.step_times, lw=1.0, label=label)
     ax.set(xlabel="x1", ylabel="x2", title="trajectories", aspect="equal")
