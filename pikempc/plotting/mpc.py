@@ -98,12 +98,15 @@ def plot_obstacle_avoidance(
     ax.plot(*goal, "k*", ms=12, label="goal")
     if start is not None:
         ax.plot(*start, "ko", ms=5, label="start")
+    # one colour per label in both panels (probability curves without a run get the next ones)
+    labels = list(runs) + [label for label in probabilities if label not in runs]
+    colour = {label: f"C{i}" for i, label in enumerate(labels)}
     for label, res in runs.items():
-        ax.plot(res.states[:, 0], res.states[:, 1], ".-", lw=1.2, ms=3, label=label)
+        ax.plot(res.states[:, 0], res.states[:, 1], ".-", lw=1.2, ms=3, color=colour[label], label=label)
     ax.set(xlabel="x1", ylabel="x2", title="trajectories", aspect="equal")
     ax.legend(fontsize=8)
     for label, p in probabilities.items():
-        axes[1].plot(np.arange(len(p)), p, ".-", lw=1.0, label=label)
+        axes[1].plot(np.arange(len(p)), p, ".-", lw=1.0, color=colour[label], label=label)
     axes[1].axhline(delta, color="k", ls="--", lw=1, label=f"delta = {delta:g}")
     axes[1].set(xlabel="step", ylabel="P(y in obstacle | x, u) (embedded)", title="embedded collision probability")
     axes[1].legend(fontsize=8)
