@@ -187,7 +187,8 @@ class KernelEmbedding:
         gram = self.kernel_.gram(self.Z_)
         gram.flat[:: self.n_samples_ + 1] += lam
         try:
-            return scipy.linalg.cho_factor(gram, lower=True, overwrite_a=True, check_finite=False)
+            # gram.T is the same (symmetric) matrix in Fortran order: LAPACK factors it in place
+            return scipy.linalg.cho_factor(gram.T, lower=True, overwrite_a=True, check_finite=False)
         except np.linalg.LinAlgError:
             suggestion = max(10.0 * lam, 1e-8)
             raise SingularGramError(
