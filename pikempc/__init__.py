@@ -14,7 +14,7 @@ from .base import (
     SolverError,
     ValidationError,
 )
-from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel
+from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel, Signature
 from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import DiscreteModel, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, TrackingCost, chance_constraint, greedy_controller
@@ -37,6 +37,7 @@ __all__ = [
     "GaussianKernel",
     "ProductKernel",
     "ContinuousModel",
+    "Signature",
     "InputBox",
     "ActionSet",
     # tools

@@ -112,3 +112,17 @@ def test_direct_and_matrix_product_cross_grams_agree(monkeypatch):
     np.testing.assert_allclose(k(a, b), direct, rtol=1e-12, atol=1e-15)
     diff = (a[:, None, :] - b[None, :, :]) / np.array([0.3, 0.7, 1.1])
     np.testing.assert_allclose(direct, np.exp(-0.5 * np.sum(diff**2, axis=2)), rtol=1e-14)
+
+
+def test_a_discrete_model_from_an_unnamed_function_gets_the_named_signature():
+    x, u, p = ca.SX.sym("a", 2), ca.SX.sym("b", 1), ca.SX.sym("c", 0)
+    model = pk.DiscreteModel(ca.Function("f", [x, u, p], [2 * x + u]), pk.Signature(2, 1), name="double")
+    assert model.function.name_in() == ["x", "u", "p"] and model.function.name_out() == ["x_next"]
+    np.testing.assert_allclose(model(np.ones((2, 2)), [[1.0], [2.0]]), [[3.0, 3.0], [4.0, 4.0]])
+
+
+def test_with_parameters_keeps_the_function_and_changes_only_defaults():
+    m = pk.ContinuousModel(lambda t, x, u, p: -p["k"] * x, states=1, parameters={"k": 1.0})
+    m2 = m.with_parameters(k=3.0)
+    assert m2.function is m.function and m2.parameters == {"k": 3.0} and m.parameters == {"k": 1.0}
+    assert type(m2) is pk.ContinuousModel and m2.name == m.name

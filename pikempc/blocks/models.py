@@ -201,7 +201,11 @@ class ContinuousModel(NamedDimensions):
 
     def with_parameters(self, **overrides: float) -> "ContinuousModel":
         """The same right-hand side with other parameter defaults (e.g. a wrong prior)."""
-        new = object.__new__(ContinuousModel)
-        new.signature = self.signature.with_parameters(overrides)
-        new.name, new.function = self.name, self.function
-        return new
+        return self._from_function(self.function, self.signature.with_parameters(overrides), self.name)
+
+    @classmethod
+    def _from_function(cls, function: ca.Function, signature: Signature, name: str) -> "ContinuousModel":
+        """A model around an already built right-hand side (no re-tracing of user code)."""
+        model = cls.__new__(cls)
+        model.function, model.signature, model.name = function, signature, name
+        return model

@@ -40,6 +40,8 @@ class DiscreteModel(NamedDimensions):
         got = tuple(step.size1_in(i) * step.size2_in(i) for i in range(step.n_in()))
         if step.n_in() != 3 or got != expected:
             raise ShapeError(f"step: expected inputs (x, u, p) of sizes {expected}, got {got}")
+        if step.name_in() != ["x", "u", "p"] or step.name_out() != ["x_next"]:
+            step = _named_step(step, name)
         self.function = step
         self.signature = signature
         self.dt = None if dt is None else float(dt)
@@ -140,3 +142,9 @@ class DiscreteModel(NamedDimensions):
         for u in steps:
             traj.append(self(traj[-1], u))
         return np.stack(traj, axis=1)
+
+
+def _named_step(step: ca.Function, name: str) -> ca.Function:
+    """``step`` wrapped so that its inputs are named ``x, u, p`` and its output ``x_next``."""
+    args = [ca.MX.sym(n, step.sparsity_in(i)) for i, n in enumerate(("x", "u", "p"))]
+    return ca.Function(f"{name}_step", args, [step(*args)[0] if step.n_out() > 1 else step(*args)], ["x", "u", "p"], ["x_next"])
