@@ -1,22 +1,7 @@
 """Base layer: errors, validation, numpy <-> CasADi conversion."""
 
 from . import casadi_bridge as _casadi_bridge  # noqa: F401  (sets the NumPy interop mode)
-from .errors import (
-    NonFiniteError,
-    NotFittedError,
-    PikempcError,
-    ShapeError,
-    SingularGramError,
-    SolverError,
-    ValidationError,
-)
+from . import errors as _errors
+from .errors import *  # noqa: F403  (the exception hierarchy is this layer's public API)
 
-__all__ = [
-    "PikempcError",
-    "ValidationError",
-    "ShapeError",
-    "NonFiniteError",
-    "NotFittedError",
-    "SingularGramError",
-    "SolverError",
-]
+__all__ = list(_errors.__all__)
