@@ -8,8 +8,10 @@ embedding (M = 500) and the constraint ``P(y in disk | x, u) <= delta`` on the n
   linear in the action weights, an LP constraint (:class:`pikempc.ActionSetController` with
   :func:`pikempc.chance_constraint`); the LP's mixed policy is sampled.
 * **NLP MPC** (H = 10, continuous inputs): the embedded expectation of a smoothed indicator
-  (sigmoid of the signed distance, sharpness 20 per unit length) at the first step, and the
-  smoothed indicator on the mean prediction at later steps (:class:`pikempc.ChanceConstraint`).
+  (``sigmoid(20 d + logit(1 - eps))`` of the signed distance ``d``, eps = 0.05: at least
+  ``1 - eps`` inside the disk, so ``E[s] <= delta`` bounds the probability by ``delta / (1 - eps)``,
+  an estimate for an embedding) at the first step, and the smoothed indicator on the mean
+  prediction at later steps (:class:`pikempc.ChanceConstraint`).
 
 For both, the reported per-step probability is the embedded probability of the **exact**
 indicator at the applied input (an estimate; it can leave [0, 1] slightly); for the LP also the
@@ -91,7 +93,10 @@ def summarise(method: str, horizon: int, res: pk.SimulationResult, emb: pk.Kerne
         out["mixed_policy"] = "an action sampled from the LP weights gamma (honours the constraint in expectation)"
     if method == "mpc":
         out["max_smoothed_probability"] = float(max(info.smoothed_probability[0] for info in res.infos))
-        out["smoothing"] = f"sigmoid of the signed distance, sharpness {SHARPNESS:g} per unit length"
+        out["smoothing"] = (
+            f"sigmoid(kappa d + logit(1 - eps)) of the signed distance d, sharpness kappa = {SHARPNESS:g} per unit length, "
+            f"eps = {pk.mpc.DEFAULT_EPS:g} (>= 1 - eps inside the obstacle)"
+        )
     return out
 
 

@@ -58,6 +58,18 @@ def test_delta_outside_unit_interval(delta):
         ChanceConstraint(disk([0.0, 0.0], 0.3), delta)
 
 
+def test_delta_zero_is_rejected_for_the_smoothed_constraint():
+    """The smoothed indicator is positive everywhere: E[s] <= 0 can never hold in the NLP."""
+    with pytest.raises(pk.ValidationError, match=r"delta: .*got 0; .*can never be met"):
+        ChanceConstraint(disk([0.0, 0.0], 0.3), 0.0)
+
+
+@pytest.mark.parametrize("eps", [0.0, 1.0, -0.1, "x"])
+def test_eps_outside_open_unit_interval(eps):
+    with pytest.raises(pk.ValidationError, match=r"eps: expected a number in \(0, 1\)"):
+        ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, eps=eps)
+
+
 def test_other_arguments(model):
     with pytest.raises(TypeError, match=r"MPCProblem\(\) got unexpected keyword argument\(s\): horizn"):
         MPCProblem(model, 3, stage, n_reference=2, horizn=4)

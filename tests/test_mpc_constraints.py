@@ -71,6 +71,10 @@ def test_chance_constraint_holds_in_embedded_probability(obstacle_setup):
         assert res.infos[k].embedded_probability[0] == pytest.approx(expected, abs=1e-9)
     # and the vehicle does not drive through the obstacle
     assert np.min(np.linalg.norm(res.states[:, :2] - center, axis=1)) > radius - 0.05
+    # the shifted smoothed indicator bounds (1 - eps) 1{A}: the exact embedded probability meets
+    # delta / (1 - eps) at every step (an estimate for signed weights, checked on this scenario)
+    exact = np.array([i.embedded_probability[0] for i in res.infos])
+    assert np.all(exact <= delta / (1.0 - chance.eps) + 1e-6), exact.max()
 
 
 def test_chance_constraint_on_a_model_is_deterministic():
@@ -82,6 +86,23 @@ def test_chance_constraint_on_a_model_is_deterministic():
     # s(y) <= 0.1 means a margin of log(9)/30 = 0.073 outside the disk
     assert np.min(d) >= 0.3 + np.log(9.0) / 30.0 - 1e-4
     assert all(i.embedded_probability[0] == 0.0 for i in res.infos)
+
+
+@pytest.mark.parametrize("delta", [0.6, 0.05])
+def test_chance_constraint_on_the_true_model_never_enters_the_set(delta):
+    """s >= 1 - eps inside A, so s(x_1) <= delta < 1 - eps keeps every predicted (= actual) state outside A.
+
+    With the unshifted sigmoid (1/2 on the boundary) delta = 0.6 let the closed loop into the disk.
+    """
+    model = uc.true_model()
+    chance = ChanceConstraint(disk([0.0, 0.0], 0.3), delta, sharpness=20.0)
+    problem = MPCProblem(model, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
+    res = simulate(model, MPCController(problem), np.array([-0.8, 0.0, np.pi / 2]), 25, reference=np.tile([0.8, 0.0], (25, 1)))
+    assert all(s == "optimal" for s in res.status)
+    d = np.linalg.norm(res.states[:, :2], axis=1)
+    assert np.min(d) > 0.3, np.min(d)
+    assert all(i.embedded_probability[0] == 0.0 for i in res.infos)
+    assert all(i.smoothed_probability[0] <= delta + 1e-6 for i in res.infos)
 
 
 def test_soft_chance_constraint_stays_solvable_where_the_hard_one_is_infeasible():

@@ -15,7 +15,7 @@ cost exactly; later steps propagate the embedding's mean (an approximation, see
 >>> step.u, step.info.predicted_states, step.info.status              # doctest: +SKIP
 """
 
-from .constraints import ChanceConstraint, StateConstraint, disk, state_box
+from .constraints import DEFAULT_EPS, ChanceConstraint, StateConstraint, disk, state_box
 from .controller import WARM_START_IPOPT, MPCController
 from .prediction import PredictionModel
 from .problem import MPCProblem
@@ -34,4 +34,5 @@ __all__ = [
     "ChanceConstraint",
     "state_box",
     "disk",
+    "DEFAULT_EPS",
 ]

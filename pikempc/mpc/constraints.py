@@ -5,19 +5,37 @@ State constraints ``h(x) <= 0`` apply to the predicted states :math:`x_1, \dots,
 A chance constraint :math:`P(y \in A \mid x, u) \le \delta` is given through a **signed distance**
 ``d(y)`` of the set ``A`` (positive inside ``A``, negative outside, e.g. :func:`disk`). The NLP
 cannot use the indicator :math:`1\{d(y) > 0\}` (it is not differentiable), so it uses the
-**smoothed indicator**
+**shifted smoothed indicator**
 
-.. math:: s_\kappa(y) = \frac{1}{1 + e^{-\kappa\, d(y)}}
+.. math:: s(y) = \sigma\bigl(\kappa\, d(y) + \operatorname{logit}(1 - \varepsilon)\bigr),
+          \qquad \sigma(z) = \frac{1}{1 + e^{-z}},
 
-with sharpness :math:`\kappa` (units 1/distance; :math:`s = 1/2` on the boundary of ``A``,
-:math:`s \approx 0.047` at distance :math:`3/\kappa` outside ``A``). At the first step the
-constraint is the embedded expectation :math:`\mathbb E[s_\kappa(y) \mid x_0, u_0] \le \delta`
-(exact for the smoothed indicator, PAPER.md section 3; the smoothing itself is the approximation).
+with sharpness :math:`\kappa` (units 1/distance) and a level :math:`\varepsilon` (default
+:data:`DEFAULT_EPS` = 0.05): :math:`s = 1 - \varepsilon` on the boundary of ``A`` and
+:math:`s \ge 1 - \varepsilon` inside, so :math:`(1 - \varepsilon)\,1\{A\} \le s` everywhere and,
+for a true probability distribution,
+
+.. math:: \mathbb E[s(y)] \le \delta \;\Rightarrow\; P(y \in A) \le \delta / (1 - \varepsilon).
+
+(An unshifted sigmoid is 1/2 on the boundary and below 1 inside, so ``E[s] <= delta`` would say
+nothing about ``P(A)``.) The price is conservatism outside ``A``: ``s`` falls to ``eps`` only at
+distance :math:`2\operatorname{logit}(1-\varepsilon)/\kappa` (0.29 for the defaults) outside.
+
+At the first step the constraint is the embedded expectation
+:math:`\mathbb E[s(y) \mid x_0, u_0] \le \delta` (PAPER.md section 3). **With an embedding this
+is an estimate, not a guarantee**: the embedded expectation is a signed combination of the
+samples (the weights ``W`` can be negative and need not sum to one), so it is not monotone and the
+bound above holds for the embedded probabilities only approximately. With a deterministic model
+(the prior alone, or the true model) it is exact: ``s(x_1) <= delta < 1 - eps`` keeps ``x_1``
+outside ``A``. ``delta`` must be > 0 (``s > 0`` everywhere, so ``delta = 0`` can never be met);
+``delta >= 1 - eps`` leaves the constraint vacuous.
+
 At later steps only the mean prediction is available, so ``steps="all"`` imposes
-:math:`s_\kappa(\hat x_{k+1}) \le \delta` on the mean, i.e. a margin of
-:math:`\operatorname{logit}(1/\delta)/\kappa` between the predicted mean and ``A``: a deterministic
-tightening, not a probability. Every step reports the embedded probability of the **exact**
-indicator at the applied input (an estimate: it can leave [0, 1] slightly).
+:math:`s(\hat x_{k+1}) \le \delta` on the mean, i.e. a margin of
+:math:`(\operatorname{logit}(1-\varepsilon) - \operatorname{logit}(\delta))/\kappa` between the
+predicted mean and ``A``: a deterministic tightening, not a probability. Every step reports the
+embedded probability of the **exact** indicator at the applied input (an estimate: it can leave
+[0, 1] slightly).
 """
 
 from __future__ import annotations
@@ -33,9 +51,12 @@ from ..base.casadi_bridge import to_dm
 from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_point
 
-__all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS"]
+__all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS", "DEFAULT_EPS"]
 
 CHANCE_STEPS = ("first", "all")
+
+#: Default level of the smoothed indicator: ``s >= 1 - eps`` inside the set (module notes).
+DEFAULT_EPS = 0.05
 
 
 def _check_penalty(penalty: Any) -> float:
@@ -168,9 +189,15 @@ class ChanceConstraint:
         ``d(y) -> CasADi scalar`` on a CasADi column of n_states entries, positive inside A
         (e.g. :func:`disk`).
     delta : float
-        The admissible probability, in [0, 1].
+        The admissible probability, in (0, 1] (0 is rejected: the smoothed indicator is
+        positive everywhere, so the NLP could never meet it). The NLP constrains
+        ``E[s(y)] <= delta``, which bounds ``P(y in A)`` by ``delta / (1 - eps)`` for a true
+        distribution; for an embedding (signed weights) this is an estimate, not a guarantee.
     sharpness : float, default 20.0
-        ``kappa`` of the smoothed indicator ``1 / (1 + exp(-kappa d(y)))`` (1/distance).
+        ``kappa`` of the smoothed indicator ``sigmoid(kappa d(y) + logit(1 - eps))`` (1/distance).
+    eps : float, default DEFAULT_EPS (0.05)
+        Level of the smoothed indicator, in (0, 1): ``s >= 1 - eps`` inside ``A`` (so that
+        ``(1 - eps) 1{A} <= s``) and ``s = 1 - eps`` on its boundary.
     steps : {"all", "first"}
         ``"first"``: only the embedded constraint at the first step. ``"all"``: also the
         smoothed indicator on the mean prediction at steps 2..H (a tightening).
@@ -187,6 +214,7 @@ class ChanceConstraint:
     soft: bool = False
     penalty: float = 1e4
     name: str = "chance"
+    eps: float = DEFAULT_EPS
 
     def __post_init__(self) -> None:
         if not callable(self.signed_distance):
@@ -197,6 +225,17 @@ class ChanceConstraint:
             raise ValidationError(f"delta: expected a probability in [0, 1], got {self.delta!r}") from None
         if not 0.0 <= delta <= 1.0:
             raise ValidationError(f"delta: expected a probability in [0, 1], got {self.delta!r}")
+        if delta == 0.0:
+            raise ValidationError(
+                "delta: expected a probability in (0, 1], got 0; the NLP constrains the smoothed indicator, which is "
+                "positive everywhere, so E[s] <= 0 can never be met (use a small positive delta, e.g. 1e-3)"
+            )
+        try:
+            eps = float(self.eps)
+        except (TypeError, ValueError):
+            raise ValidationError(f"eps: expected a number in (0, 1), got {self.eps!r}") from None
+        if not 0.0 < eps < 1.0:
+            raise ValidationError(f"eps: expected a number in (0, 1), got {self.eps!r}")
         kappa = float(self.sharpness)
         if not np.isfinite(kappa) or kappa <= 0:
             raise ValidationError(f"sharpness: expected a positive number (1/distance), got {self.sharpness!r}")
@@ -204,6 +243,7 @@ class ChanceConstraint:
             raise ValidationError(f"steps: expected one of {list(CHANCE_STEPS)}, got {self.steps!r}")
         object.__setattr__(self, "delta", delta)
         object.__setattr__(self, "sharpness", kappa)
+        object.__setattr__(self, "eps", eps)
         object.__setattr__(self, "penalty", _check_penalty(self.penalty))
 
     def distance_function(self, n_states: int) -> ca.Function:
@@ -214,8 +254,23 @@ class ChanceConstraint:
         return fn
 
     def smoothed(self, y: Any, distance: ca.Function) -> Any:
-        """The smoothed indicator ``1 / (1 + exp(-kappa d(y)))`` on a CasADi column ``y``."""
-        return 1.0 / (1.0 + ca.exp(-self.sharpness * distance(y)))
+        """The smoothed indicator ``sigmoid(kappa d(y) + logit(1 - eps))`` on a CasADi column ``y``.
+
+        An upper bound of ``(1 - eps) 1{d(y) > 0}``: ``>= 1 - eps`` inside the set, ``1 - eps``
+        on its boundary (module notes).
+        """
+        return 1.0 / (1.0 + ca.exp(-(self.sharpness * distance(y) + self.offset)))
+
+    @property
+    def offset(self) -> float:
+        """``logit(1 - eps) = log((1 - eps) / eps)``, the shift of the sigmoid's argument."""
+        return float(np.log((1.0 - self.eps) / self.eps))
+
+    @property
+    def probability_bound(self) -> float:
+        """``delta / (1 - eps)``: the bound on ``P(y in A)`` that ``E[s] <= delta`` implies for a
+        true distribution (for an embedding an estimate, module notes)."""
+        return self.delta / (1.0 - self.eps)
 
     def indicator(self, distance: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
         """The exact indicator ``1{d(y) > 0}`` vectorised over the rows of Y (n, n_states): (n,)."""
