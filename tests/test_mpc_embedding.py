@@ -68,14 +68,56 @@ def test_horizon_one_matches_continuous_controller(embedding):
 
 
 def test_warm_start_reduces_iterations(embedding):
+    """The shifted primal start alone (warm and cold controllers with the same IPOPT options):
+    measured 359 against 412 iterations over the 20 steps (-13 %); asserted loosely."""
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
     problem = MPCProblem(embedding, 5, stage, n_reference=2, input_box=uc.INPUT_BOX)
     kw = dict(x0=uc.X0, n_steps=20, reference=uc.target(20), disturbance=uc.disturbance, rng=2)
-    warm = simulate(uc.true_model(), MPCController(problem, warm_start=True), **kw)
+    warm = simulate(uc.true_model(), MPCController(problem, warm_start=True, warm_solver_options={}), **kw)
     cold = simulate(uc.true_model(), MPCController(problem, warm_start=False), **kw)
     its_warm = sum(i.iterations for i in warm.infos)
     its_cold = sum(i.iterations for i in cold.infos)
     assert its_warm < 0.9 * its_cold, (its_warm, its_cold)
+
+
+class _Spy:
+    """Records which nlpsol instance a step calls (or fails like a crashing plugin)."""
+
+    def __init__(self, solver, name, log):
+        self.solver, self.name, self.log, self.fail = solver, name, log, False
+
+    def __call__(self, **kwargs):
+        self.log.append((self.name, "lam_x0" in kwargs))
+        if self.fail:
+            raise RuntimeError("forced failure")
+        return self.solver(**kwargs)
+
+    def stats(self):
+        return self.solver.stats()
+
+
+def test_warm_start_options_apply_only_to_warm_solves(embedding):
+    """WARM_START_IPOPT (mu_init = 1e-6, warm_start_init_point) only where previous duals exist."""
+    stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
+    problem = MPCProblem(embedding, 5, stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(20))
+    warm, cold = MPCController(problem), MPCController(problem, warm_start=False)
+    # the first step of a run is a cold solve: the same options, so the same iterations and input
+    a, b = warm.step(uc.X0, 0), cold.step(uc.X0, 0)
+    assert a.info.iterations == b.info.iterations
+    np.testing.assert_array_equal(a.u, b.u)
+    tr, log = warm.transcription, []
+    assert tr.warm_solver is not None and tr.warm_solver is not tr.solver
+    tr.solver, tr.warm_solver = _Spy(tr.solver, "cold", log), _Spy(tr.warm_solver, "warm", log)
+    x = uc.true_model()(uc.X0, a.u)[0]
+    assert warm.step(x, 1).info.status == "optimal"
+    tr.solver.fail = tr.warm_solver.fail = True
+    warm.step(x, 2)  # fails: the fallback forgets the duals
+    tr.solver.fail = tr.warm_solver.fail = False
+    assert warm.step(x, 3).info.status == "optimal"
+    assert warm.step(x, 4).info.status == "optimal"
+    assert log == [("warm", True), ("warm", True), ("cold", False), ("warm", True)]
+    # without warm-start options there is one instance
+    assert MPCController(problem, warm_solver_options={}).transcription.warm_solver is None
 
 
 def test_plan_is_consistent_with_the_mean_prediction(embedding):

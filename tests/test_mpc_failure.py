@@ -24,6 +24,13 @@ class _FailingSolver:
         raise RuntimeError("forced failure")
 
 
+def _force_failure(ctrl):
+    """Replace both nlpsol instances (cold and warm) by the failing stand-in."""
+    ctrl.transcription.solver = _FailingSolver()
+    ctrl.transcription.warm_solver = _FailingSolver()
+    ctrl.transcription.warm_solver = _FailingSolver()
+
+
 def test_failure_uses_the_shifted_previous_plan():
     ctrl = MPCController(problem())
     model = uc.true_model()
@@ -32,7 +39,7 @@ def test_failure_uses_the_shifted_previous_plan():
     assert first.info.status == "optimal" and not first.info.fallback
     plan_inputs = first.info.predicted_inputs
     x = model(x, first.u)[0]
-    ctrl.transcription.solver = _FailingSolver()
+    _force_failure(ctrl)
     second = ctrl.step(x, 1)
     assert second.info.status == "solver_failed" and second.info.fallback
     assert "forced failure" in second.info.solver_status
@@ -58,7 +65,7 @@ def test_fallback_plan_is_predicted_from_the_measured_state():
     model = uc.true_model()
     first = ctrl.step(uc.X0, 0)
     x = model(uc.X0, first.u)[0] + np.array([0.05, -0.05, 0.1])  # a disturbed measurement
-    ctrl.transcription.solver = _FailingSolver()
+    _force_failure(ctrl)
     second = ctrl.step(x, 1)
     np.testing.assert_array_equal(second.info.predicted_states[0], x)
     np.testing.assert_allclose(second.info.predicted_states, model.rollout(x, inputs=second.info.predicted_inputs)[0], atol=1e-12)

@@ -20,9 +20,10 @@ from .transcription import Transcription
 
 __all__ = ["MPCController", "WARM_START_IPOPT"]
 
-#: IPOPT options used with ``warm_start=True``: start from the shifted primal-dual point, keep it
-#: (almost) where it is, and start the barrier parameter small. Measured on the unicycle tracking
-#: problem (M = 500, H = 10): about 30 % fewer iterations than IPOPT's defaults.
+#: IPOPT options of the warm solves (``warm_start=True``, a previous solution's shifted
+#: multipliers available): start from the shifted primal-dual point, keep it (almost) where it is,
+#: and start the barrier parameter small. They live in a second nlpsol instance, built once, and
+#: never apply to cold solves (the first step of a run, the step after a fallback).
 WARM_START_IPOPT: dict[str, Any] = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.warm_start_bound_push": 1e-9,
@@ -47,9 +48,8 @@ class MPCController(ControllerBase):
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``.
     warm_start : bool, default True
         Start each solve from the previous plan shifted by one step (its last input repeated,
-        its last state extended by the mean prediction) and, with IPOPT, from its shifted
-        multipliers (IPOPT options :data:`WARM_START_IPOPT`, overridable through
-        ``solver_options``). False: every solve starts from the cold guess.
+        its last state extended by the mean prediction) and from its shifted multipliers.
+        False: every solve starts from the cold guess.
     u_init : array_like of shape (n_inputs,), optional
         The input of the cold guess (repeated over the horizon, with the mean rollout as the
         state guess); default the centre of the input box (0 where unbounded).
@@ -60,6 +60,11 @@ class MPCController(ControllerBase):
         ``x``. With H = 1 (where the first-step cost is the whole objective) it also replaces a
         warm guess whose first input it beats. With H = 1 and ``warm_start=False`` this is the
         start of :class:`~pikempc.control.ContinuousController`.
+    warm_solver_options : dict, optional
+        Solver options of the warm solves only (those with a previous solution's multipliers);
+        default :data:`WARM_START_IPOPT` with IPOPT, none with sqpmethod. ``solver_options``
+        take precedence. ``{}``: warm solves use the same options as cold ones (then only the
+        shifted start differs).
 
     Notes
     -----
@@ -80,6 +85,7 @@ class MPCController(ControllerBase):
         warm_start: bool = True,
         u_init: Any = None,
         actions: Any = None,
+        warm_solver_options: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         check_kwargs_empty(kwargs, "MPCController()")
@@ -90,10 +96,10 @@ class MPCController(ControllerBase):
         self.horizon = self.reference_horizon = problem.horizon
         self.warm_start = bool(warm_start)
         start = time.perf_counter()
-        options = dict(solver_options or {})
-        if self.warm_start and solver == "ipopt":
-            options = {**WARM_START_IPOPT, **options}
-        self.transcription = Transcription(problem, solver, options)
+        if warm_solver_options is None:
+            warm_solver_options = WARM_START_IPOPT if solver == "ipopt" else {}
+        warm_options = dict(warm_solver_options) if self.warm_start else {}
+        self.transcription = Transcription(problem, solver, dict(solver_options or {}), warm_options)
         pred = problem.prediction
         self.embedded_cost: EmbeddedCost | None = None
         if pred.is_embedding:
@@ -187,9 +193,11 @@ class MPCController(ControllerBase):
                 lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
                 ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
         duals = {} if self._duals is None else {"lam_x0": self._duals[0], "lam_g0": self._duals[1]}
+        # the warm-start options only where there is a previous primal-dual point to start from
+        solver = tr.warm_solver if duals and tr.warm_solver is not None else tr.solver
         try:
-            sol = tr.solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
-            stats = tr.solver.stats()
+            sol = solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
+            stats = solver.stats()
             success, solver_status = bool(stats.get("success", False)), str(stats.get("return_status", ""))
             iterations = int(stats.get("iter_count", 0))
         except RuntimeError as exc:

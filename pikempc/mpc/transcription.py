@@ -54,12 +54,18 @@ class Transcription:
     problem : MPCProblem
     solver : {"ipopt", "sqpmethod"}
     options : dict, optional
-        Options merged into the ``nlpsol`` options.
+        Options merged into the ``nlpsol`` options (of both instances).
+    warm_options : dict, optional
+        Extra options of a second ``nlpsol`` instance, :attr:`warm_solver`, for solves that
+        start from a previous primal-dual solution (``options`` take precedence over them).
+        Both instances are built once, here; the NLP expression graph is shared.
 
     Attributes
     ----------
     solver : casadi.Function
-        The ``nlpsol`` instance.
+        The ``nlpsol`` instance for cold solves (no previous solution).
+    warm_solver : casadi.Function or None
+        The ``nlpsol`` instance with ``warm_options`` (None without them): for warm solves only.
     objective : casadi.Function
         ``(w, p) -> f``, to evaluate the cost of any plan (e.g. a fallback).
     chance_first : casadi.Function or None
@@ -68,7 +74,9 @@ class Transcription:
         Where the slacks are in ``w``.
     """
 
-    def __init__(self, problem: MPCProblem, solver: str = "ipopt", options: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, problem: MPCProblem, solver: str = "ipopt", options: dict[str, Any] | None = None, warm_options: dict[str, Any] | None = None
+    ) -> None:
         if solver not in NLP_SOLVERS:
             raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {solver!r}")
         self.problem = pb = problem
@@ -188,11 +196,11 @@ class Transcription:
         self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
         self.constraints = ca.Function("mpc_constraints", [w, p], [g_all], ["w", "p"], ["g"])
         self.chance_first = ca.Function("chance_first", [w, p], [ca.vertcat(*first)], ["w", "p"], ["prob"]) if first else None
-        opts = solver_options(solver, options)
-        try:
-            self.solver = ca.nlpsol("mpc", solver, {"x": w, "p": p, "f": f, "g": g_all}, opts)
-        except RuntimeError as exc:
-            raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
+        nlp = {"x": w, "p": p, "f": f, "g": g_all}
+        self.solver = _nlpsol("mpc", solver, nlp, solver_options(solver, options))
+        self.warm_solver = None
+        if warm_options:
+            self.warm_solver = _nlpsol("mpc_warm", solver, nlp, solver_options(solver, {**warm_options, **(options or {})}))
 
     # ---------------------------------------------------------------- packing
     def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
@@ -224,6 +232,13 @@ class Transcription:
         U = w[self.u_index].reshape(self.H, self.n_u)
         X = w[self.x_index].reshape(self.H, self.n_x)
         return U, X, w[self.slack_index]
+
+
+def _nlpsol(name: str, solver: str, nlp: dict[str, Any], opts: dict[str, Any]) -> ca.Function:
+    try:
+        return ca.nlpsol(name, solver, nlp, opts)
+    except RuntimeError as exc:
+        raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
 
 
 def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
