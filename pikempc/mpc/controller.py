@@ -171,11 +171,14 @@ class MPCController(ControllerBase):
         return U, self.problem.prediction.rollout(x0, U)[1:], np.zeros(n_s)
 
     def _shifted(self, plan: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plan moved one step earlier (inputs, states and slacks alike, as the multipliers);
+        the new last state is the mean prediction from the old last state and input."""
         U, X, s = plan
-        U_new = np.vstack([U[1:], U[-1:]])
-        x_next = np.asarray(self.problem.prediction.mean(X[-1], U[-1])).ravel()
-        X_new = np.vstack([X[1:], x_next[None, :]])
-        return U_new, X_new, s
+        tr = self.transcription
+        U_new, X_new, s_new = tr.unpack(tr.shift_primal(tr.pack(U, X, s)))
+        X_new = X_new.copy()
+        X_new[-1] = np.asarray(self.problem.prediction.mean(X[-1], U[-1])).ravel()
+        return U_new.copy(), X_new, s_new.copy()
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()

@@ -37,6 +37,10 @@ class _Layout:
     ubw: list[np.ndarray] = field(default_factory=list)
     lbg: list[np.ndarray] = field(default_factory=list)
     ubg: list[np.ndarray] = field(default_factory=list)
+    #: per-step blocks ``(slice, n_per_step)`` of ``w`` and of ``g``: ``n_steps`` consecutive
+    #: chunks of ``n_per_step`` entries, chunk ``k`` belonging to step ``k``
+    w_blocks: list[tuple[slice, int]] = field(default_factory=list)
+    g_blocks: list[tuple[slice, int]] = field(default_factory=list)
 
     def add_g(self, n: int, low: Any, high: Any) -> slice:
         self.lbg.append(np.broadcast_to(np.asarray(low, dtype=float), (n,)).copy())
@@ -94,17 +98,22 @@ class Transcription:
         lay.ubw += [np.tile(high, H), np.full(n_x * H, np.inf)]
         lay.n_w = (n_u + n_x) * H
         self.u_index, self.x_index = slice(0, n_u * H), slice(n_u * H, (n_u + n_x) * H)
+        lay.w_blocks += [(self.u_index, n_u), (self.x_index, n_x)]
         slacks: list[Any] = []
         g: list[Any] = []
         f: Any = 0
 
-        def slack(n: int, name: str) -> Any:
+        def slack(n: int, name: str, per_step: int) -> Any:
             s = ca.SX.sym(name, n)
             slacks.append(s)
             lay.lbw.append(np.zeros(n))
             lay.ubw.append(np.full(n, np.inf))
+            lay.w_blocks.append((slice(lay.n_w, lay.n_w + n), per_step))
             lay.n_w += n
             return s
+
+        def g_block(start: int, per_step: int) -> None:
+            lay.g_blocks.append((slice(start, lay.n_g), per_step))
 
         # --- first step: embedded cost, mean prediction and chance constraints share K(x0, u0)
         u0 = U[:, 0]
@@ -130,6 +139,7 @@ class Transcription:
         for k in range(1, H):
             g.append(X[:, k] - pred.mean(X[:, k - 1], U[:, k]))
         self.dynamics_index = lay.add_g(n_x * H, 0.0, 0.0)
+        lay.g_blocks.append((self.dynamics_index, n_x))
 
         # --- input rate: u_0 against the previous input (bounds set per step), then differences
         self.rate_first_index = None
@@ -139,12 +149,14 @@ class Transcription:
             for k in range(1, H):
                 g.append(U[:, k] - U[:, k - 1])
                 lay.add_g(n_u, -pb.input_rate, pb.input_rate)
+            g_block(self.rate_first_index.start, n_u)  # row k: u_k against u_{k-1}
 
         # --- state constraints on x_1..x_H
         for c in pb.state_constraints:
             h = c.casadi_function(n_x)
             m = h.numel_out(0)
-            s = slack(m * H, f"s_{c.name}") if c.soft else None
+            s = slack(m * H, f"s_{c.name}", m) if c.soft else None
+            start = lay.n_g
             for k in range(H):
                 value = h(X[:, k])
                 if s is not None:
@@ -153,6 +165,7 @@ class Transcription:
                     f = f + c.penalty * (ca.sum1(sk) + ca.sumsqr(sk))
                 g.append(value)
                 lay.add_g(m, -np.inf, 0.0)
+            g_block(start, m)
 
         # --- chance constraints
         first: list[Any] = []
@@ -174,19 +187,24 @@ class Transcription:
                 prob = c.smoothed(X[:, 0], dist)
             first.append(prob)
             n_rows = H if c.steps == "all" else 1
-            s = slack(n_rows, f"s_{c.name}") if c.soft else None
+            s = slack(n_rows, f"s_{c.name}", 1) if c.soft else None
             rows = [prob] + [c.smoothed(X[:, k], dist) for k in range(1, n_rows)]
+            start = lay.n_g
             for k, value in enumerate(rows):
                 if s is not None:
                     value = value - s[k]
                     f = f + c.penalty * (s[k] + s[k] ** 2)
                 g.append(value)
                 lay.add_g(1, -np.inf, c.delta)
+            g_block(start, 1)  # row 0 the embedded expectation, rows 1.. the mean tightening
 
         w = ca.vertcat(ca.vec(U), ca.vec(X), *slacks)
         p = ca.vertcat(x0, ca.vec(R), a)
         self.slack_index = slice((n_u + n_x) * H, lay.n_w)
         self.n_w, self.n_g, self.n_p = lay.n_w, lay.n_g, p.numel()
+        #: per-step blocks ``(slice, n_per_step)`` of ``w`` (inputs, states, every slack vector) and of
+        #: ``g`` (dynamics, rate, state-constraint and chance rows); together they cover ``w`` and ``g``
+        self.w_blocks, self.g_blocks = tuple(lay.w_blocks), tuple(lay.g_blocks)
         self.lbw, self.ubw = np.concatenate(lay.lbw), np.concatenate(lay.ubw)
         self.lbg = np.concatenate(lay.lbg) if lay.lbg else np.zeros(0)
         self.ubg = np.concatenate(lay.ubg) if lay.ubg else np.zeros(0)
@@ -216,15 +234,15 @@ class Transcription:
         s = np.zeros(n_s) if slacks is None else slacks
         return np.concatenate([U.ravel(), X.ravel(), s])
 
+    def shift_primal(self, w: np.ndarray) -> np.ndarray:
+        """``w`` shifted by one step: every per-step block (inputs, states, slacks) moved one step
+        earlier, its last step repeated (the caller may replace the repeated last state)."""
+        return _shift(w, self.w_blocks)
+
     def shift_duals(self, lam_x: np.ndarray, lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Multipliers of a solution shifted by one step (inputs, states and dynamics blocks)."""
-        lam_x, lam_g = lam_x.copy(), lam_g.copy()
-        for block, n in ((self.u_index, self.n_u), (self.x_index, self.n_x)):
-            v = lam_x[block]
-            lam_x[block] = np.concatenate([v[n:], v[-n:]])
-        v = lam_g[self.dynamics_index]
-        lam_g[self.dynamics_index] = np.concatenate([v[self.n_x :], v[-self.n_x :]])
-        return lam_x, lam_g
+        """Multipliers of a solution shifted by one step, every per-step block of ``w`` and ``g``
+        (dynamics, rate, state-constraint and chance rows) the same way as :meth:`shift_primal`."""
+        return _shift(lam_x, self.w_blocks), _shift(lam_g, self.g_blocks)
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks from ``w``."""
@@ -232,6 +250,16 @@ class Transcription:
         U = w[self.u_index].reshape(self.H, self.n_u)
         X = w[self.x_index].reshape(self.H, self.n_x)
         return U, X, w[self.slack_index]
+
+
+def _shift(v: np.ndarray, blocks: tuple[tuple[slice, int], ...]) -> np.ndarray:
+    """Each block of ``n`` entries per step moved one step earlier, its last step repeated."""
+    out = np.array(v, dtype=np.float64, copy=True).ravel()
+    for block, n in blocks:
+        b = out[block]
+        if b.size > n:
+            out[block] = np.concatenate([b[n:], b[-n:]])
+    return out
 
 
 def _nlpsol(name: str, solver: str, nlp: dict[str, Any], opts: dict[str, Any]) -> ca.Function:
