@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
-from ..base.errors import ValidationError
+from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import EmbeddedActionValues, make_action_values
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
@@ -74,7 +74,12 @@ class MPCController(ControllerBase):
     second input, which satisfies the input box and rate limits; its states are re-predicted from
     the measured state. The shifted plan becomes the current plan, so consecutive failures walk
     along it (its last input repeated past its end). With no previous plan (first step of a run)
-    the fallback is ``u_init`` repeated.
+    the fallback is ``u_init`` repeated. The slacks of the fallback plan are recomputed for it,
+    ``max(h(x_k), 0)`` per soft row (``max(p_k - delta, 0)`` for a soft chance row), so ``cost``
+    and ``max_slack`` describe the plan actually used. The same fallback applies when the
+    first-step weights cannot be computed (the stage cost is not finite on the embedding's samples,
+    a :class:`~pikempc.NonFiniteError`): no solve, ``solver_status`` ``"weights: ..."`` and
+    ``cost`` ``inf`` (the plan's embedded first-step cost is undefined).
     """
 
     def __init__(
@@ -184,27 +189,15 @@ class MPCController(ControllerBase):
         start = time.perf_counter()
         tr = self.transcription
         ref = reference.reshape(self.horizon, self.n_reference)
-        weights = None if self.embedded_cost is None else self.embedded_cost.weights(ref[0] if self.n_reference else None)
-        p = tr.parameters(x, ref, weights)
-        U0, X0, S0 = self._guess(x)
-        if self._actions is not None:
-            U0, X0 = self._actions.improve(x, ref, weights, U0, X0, S0, p, cold=self._plan is None or not self.warm_start)
-        lbg, ubg = tr.lbg, tr.ubg
-        if tr.rate_first_index is not None:
-            lbg, ubg = lbg.copy(), ubg.copy()
-            if self._u_prev is not None:
-                lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
-                ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
-        duals = {} if self._duals is None else {"lam_x0": self._duals[0], "lam_g0": self._duals[1]}
-        # the warm-start options only where there is a previous primal-dual point to start from
-        solver = tr.warm_solver if duals and tr.warm_solver is not None else tr.solver
+        failure = None
         try:
-            sol = solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
-            stats = solver.stats()
-            success, solver_status = bool(stats.get("success", False)), str(stats.get("return_status", ""))
-            iterations = int(stats.get("iter_count", 0))
-        except RuntimeError as exc:
-            sol, success, solver_status, iterations = None, False, f"exception: {exc}", 0
+            weights = None if self.embedded_cost is None else self.embedded_cost.weights(ref[0] if self.n_reference else None)
+        except NonFiniteError as exc:  # the stage cost is not finite on the samples: no first-step cost
+            weights, failure = np.zeros(tr.n_weights), f"weights: {exc}"
+        p = tr.parameters(x, ref, weights)
+        sol, success, solver_status, iterations = None, False, failure or "", 0
+        if failure is None:
+            sol, success, solver_status, iterations = self._solve(x, ref, weights, p)
         if success and sol is not None:
             w = np.asarray(sol["x"]).ravel()
             U, X, S = tr.unpack(w)
@@ -213,15 +206,16 @@ class MPCController(ControllerBase):
             if self.warm_start:
                 self._duals = tr.shift_duals(np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
         else:
-            U, _, S = self._shifted(self._plan) if self._plan is not None else (np.tile(self.u_init, (self.horizon, 1)), None, S0)
+            U = self._shifted(self._plan)[0] if self._plan is not None else np.tile(self.u_init, (self.horizon, 1))
             X = self.problem.prediction.rollout(x, U)[1:]  # the fallback plan predicted from the measured state
+            S = tr.slacks(U, X, p)  # and the slacks of that plan (not the solver's or the old plan's)
             status, fallback = SOLVER_FAILED, True
             self._duals = None
         w = tr.pack(U, X, S)
         self._plan = (U, X, S)
         u = U[0].copy()
         self._u_prev = u
-        cost = float(tr.objective(w, p))
+        cost = float(tr.objective(w, p)) if failure is None else float("inf")
         smoothed = np.asarray(tr.chance_first(w, p)).ravel() if tr.chance_first is not None else np.zeros(0)
         exact = np.array([self._exact_probability(i, x, u) for i in range(len(self._indicator_weights))])
         info = MPCStepInfo(
@@ -239,6 +233,28 @@ class MPCController(ControllerBase):
             max_slack=float(np.max(S, initial=0.0)),
         )
         return ControlStep(u, info)
+
+    def _solve(self, x: np.ndarray, ref: np.ndarray, weights: np.ndarray | None, p: np.ndarray) -> tuple[Any, bool, str, int]:
+        """One NLP solve from the (warm or cold) guess: (solution or None, success, status, iterations)."""
+        tr = self.transcription
+        U0, X0, S0 = self._guess(x)
+        if self._actions is not None:
+            U0, X0 = self._actions.improve(x, ref, weights, U0, X0, S0, p, cold=self._plan is None or not self.warm_start)
+        lbg, ubg = tr.lbg, tr.ubg
+        if tr.rate_first_index is not None:
+            lbg, ubg = lbg.copy(), ubg.copy()
+            if self._u_prev is not None:
+                lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
+                ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
+        duals = {} if self._duals is None else {"lam_x0": self._duals[0], "lam_g0": self._duals[1]}
+        # the warm-start options only where there is a previous primal-dual point to start from
+        solver = tr.warm_solver if duals and tr.warm_solver is not None else tr.solver
+        try:
+            sol = solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
+            stats = solver.stats()
+            return sol, bool(stats.get("success", False)), str(stats.get("return_status", "")), int(stats.get("iter_count", 0))
+        except RuntimeError as exc:
+            return None, False, f"exception: {exc}", 0
 
     def _feasible_inputs(self, U: np.ndarray) -> np.ndarray:
         """Remove the solver's rounding outside the box and the first-step rate limit."""

@@ -24,7 +24,8 @@ class MPCStepInfo(StepInfo):
     ----------
     status, cost, solve_time, fallback, details
         As in StepInfo. ``cost`` is the NLP objective of the returned plan (the solver's plan,
-        or on failure the shifted previous plan). ``details`` repeats ``iterations`` and
+        or on failure the shifted previous plan with its own slacks); ``inf`` when the
+        first-step weights were not finite (see :class:`~pikempc.mpc.MPCController`). ``details`` repeats ``iterations`` and
         ``solver_status`` for generic consumers.
     predicted_states : ndarray of shape (H + 1, n_states)
         ``x_0`` (the measured state) and the predicted ``x_1..x_H`` of the returned plan.
@@ -40,7 +41,7 @@ class MPCStepInfo(StepInfo):
     smoothed_probability : ndarray of shape (n_chance,)
         The same for the smoothed indicator (what the NLP constrained at the first step).
     max_slack : float
-        Largest slack of the soft constraints (0 without soft constraints).
+        Largest slack of the soft constraints of the returned plan (0 without soft constraints).
     """
 
     predicted_states: np.ndarray = field(default_factory=_empty)

@@ -17,7 +17,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm
+from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import SolverError, ValidationError
 from ..control.nlp_options import quiet_nlp_options
 from .problem import MPCProblem
@@ -41,6 +41,8 @@ class _Layout:
     #: chunks of ``n_per_step`` entries, chunk ``k`` belonging to step ``k``
     w_blocks: list[tuple[slice, int]] = field(default_factory=list)
     g_blocks: list[tuple[slice, int]] = field(default_factory=list)
+    #: per soft constraint ``(slack slice of w, its rows of g)``, entry i of one on row i of the other
+    soft_rows: list[tuple[slice, slice]] = field(default_factory=list)
 
     def add_g(self, n: int, low: Any, high: Any) -> slice:
         self.lbg.append(np.broadcast_to(np.asarray(low, dtype=float), (n,)).copy())
@@ -166,6 +168,8 @@ class Transcription:
                 g.append(value)
                 lay.add_g(m, -np.inf, 0.0)
             g_block(start, m)
+            if s is not None:
+                lay.soft_rows.append((lay.w_blocks[-1][0], slice(start, lay.n_g)))
 
         # --- chance constraints
         first: list[Any] = []
@@ -197,6 +201,8 @@ class Transcription:
                 g.append(value)
                 lay.add_g(1, -np.inf, c.delta)
             g_block(start, 1)  # row 0 the embedded expectation, rows 1.. the mean tightening
+            if s is not None:
+                lay.soft_rows.append((lay.w_blocks[-1][0], slice(start, lay.n_g)))
 
         w = ca.vertcat(ca.vec(U), ca.vec(X), *slacks)
         p = ca.vertcat(x0, ca.vec(R), a)
@@ -205,6 +211,7 @@ class Transcription:
         #: per-step blocks ``(slice, n_per_step)`` of ``w`` (inputs, states, every slack vector) and of
         #: ``g`` (dynamics, rate, state-constraint and chance rows); together they cover ``w`` and ``g``
         self.w_blocks, self.g_blocks = tuple(lay.w_blocks), tuple(lay.g_blocks)
+        self.soft_rows = tuple(lay.soft_rows)
         self.lbw, self.ubw = np.concatenate(lay.lbw), np.concatenate(lay.ubw)
         self.lbg = np.concatenate(lay.lbg) if lay.lbg else np.zeros(0)
         self.ubg = np.concatenate(lay.ubg) if lay.ubg else np.zeros(0)
@@ -233,6 +240,23 @@ class Transcription:
         n_s = self.slack_index.stop - self.slack_index.start
         s = np.zeros(n_s) if slacks is None else slacks
         return np.concatenate([U.ravel(), X.ravel(), s])
+
+    def slacks(self, U: np.ndarray, X: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The smallest slacks that make a plan feasible for its soft rows: ``max(h - bound, 0)``.
+
+        ``h`` are the soft rows of ``g`` at the plan (inputs (H, n_inputs), states x_1..x_H
+        (H, n_states)) with zero slacks and ``bound`` their upper bounds (0 for a state
+        constraint, delta for a chance constraint); shape (n_slacks,).
+        """
+        n_s = self.slack_index.stop - self.slack_index.start
+        out = np.zeros(n_s)
+        if not self.soft_rows:
+            return out
+        g = to_numpy(self.constraints(self.pack(U, X, out), p)).ravel()
+        for w_rows, g_rows in self.soft_rows:
+            start, stop = w_rows.start - self.slack_index.start, w_rows.stop - self.slack_index.start
+            out[start:stop] = np.maximum(g[g_rows] - self.ubg[g_rows], 0.0)
+        return out
 
     def shift_primal(self, w: np.ndarray) -> np.ndarray:
         """``w`` shifted by one step: every per-step block (inputs, states, slacks) moved one step
