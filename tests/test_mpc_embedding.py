@@ -130,3 +130,17 @@ def test_plan_is_consistent_with_the_mean_prediction(embedding):
     # the stored reference shifts with t
     np.testing.assert_array_equal(ctrl.problem.reference_window(3), uc.target(30)[3:7])
     np.testing.assert_array_equal(ctrl.problem.reference_window(28), uc.target(30)[[28, 29, 29, 29]])
+
+
+def test_the_first_step_prior_is_built_once(embedding, monkeypatch):
+    """Cost, mean prediction and chance constraint share one symbolic f~(x0, u0)."""
+    from pikempc.mpc import ChanceConstraint, Transcription, disk
+
+    stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u)  # noqa: E731
+    problem = MPCProblem(embedding, 3, stage, n_reference=2, chance_constraints=[ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1)])
+    calls = []
+    prior = embedding.prior_
+    original = type(prior).symbolic
+    monkeypatch.setattr(type(prior), "symbolic", lambda self, *a, **k: calls.append(1) or original(self, *a, **k))
+    Transcription(problem)
+    assert len(calls) == 1

@@ -47,7 +47,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm
+from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_point
 
@@ -281,7 +281,7 @@ class ChanceConstraint:
             if n == 0:
                 return np.zeros(0)
             f = mapped.setdefault(n, distance.map(n))
-            d = np.asarray(f(to_dm(Y))).ravel()
+            d = to_numpy(f(to_dm(Y))).ravel()
             return (d > 0).astype(np.float64)
 
         return ind

@@ -16,7 +16,7 @@ from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlSt
 from ..embedding.symbolic import EmbeddedCost
 from .problem import MPCProblem
 from .result import MPCStepInfo
-from .transcription import Transcription
+from .transcription import Transcription, column
 
 __all__ = ["MPCController", "WARM_START_IPOPT"]
 
@@ -182,7 +182,7 @@ class MPCController(ControllerBase):
         tr = self.transcription
         U_new, X_new, s_new = tr.unpack(tr.shift_primal(tr.pack(U, X, s)))
         X_new = X_new.copy()
-        X_new[-1] = np.asarray(self.problem.prediction.mean(X[-1], U[-1])).ravel()
+        X_new[-1] = self.problem.prediction.next_state(X[-1], U[-1])
         return U_new.copy(), X_new, s_new.copy()
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
@@ -199,12 +199,12 @@ class MPCController(ControllerBase):
         if failure is None:
             sol, success, solver_status, iterations = self._solve(x, ref, weights, p)
         if success and sol is not None:
-            w = np.asarray(sol["x"]).ravel()
+            w = to_numpy(sol["x"]).ravel()
             U, X, S = tr.unpack(w)
             U = self._feasible_inputs(U)
             status, fallback = OPTIMAL, False
             if self.warm_start:
-                self._duals = tr.shift_duals(np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
+                self._duals = tr.shift_duals(to_numpy(sol["lam_x"]).ravel(), to_numpy(sol["lam_g"]).ravel())
         else:
             U = self._shifted(self._plan)[0] if self._plan is not None else np.tile(self.u_init, (self.horizon, 1))
             X = self.problem.prediction.rollout(x, U)[1:]  # the fallback plan predicted from the measured state
@@ -215,8 +215,8 @@ class MPCController(ControllerBase):
         self._plan = (U, X, S)
         u = U[0].copy()
         self._u_prev = u
-        cost = float(tr.objective(w, p)) if failure is None else float("inf")
-        smoothed = np.asarray(tr.chance_first(w, p)).ravel() if tr.chance_first is not None else np.zeros(0)
+        cost = tr.cost(w, p) if failure is None else float("inf")
+        smoothed = tr.first_step_probabilities(w, p)
         exact = np.array([self._exact_probability(i, x, u) for i in range(len(self._indicator_weights))])
         info = MPCStepInfo(
             status=status,
@@ -246,11 +246,12 @@ class MPCController(ControllerBase):
             if self._u_prev is not None:
                 lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
                 ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
-        duals = {} if self._duals is None else {"lam_x0": self._duals[0], "lam_g0": self._duals[1]}
+        duals = {} if self._duals is None else {"lam_x0": column(self._duals[0]), "lam_g0": column(self._duals[1])}
         # the warm-start options only where there is a previous primal-dual point to start from
         solver = tr.warm_solver if duals and tr.warm_solver is not None else tr.solver
+        args = {"x0": tr.pack(U0, X0, S0), "lbx": tr.lbw, "ubx": tr.ubw, "lbg": lbg, "ubg": ubg, "p": p}
         try:
-            sol = solver(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
+            sol = solver(**{k: column(v) for k, v in args.items()}, **duals)
             stats = solver.stats()
             return sol, bool(stats.get("success", False)), str(stats.get("return_status", "")), int(stats.get("iter_count", 0))
         except RuntimeError as exc:
@@ -270,7 +271,7 @@ class MPCController(ControllerBase):
         pred = self.problem.prediction
         weights, indicator = self._indicator_weights[i]
         if not pred.is_embedding:
-            y = np.asarray(pred.mean(x, u)).ravel()[None, :]
+            y = pred.next_state(x, u)[None, :]
             return float(indicator(y)[0])
         emb = pred.source
         value = float(emb.features(x[None, :], u[None, :])[0] @ weights) if emb.n_samples_ else 0.0
@@ -296,7 +297,7 @@ class _ActionStarts:
             n = Y.shape[0]
             if n not in maps:
                 maps[n] = state_part.map(n)
-            return to_numpy(maps[n](to_dm(Y), reference)).ravel()
+            return to_numpy(maps[n](to_dm(Y), column(reference))).ravel()
 
         self.values = make_action_values(pb.model, actions, cost, pb.n_reference, pb.input_box)
         self.actions = self.values.actions
@@ -310,7 +311,7 @@ class _ActionStarts:
             J = values.embedded_part(x, weights) + values.prior_part(x, r0)
         else:
             J = values.values(x, r0)
-        return J + to_numpy(self._input_map(to_dm(self.actions), r0)).ravel()
+        return J + to_numpy(self._input_map(to_dm(self.actions), column(r0))).ravel()
 
     def improve(
         self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, U: np.ndarray, X: np.ndarray,
@@ -325,7 +326,7 @@ class _ActionStarts:
         j = int(np.argmin(np.where(np.isfinite(J), J, np.inf)))
         if not cold:
             tr = self.transcription
-            if float(tr.first_cost(tr.pack(U, X, S), p)) <= J[j]:
+            if tr.first_step_cost(tr.pack(U, X, S), p) <= J[j]:
                 return U, X
         U = U.copy()
         U[0] = self.actions[j]

@@ -34,6 +34,8 @@ from ..tools.discrete_model import DiscreteModel
 
 __all__ = ["PredictionModel"]
 
+_BUILD = object()  # mean_expression: build the prior expression here
+
 
 class PredictionModel:
     """Symbolic and numeric one-step predictions of an embedding or a model.
@@ -68,7 +70,7 @@ class PredictionModel:
                 raise TypeError("model: the embedding's prior has no symbolic form; fit it with a DiscreteModel or casadi.Function prior")
             self.is_embedding = True
             self.n_states, self.n_inputs, self.n_samples = source.n_states_, source.n_inputs_, source.n_samples_
-            self._coef = ca.DM(source.coef_)  # (M, n_states)
+            self._coef_t = to_dm(source.coef_)  # coef^T, (n_states, M)
             self._fused = self._fused_gaussian()
         elif isinstance(source, DiscreteModel):
             if source.n_inputs == 0:
@@ -92,9 +94,9 @@ class PredictionModel:
         """
         if self._fused is None:
             return symbolic_features(self.source, x, u)
-        centres, bias, inv_scale = self._fused
+        centres_t, bias, inv_scale = self._fused
         v = ca.vertcat(x, u) * inv_scale
-        return ca.exp(ca.mtimes(centres, v) + bias - 0.5 * ca.sumsqr(v))
+        return ca.exp(ca.mtimes(centres_t.T, v) + bias - 0.5 * ca.sumsqr(v))
 
     def _fused_gaussian(self) -> tuple[ca.DM, ca.DM, ca.DM] | None:
         emb = self.source
@@ -107,7 +109,8 @@ class PredictionModel:
         ell = np.concatenate([np.broadcast_to(kernel.first.length_scale, (n_x,)), np.broadcast_to(kernel.second.length_scale, (n_u,))])
         C = emb.Z_ / ell  # (M, d): centres in kernel units
         inv_scale = 1.0 / (emb.feature_scale_ * ell)
-        return ca.DM(C), ca.DM(-0.5 * np.einsum("ij,ij->i", C, C)), ca.DM(inv_scale)
+        # to_dm turns rows into columns: centres^T (d, M), bias and scale as columns
+        return to_dm(C), to_dm(-0.5 * np.einsum("ij,ij->i", C, C)[None, :]), to_dm(inv_scale[None, :])
 
     def prior_expression(self, x: Any, u: Any) -> Any | None:
         """``f~(x, u)`` on CasADi columns, or None (data-driven embedding)."""
@@ -116,28 +119,32 @@ class PredictionModel:
         prior = self.source.prior_
         return None if prior is None else prior.symbolic(x, u)
 
-    def mean_expression(self, x: Any, u: Any, features: Any = None) -> Any:
-        """The mean next state on CasADi columns; ``features`` reuses an already built ``K(x, u)``."""
+    def mean_expression(self, x: Any, u: Any, features: Any = None, prior: Any = _BUILD) -> Any:
+        """The mean next state on CasADi columns.
+
+        ``features`` reuses an already built ``K(x, u)`` and ``prior`` an already built
+        :meth:`prior_expression` (None for a data-driven embedding), so that a caller needing
+        them too builds each once.
+        """
         if not self.is_embedding:
             return self.source.symbolic(x, u)
-        prior = self.prior_expression(x, u)
+        if prior is _BUILD:
+            prior = self.prior_expression(x, u)
         if self.n_samples == 0:
             return prior if prior is not None else ca.SX.zeros(self.n_states, 1)
         K = self.features(x, u) if features is None else features
-        correction = ca.mtimes(self._coef.T, K)
+        correction = ca.mtimes(self._coef_t, K)
         return correction if prior is None else prior + correction
+
+    def next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Numeric mean next state for ``x`` (n_states,) and ``u`` (n_inputs,): shape (n_states,)."""
+        x = np.asarray(x, dtype=np.float64).reshape(1, self.n_states)
+        u = np.asarray(u, dtype=np.float64).reshape(1, self.n_inputs)
+        return to_numpy(self.mean(to_dm(x), to_dm(u)))[0]
 
     def rollout(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Mean trajectory from ``x0`` (n_states,) under ``inputs`` (H, n_inputs): shape (H + 1, n_states)."""
         traj = [np.asarray(x0, dtype=np.float64)]
         for u in inputs:
-            traj.append(np.asarray(self.mean(traj[-1], u)).ravel())
+            traj.append(self.next_state(traj[-1], u))
         return np.vstack(traj)
-
-    def expectation(self, function: Any, x: np.ndarray, u: np.ndarray) -> float:
-        """Embedded expectation of a numeric ``function(Y) -> (n,)`` at one ``(x, u)``
-        (for a DiscreteModel: the function at the deterministic next state)."""
-        if self.is_embedding:
-            return float(self.source.expectation(function, x[None, :], u[None, :])[0])
-        y = to_numpy(self.mean(to_dm(x[None, :]), to_dm(u[None, :])))
-        return float(np.asarray(function(y), dtype=np.float64).reshape(-1)[0])

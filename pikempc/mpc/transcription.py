@@ -19,12 +19,11 @@ import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import SolverError, ValidationError
+from ..control.continuous import NLP_SOLVERS
 from ..control.nlp_options import quiet_nlp_options
 from .problem import MPCProblem
 
-__all__ = ["Transcription", "NLP_SOLVERS", "solver_options"]
-
-NLP_SOLVERS = ("ipopt", "sqpmethod")
+__all__ = ["Transcription", "NLP_SOLVERS", "solver_options", "column"]
 
 
 @dataclass
@@ -119,11 +118,12 @@ class Transcription:
 
         # --- first step: embedded cost, mean prediction and chance constraints share K(x0, u0)
         u0 = U[:, 0]
+        # and the prior f~(x0, u0), each built once
         K0 = pred.features(x0, u0) if pred.is_embedding and M else None
-        x1_mean = pred.mean_expression(x0, u0, K0)
+        prior1 = pred.prior_expression(x0, u0) if pred.is_embedding else None
+        x1_mean = pred.mean_expression(x0, u0, K0, prior1) if pred.is_embedding else pred.mean_expression(x0, u0)
         zero_x, zero_u = ca.DM.zeros(n_x), ca.DM.zeros(n_u)
         if pred.is_embedding:
-            prior1 = pred.prior_expression(x0, u0)
             f = f + (ca.dot(a, K0) if K0 is not None else 0)
             if prior1 is not None:
                 f = f + pb.stage(prior1, zero_u, R[:, 0])
@@ -183,8 +183,7 @@ class Transcription:
                 smooth = ca.Function("s", [x0], [c.smoothed(x0, dist)])
                 b = _sample_weights(emb, smooth)
                 self.chance_weights.append(b)
-                prob = ca.dot(ca.DM(b), K0) if K0 is not None else 0
-                prior1 = pred.prior_expression(x0, u0)
+                prob = ca.dot(column(b), K0) if K0 is not None else 0
                 if prior1 is not None:
                     prob = prob + c.smoothed(prior1, dist)
             else:
@@ -252,11 +251,25 @@ class Transcription:
         out = np.zeros(n_s)
         if not self.soft_rows:
             return out
-        g = to_numpy(self.constraints(self.pack(U, X, out), p)).ravel()
+        g = to_numpy(self.constraints(column(self.pack(U, X, out)), column(p))).ravel()
         for w_rows, g_rows in self.soft_rows:
             start, stop = w_rows.start - self.slack_index.start, w_rows.stop - self.slack_index.start
             out[start:stop] = np.maximum(g[g_rows] - self.ubg[g_rows], 0.0)
         return out
+
+    def cost(self, w: np.ndarray, p: np.ndarray) -> float:
+        """The objective of a plan ``w`` at parameters ``p`` (numeric)."""
+        return float(to_numpy(self.objective(column(w), column(p))).item())
+
+    def first_step_cost(self, w: np.ndarray, p: np.ndarray) -> float:
+        """The first-step (embedded) cost of a plan ``w`` at parameters ``p`` (numeric)."""
+        return float(to_numpy(self.first_cost(column(w), column(p))).item())
+
+    def first_step_probabilities(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The first-step smoothed probabilities of the chance constraints, shape (n_chance,)."""
+        if self.chance_first is None:
+            return np.zeros(0)
+        return to_numpy(self.chance_first(column(w), column(p))).ravel()
 
     def shift_primal(self, w: np.ndarray) -> np.ndarray:
         """``w`` shifted by one step: every per-step block (inputs, states, slacks) moved one step
@@ -274,6 +287,11 @@ class Transcription:
         U = w[self.u_index].reshape(self.H, self.n_u)
         X = w[self.x_index].reshape(self.H, self.n_x)
         return U, X, w[self.slack_index]
+
+
+def column(v: Any) -> ca.DM:
+    """A flat array as a CasADi column (n, 1), through :func:`~pikempc.base.casadi_bridge.to_dm`."""
+    return to_dm(np.reshape(np.asarray(v, dtype=np.float64), (1, -1)))
 
 
 def _shift(v: np.ndarray, blocks: tuple[tuple[slice, int], ...]) -> np.ndarray:
@@ -298,9 +316,9 @@ def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
     if emb.n_samples_ == 0:
         return np.zeros(0)
     mapped = fn.map(emb.n_samples_)
-    values = np.asarray(mapped(to_dm(emb.Y_))).ravel()
+    values = to_numpy(mapped(to_dm(emb.Y_))).ravel()
     if emb.prior_Y_ is not None:
-        values = values - np.asarray(mapped(to_dm(emb.prior_Y_))).ravel()
+        values = values - to_numpy(mapped(to_dm(emb.prior_Y_))).ravel()
     return emb.solve(values)
 
 
