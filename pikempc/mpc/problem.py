@@ -33,6 +33,20 @@ class MPCProblem:
     with the first term the embedded expectation (exact) and :math:`\hat x` the mean prediction
     (an approximation); see :mod:`pikempc.mpc.prediction`.
 
+    **First-step convention for a separable stage cost.** The first term is computed from the split
+
+    .. math:: \ell(y, u, r) = \ell(y, 0, r) + \bigl[\ell(0, u, r) - \ell(0, 0, r)\bigr]
+
+    (exact for an additively separable ``l``): the state part :math:`\ell(y, 0, r)` is embedded,
+    :math:`a^\top K(x_0, u_0) + \ell(\tilde f(x_0, u_0), 0, r)`, and the input part in brackets
+    is added exactly, not embedded. For a true distribution any split gives the same value. An embedding's
+    weights need not sum to one (always so for a data-driven embedding, where
+    :math:`\sum_i \beta_i \ne 1`), so embedding a constant is not the constant, and the result
+    depends on where the split puts the constants: embedding the whole of ``l`` (or moving a
+    constant between the two parts) gives a different first-step cost. This is a documented
+    convention, not a bug; the core :class:`~pikempc.EmbeddedCost` of ``l(y, 0, r)`` plus the
+    exact input part is what the NLP uses (and what the tests compare against).
+
     Parameters
     ----------
     model : KernelEmbedding or DiscreteModel
