@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from .errors import NonFiniteError, ShapeError, ValidationError
 
+#: What every ``rng`` argument accepts (passed to ``numpy.random.default_rng``).
+Rng = int | np.random.Generator | None
+
 __all__ = [
+    "Rng",
     "as_samples",
+    "as_number",
+    "as_probability",
     "as_point",
     "check_positive",
     "check_nonnegative",
@@ -77,15 +84,30 @@ def check_positive(value: Any, name: str) -> np.ndarray:
     return arr
 
 
-def check_nonnegative(value: Any, name: str) -> float:
-    """Return ``value`` as a float, raising unless it is finite and >= 0."""
+def as_number(value: Any, name: str, expected: str, valid: Callable[[float], bool] = np.isfinite) -> float:
+    """``value`` as a float for which ``valid`` holds, else ValidationError "name: expected <expected>, got <value>".
+
+    Strings are not numbers here (``float("1")`` would accept them).
+    """
     try:
+        if isinstance(value, (str, bytes)):
+            raise TypeError
         out = float(value)
     except (TypeError, ValueError):
-        raise ValidationError(f"{name}: expected a non-negative number, got {value!r}") from None
-    if not np.isfinite(out) or out < 0:
-        raise ValidationError(f"{name}: expected a non-negative finite number, got {value!r}")
+        raise ValidationError(f"{name}: expected {expected}, got {value!r}") from None
+    if not valid(out):
+        raise ValidationError(f"{name}: expected {expected}, got {value!r}")
     return out
+
+
+def as_probability(value: Any, name: str) -> float:
+    """``value`` as a float in [0, 1], or a ValidationError."""
+    return as_number(value, name, "a probability in [0, 1]", lambda p: 0.0 <= p <= 1.0)
+
+
+def check_nonnegative(value: Any, name: str) -> float:
+    """Return ``value`` as a float, raising unless it is finite and >= 0."""
+    return as_number(value, name, "a non-negative finite number", lambda v: bool(np.isfinite(v)) and v >= 0)
 
 
 def check_kwargs_empty(kwargs: dict, where: str) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import ValidationError
-from ..base.validation import check_kwargs_empty
+from ..base.validation import as_number, as_probability, check_kwargs_empty
 from ..blocks.spaces import ActionSet, InputBox
 from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
@@ -54,12 +54,7 @@ class ExpectationConstraint:
     def __post_init__(self) -> None:
         if not callable(self.function):
             raise TypeError(f"function: expected a callable g(Y, reference) -> (n,), got {type(self.function).__name__}")
-        try:
-            if isinstance(self.upper, (str, bytes)):
-                raise TypeError
-            upper = float(self.upper)
-        except (TypeError, ValueError):
-            raise ValidationError(f"upper: expected a finite number (the bound), got {self.upper!r}") from None
+        upper = as_number(self.upper, "upper", "a finite number (the bound)", valid=lambda v: True)
         if not np.isfinite(upper):
             raise ValidationError(f"upper: expected a finite bound, got {self.upper!r}")
         object.__setattr__(self, "upper", upper)
@@ -70,12 +65,7 @@ def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name
 
     The embedded probability is an estimate: it can leave [0, 1] slightly.
     """
-    try:
-        delta = float(delta)
-    except (TypeError, ValueError):
-        raise ValidationError(f"delta: expected a probability in [0, 1], got {delta!r}") from None
-    if not 0.0 <= delta <= 1.0:
-        raise ValidationError(f"delta: expected a probability in [0, 1], got {delta!r}")
+    delta = as_probability(delta, "delta")
     if not callable(indicator):
         raise TypeError(f"indicator: expected a callable indicator(Y) -> (n,) of bools, got {type(indicator).__name__}")
     return ExpectationConstraint(lambda Y, z: np.asarray(indicator(Y), dtype=np.float64), delta, name, uses_reference=False)

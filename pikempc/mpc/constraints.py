@@ -49,7 +49,7 @@ import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import ShapeError, ValidationError
-from ..base.validation import as_point
+from ..base.validation import as_number, as_point, as_probability
 
 __all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS", "DEFAULT_EPS"]
 
@@ -60,13 +60,7 @@ DEFAULT_EPS = 0.05
 
 
 def _check_penalty(penalty: Any) -> float:
-    try:
-        value = float(penalty)
-    except (TypeError, ValueError):
-        raise ValidationError(f"penalty: expected a positive number, got {penalty!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise ValidationError(f"penalty: expected a positive finite number, got {penalty!r}")
-    return value
+    return as_number(penalty, "penalty", "a positive finite number", lambda v: bool(np.isfinite(v)) and v > 0)
 
 
 def _expression(fn: Callable[[Any], Any], n: int, name: str) -> ca.Function:
@@ -219,26 +213,14 @@ class ChanceConstraint:
     def __post_init__(self) -> None:
         if not callable(self.signed_distance):
             raise TypeError(f"signed_distance: expected a callable d(y) -> CasADi scalar, got {type(self.signed_distance).__name__}")
-        try:
-            delta = float(self.delta)
-        except (TypeError, ValueError):
-            raise ValidationError(f"delta: expected a probability in [0, 1], got {self.delta!r}") from None
-        if not 0.0 <= delta <= 1.0:
-            raise ValidationError(f"delta: expected a probability in [0, 1], got {self.delta!r}")
+        delta = as_probability(self.delta, "delta")
         if delta == 0.0:
             raise ValidationError(
                 "delta: expected a probability in (0, 1], got 0; the NLP constrains the smoothed indicator, which is "
                 "positive everywhere, so E[s] <= 0 can never be met (use a small positive delta, e.g. 1e-3)"
             )
-        try:
-            eps = float(self.eps)
-        except (TypeError, ValueError):
-            raise ValidationError(f"eps: expected a number in (0, 1), got {self.eps!r}") from None
-        if not 0.0 < eps < 1.0:
-            raise ValidationError(f"eps: expected a number in (0, 1), got {self.eps!r}")
-        kappa = float(self.sharpness)
-        if not np.isfinite(kappa) or kappa <= 0:
-            raise ValidationError(f"sharpness: expected a positive number (1/distance), got {self.sharpness!r}")
+        eps = as_number(self.eps, "eps", "a number in (0, 1)", lambda v: 0.0 < v < 1.0)
+        kappa = as_number(self.sharpness, "sharpness", "a positive number (1/distance)", lambda v: bool(np.isfinite(v)) and v > 0)
         if self.steps not in CHANCE_STEPS:
             raise ValidationError(f"steps: expected one of {list(CHANCE_STEPS)}, got {self.steps!r}")
         object.__setattr__(self, "delta", delta)

@@ -10,13 +10,11 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import NonFiniteError, ShapeError, ValidationError
-from ..base.validation import as_point, as_samples, check_kwargs_empty
+from ..base.validation import Rng, as_point, as_samples, check_kwargs_empty
 from ..control.protocol import ControlStep, Controller, StepInfo
 from ..tools.discrete_model import DiscreteModel
 
 __all__ = ["SimulationResult", "simulate", "tracking_errors"]
-
-Rng = int | np.random.Generator | None
 
 
 @dataclass(frozen=True)

@@ -9,12 +9,10 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
-from ..base.validation import as_samples
+from ..base.validation import Rng, as_samples
 from .discrete_model import DiscreteModel
 
 __all__ = ["TransitionData", "uniform_box", "sample_transitions"]
-
-Rng = int | np.random.Generator | None
 
 
 @dataclass(frozen=True)
