@@ -334,10 +334,13 @@ class QuadraticActionValues(EmbeddedActionValues):
     solved once in the constructor; each step costs O(M n_reference + M P).
     """
 
-    def __init__(self, embedding: KernelEmbedding, actions: Any, cost: TrackingCost, box: InputBox | None = None, jit: bool = False):
+    def __init__(
+        self, embedding: KernelEmbedding, actions: Any, cost: TrackingCost, n_reference: int | None = None,
+        box: InputBox | None = None, jit: bool = False,
+    ):
         if not isinstance(cost, TrackingCost):
             raise TypeError(f"cost: expected a TrackingCost for the quadratic fast path, got {type(cost).__name__}")
-        super().__init__(embedding, actions, cost, cost.n_reference, box, jit)
+        super().__init__(embedding, actions, cost, n_reference, box, jit)
         emb = self.embedding
         idx, w = cost.indices, cost.weights
         s = emb.Y_[:, idx]
@@ -390,9 +393,7 @@ def make_action_values(
     TrackingCost, generic otherwise) or a DiscreteModel (model-only)."""
     if isinstance(source, KernelEmbedding):
         if isinstance(cost, TrackingCost):
-            if n_reference is not None and n_reference != cost.n_reference:
-                raise ShapeError(f"n_reference: expected {cost.n_reference} (the TrackingCost's), got {n_reference}")
-            return QuadraticActionValues(source, actions, cost, box, jit)
+            return QuadraticActionValues(source, actions, cost, n_reference, box, jit)
         return EmbeddedActionValues(source, actions, cost, n_reference, box, jit)
     if isinstance(source, DiscreteModel):
         return ModelActionValues(source, actions, cost, n_reference, box, jit)
