@@ -60,7 +60,7 @@ def test_never_worse_than_best_action(warm, solver):
         assert step.info.cost <= best + 1e-8
         assert uc.INPUT_BOX.contains(step.u)[0]
         # the reported cost is the embedded cost at the returned input
-        value = pk.EmbeddedCost(warm.values.embedding, COST.symbolic, 2)(x[None], step.u[None], z)[0]
+        value = warm.values.embedding.embed(COST)(x[None], step.u[None], z)[0]
         assert value == pytest.approx(step.info.cost, rel=1e-9, abs=1e-9)
         improved += step.info.cost < best - 1e-6
     assert improved >= 5  # the continuous input beats the grid on most of these states

@@ -21,12 +21,12 @@ def embedding():
 
 
 @pytest.mark.parametrize("standardize", [False, True])
-def test_fused_features_and_mean_match_core(standardize):
+def test_prediction_features_and_mean_match_core(standardize):
     data = uc.sample_data(60, rng=1)
     emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.6), standardize=standardize).fit(data.X, data.U, data.Y)
     pred = PredictionModel(emb)
     x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
-    mine, core = pred.features(x, u), pk.symbolic_features(emb, x, u)
+    mine, core = pred.terms(x, u)[0], pk.symbolic_features(emb, x, u)
     z = ca.vertcat(x, u)
     f = ca.Function("f", [x, u], [mine, core, ca.jacobian(mine, z), ca.jacobian(core, z)])
     rng = np.random.default_rng(0)

@@ -59,7 +59,7 @@ def test_embedded_cost_equals_numeric_expectation(fitted, standardize):
         a = np.linalg.solve(G + 1e-3 * np.eye(40), c(Y) - c(prior(X, U)))
         np.testing.assert_allclose(ec.weights(theta), a, rtol=1e-7, atol=1e-9)
     f = ec.function
-    assert f.name_in() == ["x", "u", "theta", "weights"] and f.name_out() == ["J"]
+    assert f.name_in() == ["x", "u", "reference", "weights"] and f.name_out() == ["J"]
     J0 = float(f(QX[0], QU[0], theta, ec.weights(theta)))
     assert J0 == pytest.approx(emb.expectation(tracking_np(theta), QX[:1], QU[:1])[0], rel=1e-9)
 
@@ -139,7 +139,7 @@ def test_embedded_cost_bad_cost(fitted):
     with pytest.raises(ValueError, match="n_params: expected a non-negative integer"):
         emb.embedded_cost(tracking, n_params=-1)
     ec = emb.embedded_cost(tracking, n_params=2)
-    with pytest.raises(pk.ShapeError, match="theta: expected 2 columns"):
+    with pytest.raises(pk.ShapeError, match="reference: expected 2 columns"):
         ec.weights([1.0, 2.0, 3.0])
 
 
@@ -161,14 +161,14 @@ def test_autonomous_and_zero_sample_embedded_cost():
     xq = np.array([[0.2, -0.3], [0.9, 0.1]])
     emb = pk.KernelEmbedding(prior=step, kernel=pk.GaussianKernel(0.6), regularization=1e-4).fit(X, Y=Y)
     ec = emb.embedded_cost(cost, n_params=2)
-    np.testing.assert_allclose(ec(xq, theta=theta), emb.expectation(lambda Yv: np.sum((Yv - theta) ** 2, axis=1), xq), rtol=1e-9)
+    np.testing.assert_allclose(ec(xq, reference=theta), emb.expectation(lambda Yv: np.sum((Yv - theta) ** 2, axis=1), xq), rtol=1e-9)
     # gradient in x (autonomous: the only decision-free variable) against central differences
     x = ca.SX.sym("x", 2)
     gfun = ca.Function("g", [x], [ca.gradient(ec.expression(x, ca.DM(0, 1), ca.DM(theta), ca.DM(ec.weights(theta))), x)])
     h = 1e-6
-    fd = [(ec(xq[:1] + h * e, theta=theta)[0] - ec(xq[:1] - h * e, theta=theta)[0]) / (2 * h) for e in np.eye(2)]
+    fd = [(ec(xq[:1] + h * e, reference=theta)[0] - ec(xq[:1] - h * e, reference=theta)[0]) / (2 * h) for e in np.eye(2)]
     np.testing.assert_allclose(np.asarray(gfun(xq[0])).ravel(), fd, rtol=1e-5, atol=1e-7)
     # zero samples: the embedded cost is the cost of the prior
     emb0 = pk.KernelEmbedding(prior=step).fit(np.zeros((0, 2)), Y=np.zeros((0, 2)))
     ec0 = emb0.embedded_cost(cost, n_params=2)
-    np.testing.assert_allclose(ec0(xq, theta=theta), np.sum((step(xq) - theta) ** 2, axis=1), rtol=1e-13)
+    np.testing.assert_allclose(ec0(xq, reference=theta), np.sum((step(xq) - theta) ** 2, axis=1), rtol=1e-13)

@@ -9,7 +9,7 @@ import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["to_dm", "to_numpy", "as_casadi_column"]
+__all__ = ["to_dm", "to_numpy", "as_casadi_column", "BatchFunction"]
 
 # casadi >= 3.8 warns until a NumPy interoperability mode is chosen; we want the
 # casadi-aware mode (numpy ufuncs on CasADi objects stay symbolic).
@@ -41,3 +41,28 @@ def as_casadi_column(expr: Any, n: int, what: str) -> Any:
     if expr.numel() != n:
         raise ShapeError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
     return ca.reshape(expr, n, 1)
+
+
+class BatchFunction:
+    """A ``casadi.Function`` evaluated on numpy batches (samples as rows), mapped once per batch size.
+
+    ``batch(A, B, ...)`` with arrays of shape (n, dim_k) (or (1, dim_k), the same value for
+    every row) returns the first output for every row, shape (n, n_out).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._maps: dict[int, ca.Function] = {}
+
+    def mapped(self, n: int) -> ca.Function:
+        """The Function mapped over ``n`` columns (built once per ``n``)."""
+        if n not in self._maps:
+            self._maps[n] = self.function.map(n)
+        return self._maps[n]
+
+    def __call__(self, *arrays: np.ndarray) -> np.ndarray:
+        n = arrays[0].shape[0]
+        if n == 0:
+            return np.zeros((0, self.function.numel_out(0)))
+        args = [to_dm(a) for a in arrays]
+        return to_numpy(self.mapped(n)(*args))

@@ -16,6 +16,7 @@ __all__ = [
     "Rng",
     "as_samples",
     "as_number",
+    "as_int",
     "as_probability",
     "as_point",
     "check_positive",
@@ -97,6 +98,25 @@ def as_number(value: Any, name: str, expected: str, valid: Callable[[float], boo
         raise ValidationError(f"{name}: expected {expected}, got {value!r}") from None
     if not valid(out):
         raise ValidationError(f"{name}: expected {expected}, got {value!r}")
+    return out
+
+
+def as_int(value: Any, name: str, minimum: int = 0, maximum: int | None = None) -> int:
+    """``value`` as an int in ``[minimum, maximum]`` (ints, numpy integers, integral floats), else ValidationError.
+
+    Booleans and strings are rejected.
+    """
+    kind = {0: "a non-negative integer", 1: "a positive integer"}.get(minimum, f"an integer >= {minimum}")
+    bounds = kind + ("" if maximum is None else f" <= {maximum}")
+    ok = not isinstance(value, (bool, np.bool_, str, bytes))
+    if ok:
+        try:
+            out = int(value)
+            ok = out == value and out >= minimum and (maximum is None or out <= maximum)
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+    if not ok:
+        raise ValidationError(f"{name}: expected {bounds}, got {value!r}")
     return out
 
 

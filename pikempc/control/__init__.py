@@ -10,7 +10,7 @@ from .action_values import (
     as_actions,
 )
 from .continuous import ContinuousController
-from .costs import TrackingCost, evaluate_cost
+from ..tools.costs import TrackingCost, evaluate_cost
 from .lp import ActionLP, LPSolution
 from .protocol import (
     INFEASIBLE,

@@ -15,15 +15,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import SolverError, ValidationError
 from ..base.validation import check_kwargs_empty
 from ..blocks.spaces import InputBox
-from ..embedding.estimator import KernelEmbedding
-from ..embedding.symbolic import EmbeddedCost
+from ..embedding import EmbeddedCost
+from ..tools.costs import as_cost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
-from .costs import TrackingCost, casadi_cost, evaluate_cost
 from .nlp_options import quiet_nlp_options
 from .protocol import NONFINITE, OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
 
@@ -42,9 +40,9 @@ class ContinuousController(ControllerBase):
         its best action starts the NLP and is the fallback. Its cost is reused.
     box : InputBox, optional
         Input bounds; default the box of the action set (``ActionSet.box``).
-    cost : callable, optional
-        CasADi form ``c(y, theta)`` of the warm start's cost. Needed only when that cost is a
-        numeric callable (a TrackingCost provides its own); checked against it on the samples.
+    cost : Cost or callable, optional
+        CasADi form ``c(y, reference)`` of the warm start's cost. Needed only when that cost is a
+        numeric callable (a :class:`~pikempc.Cost` provides its own); checked against it on the samples.
     solver : {"ipopt", "sqpmethod"}
     solver_options : dict, optional
         Options merged into the ``nlpsol`` options (e.g. ``{"ipopt.max_iter": 50}``).
@@ -97,52 +95,24 @@ class ContinuousController(ControllerBase):
         self.warm_start, self.box, self.solver_name = warm_start, box, solver
         self.n_states, self.n_inputs, self.n_reference = warm_start.n_states, warm_start.n_inputs, warm_start.n_reference
         self.n_starts, self.tolerance = int(n_starts), float(tolerance)
-        emb: KernelEmbedding = values.embedding
-        if cost is None and not isinstance(values.cost, TrackingCost):
+        if cost is None and not values.cost.has_symbolic:
             raise TypeError(
-                "cost: the warm start's cost is a numeric callable; pass its CasADi form as cost=lambda y, theta: ..."
+                "cost: the warm start's cost is a numeric callable; pass its CasADi form as cost=lambda y, reference: ..."
             )
-        symbolic_cost = casadi_cost(values.cost if cost is None else cost)
-        #: The embedded cost (core EmbeddedCost); its ``function(x, u, theta, weights) -> J`` is the NLP objective.
-        self.embedded_cost = EmbeddedCost(emb, symbolic_cost, self.n_reference)
+        #: The embedded cost (the embedding's own); its ``function(x, u, reference, weights) -> J`` is the NLP objective.
+        self.embedded_cost: EmbeddedCost = values.embedded
         if cost is not None:
-            self._check_same_cost(values)
+            self.embedded_cost = values.embedding.embed(as_cost(cost, self.n_reference))
+            self.embedded_cost.check_same(values.embedded)
         x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
-        theta, a = ca.SX.sym("theta", self.n_reference), ca.SX.sym("weights", emb.n_samples_)
-        J = self.embedded_cost.function(x, u, theta, a)
-        nlp = {"x": u, "p": ca.vertcat(x, theta, a), "f": J}
+        reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", self.embedded_cost.n_weights)
+        J = self.embedded_cost.function(x, u, reference, a)
+        nlp = {"x": u, "p": ca.vertcat(x, reference, a), "f": J}
         opts = _options(solver, jit, solver_options)
         try:
             self.nlp = ca.nlpsol("continuous_u", solver, nlp, opts)
         except RuntimeError as exc:
             raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
-
-    def _check_same_cost(self, values: EmbeddedActionValues) -> None:
-        """The CasADi cost must be the warm start's numeric cost: compare at z = 0 and at two
-        seeded random references, the sample weights and the cost values on a few samples."""
-        gen = np.random.default_rng(0)
-        references = [np.zeros(self.n_reference)] + [gen.standard_normal(self.n_reference) for _ in range(2)]
-        Y = values.embedding.Y_
-        rows = np.unique(np.linspace(0, Y.shape[0] - 1, min(5, Y.shape[0])).astype(int)) if Y.shape[0] else np.zeros(0, int)
-        cost_on_rows = self.embedded_cost.cost_function.map(max(rows.size, 1))
-        for z in references:
-            mine = self.embedded_cost.weights(z)
-            theirs = values.sample_weights(z)
-            if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * max(1.0, float(np.max(np.abs(theirs), initial=0.0)))):
-                raise ValidationError(
-                    f"cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ "
-                    f"(at reference {np.round(z, 4).tolist()})"
-                )
-            if rows.size:
-                numeric = evaluate_cost(values.cost, Y[rows], z)
-                symbolic = to_numpy(cost_on_rows(to_dm(Y[rows]), ca.DM(z))).ravel()
-                if not np.allclose(symbolic, numeric, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(numeric))))):
-                    i = int(np.argmax(np.abs(symbolic - numeric)))
-                    raise ValidationError(
-                        f"cost: expected the CasADi form of the warm start's cost, got one whose values differ on the "
-                        f"samples: at Y_[{rows[i]}] with reference {np.round(z, 4).tolist()} the numeric cost is {numeric[i]:.6g}, "
-                        f"the CasADi cost {symbolic[i]:.6g}"
-                    )
 
     def reset(self) -> None:
         super().reset()
@@ -151,7 +121,7 @@ class ContinuousController(ControllerBase):
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
         values = self.warm_start.values
-        weights = values.sample_weights(reference)
+        weights = self.embedded_cost.weights_at(reference)
         J_actions = values.embedded_part(x, weights) + values.prior_part(x, reference)
         usable = np.flatnonzero(np.isfinite(J_actions))
         if usable.size == 0:

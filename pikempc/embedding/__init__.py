@@ -1,7 +1,7 @@
-"""Embedding layer: the estimator, its symbolic cost, and hyperparameter selection."""
+"""Embedding layer: the estimator, its embedded costs, its representation, and hyperparameter selection."""
 
-from .estimator import KernelEmbedding
+from .embedded_cost import EmbeddedCost
+from .estimator import KernelEmbedding, symbolic_features, symbolic_mean
 from .selection import LeaveOneOutResult, loo_errors, select_by_loo
-from .symbolic import EmbeddedCost, symbolic_features, symbolic_mean
 
 __all__ = ["KernelEmbedding", "EmbeddedCost", "symbolic_features", "symbolic_mean", "LeaveOneOutResult", "loo_errors", "select_by_loo"]

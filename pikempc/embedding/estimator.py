@@ -5,16 +5,19 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import casadi as ca
 import numpy as np
-import scipy.linalg
 
 from ..base.errors import NotFittedError, ShapeError, SingularGramError, ValidationError
-from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive, cost_values, input_sequence
+from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive, input_sequence
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
+from ..tools.costs import Cost, NumericCost, as_cost
+from .embedded_cost import EmbeddedCost
 from .prior import as_prior
+from .representation import EmptyRepresentation, ExactRepresentation
 from .selection import LeaveOneOutResult, select_by_loo
 
-__all__ = ["KernelEmbedding"]
+__all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
 
 DEFAULT_REGULARIZATION_GRID = np.logspace(-10, 0, 21)
 
@@ -138,8 +141,11 @@ class KernelEmbedding:
             lam = 1.0  # no samples: lambda plays no role, the embedding is the prior
         self.kernel_ = kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
         self.regularization_ = float(lam)
-        self.cholesky_ = self._factor(self.regularization_)
-        self.coef_ = self._cho_solve(targets)
+        self.representation_ = (
+            ExactRepresentation(self.kernel_, self.Z_, self.feature_scale_, self.regularization_) if M else EmptyRepresentation()
+        )
+        self.cholesky_ = getattr(self.representation_, "cholesky", (np.zeros((0, 0)), True))
+        self.coef_ = self.representation_.solve(targets)
         return self
 
     def _check_regularization(self) -> float | str:
@@ -181,37 +187,17 @@ class KernelEmbedding:
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
         return kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
 
-    def _factor(self, lam: float) -> tuple[np.ndarray, bool]:
-        if self.n_samples_ == 0:
-            return np.zeros((0, 0)), True
-        gram = self.kernel_.gram(self.Z_)
-        gram.flat[:: self.n_samples_ + 1] += lam
-        try:
-            # gram.T is the same (symmetric) matrix in Fortran order: LAPACK factors it in place
-            return scipy.linalg.cho_factor(gram.T, lower=True, overwrite_a=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            suggestion = max(10.0 * lam, 1e-8)
-            raise SingularGramError(
-                f"the regularised Gram matrix G + lambda I is not numerically positive definite for "
-                f"regularization={lam:g} ({self.n_samples_} samples, kernel {self.kernel_!r}); try "
-                f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
-            ) from None
-
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """``W rhs = (G + lambda I)^{-1} rhs`` through the Cholesky factor (W is never formed).
+        """Feature weights of values on the samples: ``W rhs = (G + lambda I)^{-1} rhs`` (W is never formed).
 
         Parameters
         ----------
         rhs : ndarray of shape (n_samples,) or (n_samples, k)
-            E.g. a cost evaluated on the samples, for weights ``a = W c`` that are reused.
+            E.g. a cost evaluated on the samples. Controllers do not call this: they ask
+            :meth:`embed` for an :class:`~pikempc.EmbeddedCost`, which solves its weights once.
         """
         self.check_fitted()
-        return self._cho_solve(rhs)
-
-    def _cho_solve(self, rhs: np.ndarray) -> np.ndarray:
-        if self.n_samples_ == 0:
-            return np.zeros_like(rhs)
-        return scipy.linalg.cho_solve(self.cholesky_, rhs, check_finite=False)
+        return self.representation_.solve(rhs)
 
     def _forget(self) -> None:
         for name in [n for n in vars(self) if n.endswith("_") and not n.startswith("_")]:
@@ -243,14 +229,18 @@ class KernelEmbedding:
         return self._features(X, U)
 
     def _features(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        if self.n_samples_ == 0:
-            return np.zeros((X.shape[0], 0))
-        return self.kernel_.evaluate(np.hstack([X, U]) / self.feature_scale_, self.Z_)
+        return self.representation_.features(np.hstack([X, U]))
+
+    @property
+    def n_features_(self) -> int:
+        """Length of the feature vector ``K(x, u)`` (the number of samples for the exact embedding)."""
+        self.check_fitted()
+        return self.representation_.n_features
 
     def weights(self, X: Any, U: Any = None) -> np.ndarray:
         """The weights ``beta(x, u) = W K(x, u)`` over the samples, array of shape (n, n_samples)."""
         X, U = self._inputs(X, U)
-        return self._cho_solve(self._features(X, U).T).T
+        return self.representation_.sample_weights(self._features(X, U))
 
     def _prior(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
@@ -262,19 +252,36 @@ class KernelEmbedding:
         prior = self._prior(X, U)
         return mean if prior is None else mean + prior
 
+    def embed(self, cost: Cost) -> EmbeddedCost:
+        """The embedded expectation of ``cost``: weights, numeric values, CasADi form, action-set evaluator.
+
+        Parameters
+        ----------
+        cost : Cost
+            E.g. a :class:`~pikempc.TrackingCost` or ``pikempc.Cost(lambda y, reference: ...)``.
+
+        Returns
+        -------
+        EmbeddedCost
+        """
+        self.check_fitted()
+        if not isinstance(cost, Cost):
+            raise TypeError(f"cost: expected a pikempc Cost (e.g. Cost(lambda y, reference: ...)), got {type(cost).__name__}")
+        return EmbeddedCost(self, cost)
+
     def expectation(self, cost: Callable[[np.ndarray], Any], X: Any, U: Any = None) -> np.ndarray:
         """Embedded expectation ``E[c(y) | x, u]`` of a vectorised cost, array of shape (n,).
 
-        ``cost(Y)`` maps an array of shape (n, n_outputs) to one value per row (shape (n,)).
-        Any cost works: indicators give probabilities, squared distances give tracking costs.
+        ``cost(Y)`` maps an array of shape (n, n_outputs) to one value per row (shape (n,)), or
+        is a :class:`~pikempc.Cost` without reference. Any cost works: indicators give
+        probabilities, squared distances give tracking costs.
         """
-        X, U = self._inputs(X, U)
-        sample_cost = _evaluate_cost(cost, self.Y_)
-        prior = self._prior(X, U)
-        if prior is not None:
-            sample_cost = sample_cost - _evaluate_cost(cost, self.prior_Y_)
-        value = self._features(X, U) @ self._cho_solve(sample_cost)
-        return value if prior is None else value + _evaluate_cost(cost, prior)
+        if not isinstance(cost, Cost):
+            if not callable(cost):
+                raise TypeError(f"cost: expected a callable cost(Y) -> (n,), got {type(cost).__name__}")
+            numeric = cost
+            cost = NumericCost(lambda Y, reference: numeric(Y))
+        return self.embed(cost)(X, U)
 
     def rollout(self, x0: Any, n_steps: int | None = None, inputs: Any = None) -> np.ndarray:
         """Roll the mean prediction forward: array of shape (n, n_steps + 1, n_states).
@@ -293,11 +300,55 @@ class KernelEmbedding:
             traj.append(self.predict(traj[-1], u))
         return np.stack(traj, axis=1)
 
-    def embedded_cost(self, cost: Any, n_params: int = 0) -> Any:
-        """The embedded expected cost of a CasADi cost ``cost(y, theta)``; see :class:`EmbeddedCost`."""
-        from .symbolic import EmbeddedCost
+    @property
+    def has_symbolic_form(self) -> bool:
+        """True when the symbolic forms exist: no prior, or a DiscreteModel / casadi.Function prior."""
+        self.check_fitted()
+        return self.prior_ is None or self.prior_.has_symbolic
 
-        return EmbeddedCost(self, cost, n_params)
+    def symbolic_terms(self, x: Any, u: Any = None) -> tuple[Any, Any]:
+        """``(K(x, u), f~(x, u))`` on CasADi columns: the features (n_features, 1) and the prior (None without one).
+
+        Every symbolic embedded quantity is built from these two terms; an NLP that needs several
+        of them builds the terms once and passes them on.
+        """
+        prior = None if self.prior_ is None else self.prior_.symbolic(x, u if u is not None else ca.DM(0, 1))
+        return self.symbolic_features(x, u), prior
+
+    def symbolic_features(self, x: Any, u: Any = None) -> Any:
+        """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``."""
+        self.check_fitted()
+        return self.representation_.symbolic_features(x if self.n_inputs_ == 0 else ca.vertcat(x, u))
+
+    def symbolic_mean(self, x: Any, u: Any = None, terms: tuple[Any, Any] | None = None) -> Any:
+        """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
+        features, prior = self.symbolic_terms(x, u) if terms is None else terms
+        if self.representation_.n_features:
+            mean = ca.mtimes(ca.DM(self.coef_).T, features)
+            return mean if prior is None else prior + mean
+        return prior if prior is not None else ca.DM.zeros(self.n_outputs_, 1)
+
+    def embedded_cost(self, cost: Any, n_params: int = 0) -> EmbeddedCost:
+        """The embedded cost of a CasADi cost ``cost(y, reference)`` with ``n_params`` reference entries.
+
+        Shorthand for ``embed(Cost(cost, n_reference=n_params))`` that also builds its CasADi
+        :attr:`~pikempc.EmbeddedCost.function` (so that a cost or prior without a symbolic
+        form is reported here).
+        """
+        self.check_fitted()
+        embedded = self.embed(as_cost(cost, n_params, what="n_params"))
+        _ = embedded.function
+        return embedded
+
+
+def symbolic_features(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
+    """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``."""
+    return embedding.symbolic_features(x, u)
+
+
+def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
+    """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
+    return embedding.symbolic_mean(x, u)
 
 
 def _feature_scale(Z: np.ndarray) -> np.ndarray:
@@ -305,7 +356,3 @@ def _feature_scale(Z: np.ndarray) -> np.ndarray:
     return np.where(scale > 0, scale, 1.0)
 
 
-def _evaluate_cost(cost: Callable[[np.ndarray], Any], Y: np.ndarray) -> np.ndarray:
-    if not callable(cost):
-        raise TypeError(f"cost: expected a callable cost(Y) -> (n,), got {type(cost).__name__}")
-    return cost_values(cost(Y), Y.shape[0])

@@ -47,9 +47,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm, to_numpy
+from ..base.casadi_bridge import BatchFunction
 from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_number, as_point, as_probability
+from ..tools.costs import Cost, NumericCost
 
 __all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS", "DEFAULT_EPS"]
 
@@ -254,16 +255,11 @@ class ChanceConstraint:
         true distribution (for an embedding an estimate, module notes)."""
         return self.delta / (1.0 - self.eps)
 
-    def indicator(self, distance: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
-        """The exact indicator ``1{d(y) > 0}`` vectorised over the rows of Y (n, n_states): (n,)."""
-        mapped: dict[int, ca.Function] = {}
+    def smoothed_cost(self, distance: ca.Function) -> Cost:
+        """The smoothed indicator as a :class:`~pikempc.Cost` without reference (what the NLP embeds)."""
+        return Cost(lambda y, reference: self.smoothed(y, distance), name=f"{self.name}_smoothed")
 
-        def ind(Y: np.ndarray) -> np.ndarray:
-            n = Y.shape[0]
-            if n == 0:
-                return np.zeros(0)
-            f = mapped.setdefault(n, distance.map(n))
-            d = to_numpy(f(to_dm(Y))).ravel()
-            return (d > 0).astype(np.float64)
-
-        return ind
+    def indicator_cost(self, distance: ca.Function) -> NumericCost:
+        """The exact indicator ``1{d(y) > 0}`` as a numeric :class:`~pikempc.Cost` (vectorised over rows)."""
+        batch = BatchFunction(distance)
+        return NumericCost(lambda Y, reference: (batch(Y).ravel() > 0).astype(np.float64), name=f"{self.name}_indicator")

@@ -13,7 +13,6 @@ from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import EmbeddedActionValues, make_action_values
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
-from ..embedding.symbolic import EmbeddedCost
 from .problem import MPCProblem
 from .result import MPCStepInfo
 from .transcription import Transcription, column
@@ -106,15 +105,11 @@ class MPCController(ControllerBase):
         warm_options = dict(warm_solver_options) if self.warm_start else {}
         self.transcription = Transcription(problem, solver, dict(solver_options or {}), warm_options)
         pred = problem.prediction
-        self.embedded_cost: EmbeddedCost | None = None
-        if pred.is_embedding:
-            stage = problem.stage
-            zero_u = ca.DM.zeros(self.n_inputs)
-            #: The first-step embedded cost of the state part l(y, 0, r) (core EmbeddedCost).
-            self.embedded_cost = EmbeddedCost(pred.source, lambda y, r: stage(y, zero_u, r), self.n_reference)
-        self._indicator_weights = [
-            _exact_weights(pred, c.indicator(d)) for c, d in zip(problem.chance_constraints, self.transcription.chance_distance)
-        ]
+        #: The first-step embedded cost of the state part l(y, 0, r) (the embedding's EmbeddedCost), or None.
+        self.embedded_cost = self.transcription.first_step
+        #: Per chance constraint, its exact indicator (a Cost) and that indicator embedded (None for a model).
+        self._indicators = [c.indicator_cost(d) for c, d in zip(problem.chance_constraints, self.transcription.chance_distance)]
+        self._embedded_indicators = [pred.embed(ind) for ind in self._indicators]
         self.build_time = time.perf_counter() - start
         box = problem.input_box
         if u_init is None:
@@ -191,7 +186,7 @@ class MPCController(ControllerBase):
         ref = reference.reshape(self.horizon, self.n_reference)
         failure = None
         try:
-            weights = None if self.embedded_cost is None else self.embedded_cost.weights(ref[0] if self.n_reference else None)
+            weights = None if self.embedded_cost is None else self.embedded_cost.weights_at(ref[0])
         except NonFiniteError as exc:  # the stage cost is not finite on the samples: no first-step cost
             weights, failure = np.zeros(tr.n_weights), f"weights: {exc}"
         p = tr.parameters(x, ref, weights)
@@ -217,7 +212,7 @@ class MPCController(ControllerBase):
         self._u_prev = u
         cost = tr.cost(w, p) if failure is None else float("inf")
         smoothed = tr.first_step_probabilities(w, p)
-        exact = np.array([self._exact_probability(i, x, u) for i in range(len(self._indicator_weights))])
+        exact = np.array([self._exact_probability(i, x, u) for i in range(len(self._indicators))])
         info = MPCStepInfo(
             status=status,
             cost=cost,
@@ -268,40 +263,26 @@ class MPCController(ControllerBase):
         return U
 
     def _exact_probability(self, i: int, x: np.ndarray, u: np.ndarray) -> float:
-        pred = self.problem.prediction
-        weights, indicator = self._indicator_weights[i]
-        if not pred.is_embedding:
-            y = pred.next_state(x, u)[None, :]
-            return float(indicator(y)[0])
-        emb = pred.source
-        value = float(emb.features(x[None, :], u[None, :])[0] @ weights) if emb.n_samples_ else 0.0
-        if emb.prior_ is not None:
-            value += float(indicator(emb.prior_(x[None, :], u[None, :], emb.n_outputs_))[0])
-        return value
+        embedded = self._embedded_indicators[i]
+        if embedded is None:
+            y = self.problem.prediction.next_state(x, u)[None, :]
+            return float(self._indicators[i].values(y, np.zeros(0))[0])
+        return float(embedded(x[None, :], u[None, :])[0])
 
 
 class _ActionStarts:
-    """Best first input over a finite action set, by the first-step expected cost."""
+    """Best first input over a finite action set, by the first-step expected cost.
+
+    The state part of the stage cost is evaluated over the actions by the embedding's own
+    evaluator (or along the model), the input part exactly: the same split as the NLP.
+    """
 
     def __init__(self, problem: MPCProblem, actions: Any) -> None:
         self.problem = pb = problem
         self.transcription: Transcription | None = None
-        y, r = ca.SX.sym("y", pb.n_states), ca.SX.sym("r", pb.n_reference)
-        u = ca.SX.sym("u", pb.n_inputs)
-        zx, zu = ca.DM.zeros(pb.n_states), ca.DM.zeros(pb.n_inputs)
-        state_part = ca.Function("l_x", [y, r], [pb.stage(y, zu, r)])
-        self._input_part = ca.Function("l_u", [u, r], [pb.stage(zx, u, r) - pb.stage(zx, zu, r)])
-        maps: dict[int, ca.Function] = {}
-
-        def cost(Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
-            n = Y.shape[0]
-            if n not in maps:
-                maps[n] = state_part.map(n)
-            return to_numpy(maps[n](to_dm(Y), column(reference))).ravel()
-
-        self.values = make_action_values(pb.model, actions, cost, pb.n_reference, pb.input_box)
+        self.values = make_action_values(pb.model, actions, pb.stage_cost.state_part, pb.n_reference, pb.input_box)
         self.actions = self.values.actions
-        self._input_map = self._input_part.map(self.actions.shape[0])
+        self._input_map = pb.stage_cost.input_part.map(self.actions.shape[0])
 
     def costs(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
         """First-step expected cost of every action, shape (P,)."""
@@ -331,14 +312,3 @@ class _ActionStarts:
         U = U.copy()
         U[0] = self.actions[j]
         return U, self.problem.prediction.rollout(x, U)[1:]
-
-
-def _exact_weights(pred: Any, indicator: Any) -> tuple[np.ndarray, Any]:
-    """``W (1(Y) - 1(F~))`` for the exact indicator (embedding), and the indicator itself."""
-    if not pred.is_embedding or pred.source.n_samples_ == 0:
-        return np.zeros(0), indicator
-    emb = pred.source
-    values = indicator(emb.Y_)
-    if emb.prior_Y_ is not None:
-        values = values - indicator(emb.prior_Y_)
-    return emb.solve(values), indicator

@@ -11,7 +11,8 @@ import numpy as np
 from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_point, as_samples, check_kwargs_empty
 from ..blocks.spaces import InputBox
-from ..control.costs import TrackingCost
+from ..tools.costs import TrackingCost
+from ..tools.stage_cost import StageCost, scalar_expression
 from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
 from .constraints import ChanceConstraint, StateConstraint
@@ -99,10 +100,12 @@ class MPCProblem:
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValidationError(f"horizon: expected an integer H >= 1, got {horizon!r}")
         self.horizon = int(horizon)
-        self.n_reference = _n_reference(stage_cost, n_reference)
-        self.stage = _stage_function(stage_cost, self.n_states, self.n_inputs, self.n_reference)
+        #: The stage cost with its first-step split (state part embedded, input part exact).
+        self.stage_cost = StageCost(stage_cost, n_states=self.n_states, n_inputs=self.n_inputs, n_reference=n_reference)
+        self.n_reference = self.stage_cost.n_reference
+        self.stage = self.stage_cost.function
         self.terminal = None if terminal_cost is None else _terminal_function(terminal_cost, self.n_states, self.n_reference)
-        self.separable = _is_separable(self.stage)
+        self.separable = self.stage_cost.separable
         if self.prediction.is_embedding and not self.separable:
             raise ValidationError(
                 "stage_cost: with an embedding as prediction model the stage cost must be additively separable "
@@ -168,57 +171,15 @@ class MPCProblem:
         return self._reference is not None
 
 
-def _n_reference(stage_cost: Any, n_reference: int | None) -> int:
-    if isinstance(stage_cost, TrackingCost):
-        if n_reference is not None and int(n_reference) != stage_cost.n_reference:
-            raise ShapeError(f"n_reference: expected {stage_cost.n_reference} (the TrackingCost's), got {n_reference}")
-        return stage_cost.n_reference
-    if n_reference is None:
-        return 0
-    if isinstance(n_reference, bool) or int(n_reference) != n_reference or n_reference < 0:
-        raise ValidationError(f"n_reference: expected a non-negative integer, got {n_reference!r}")
-    return int(n_reference)
-
-
-def _scalar(value: Any, name: str) -> Any:
-    value = value if isinstance(value, (ca.SX, ca.MX)) else ca.SX(value)
-    if value.numel() != 1:
-        raise ShapeError(f"{name}: expected a scalar CasADi expression, got shape {value.shape}")
-    return value
-
-
-def _stage_function(cost: Any, n_x: int, n_u: int, n_r: int) -> ca.Function:
-    x, u, r = ca.SX.sym("x", n_x), ca.SX.sym("u", n_u), ca.SX.sym("r", n_r)
-    if isinstance(cost, TrackingCost):
-        cost.check_outputs(n_x)
-        value = cost.symbolic(x, r)
-    elif callable(cost):
-        try:
-            value = cost(x, u, r)
-        except (TypeError, IndexError, RuntimeError) as exc:
-            raise TypeError(f"stage_cost: expected a callable l(x, u, r) on CasADi columns, calling it failed: {exc}") from None
-    else:
-        raise TypeError(f"stage_cost: expected a callable l(x, u, r) or a TrackingCost, got {type(cost).__name__}")
-    return ca.Function("stage_cost", [x, u, r], [_scalar(value, "stage_cost")], ["x", "u", "r"], ["l"])
-
-
 def _terminal_function(cost: Any, n_x: int, n_r: int) -> ca.Function:
     if not callable(cost):
         raise TypeError(f"terminal_cost: expected a callable V(x, r) on CasADi columns, got {type(cost).__name__}")
-    x, r = ca.SX.sym("x", n_x), ca.SX.sym("r", n_r)
+    x, r = ca.SX.sym("x", n_x), ca.SX.sym("reference", n_r)
     try:
         value = cost(x, r)
     except (TypeError, IndexError, RuntimeError) as exc:
         raise TypeError(f"terminal_cost: expected a callable V(x, r) on CasADi columns, calling it failed: {exc}") from None
-    return ca.Function("terminal_cost", [x, r], [_scalar(value, "terminal_cost")], ["x", "r"], ["V"])
-
-
-def _is_separable(stage: ca.Function) -> bool:
-    """True when the x-gradient of ``l`` does not depend on ``u`` (structurally)."""
-    x, u, r = (ca.SX.sym(n, stage.size1_in(i)) for i, n in enumerate(("x", "u", "r")))
-    value = stage(x, u, r)
-    mixed = ca.jacobian(ca.gradient(value, x), u)
-    return mixed.nnz() == 0 or bool(ca.is_equal(ca.simplify(mixed), ca.SX.zeros(mixed.shape), 2))
+    return ca.Function("terminal_cost", [x, r], [scalar_expression(value, "terminal_cost")], ["x", "reference"], ["V"])
 
 
 def _input_box(box: Any, n_u: int) -> InputBox | None:

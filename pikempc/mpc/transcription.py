@@ -3,9 +3,10 @@ r"""Multiple-shooting transcription of an :class:`~pikempc.mpc.MPCProblem` into 
 Decision variables ``w = [vec(U), vec(X), s]``: inputs ``u_0..u_{H-1}`` (n_inputs x H), predicted
 states ``x_1..x_H`` (n_states x H) and the slacks of soft constraints. Parameters
 ``p = [x_0, vec(R), a]``: the current state, the H reference rows (n_reference x H) and, with an
-embedding, the first-step sample weights ``a = W (c(Y; r_0) - c(F~; r_0))`` (n_samples).
-The feature vector ``K(x_0, u_0)`` is built once and shared by the first-step embedded cost,
-the first mean prediction and the first-step chance constraints. Everything is SX, built once;
+embedding, the first-step feature weights ``a`` of the embedded stage cost (n_features; from
+:attr:`Transcription.first_step`). The embedding's symbolic terms ``(K(x_0, u_0), f~(x_0, u_0))``
+are built once and shared by the first-step embedded cost, the first mean prediction and the
+first-step chance constraints. Everything is SX, built once;
 each control step only calls the solver with new numbers.
 """
 
@@ -87,9 +88,11 @@ class Transcription:
         self.problem = pb = problem
         self.solver_name = solver
         pred = pb.prediction
-        H, n_x, n_u, n_r, M = pb.horizon, pb.n_states, pb.n_inputs, pb.n_reference, pred.n_samples
+        H, n_x, n_u, n_r = pb.horizon, pb.n_states, pb.n_inputs, pb.n_reference
         self.H, self.n_x, self.n_u, self.n_r = H, n_x, n_u, n_r
-        self.n_weights = M if pred.is_embedding else 0
+        #: The embedded first-step state cost ``E[l(y, 0, r_0)]`` (None with a model as prediction).
+        self.first_step = pred.embed(pb.stage_cost.state_part)
+        self.n_weights = 0 if self.first_step is None else self.first_step.n_weights
         U, X = ca.SX.sym("U", n_u, H), ca.SX.sym("X", n_x, H)
         x0, R, a = ca.SX.sym("x0", n_x), ca.SX.sym("R", n_r, H), ca.SX.sym("a", self.n_weights)
         lay = _Layout()
@@ -116,18 +119,13 @@ class Transcription:
         def g_block(start: int, per_step: int) -> None:
             lay.g_blocks.append((slice(start, lay.n_g), per_step))
 
-        # --- first step: embedded cost, mean prediction and chance constraints share K(x0, u0)
+        # --- first step: embedded cost, mean prediction and chance constraints share the terms
+        # (K(x0, u0), f~(x0, u0)), built once
         u0 = U[:, 0]
-        # and the prior f~(x0, u0), each built once
-        K0 = pred.features(x0, u0) if pred.is_embedding and M else None
-        prior1 = pred.prior_expression(x0, u0) if pred.is_embedding else None
-        x1_mean = pred.mean_expression(x0, u0, K0, prior1) if pred.is_embedding else pred.mean_expression(x0, u0)
-        zero_x, zero_u = ca.DM.zeros(n_x), ca.DM.zeros(n_u)
-        if pred.is_embedding:
-            f = f + (ca.dot(a, K0) if K0 is not None else 0)
-            if prior1 is not None:
-                f = f + pb.stage(prior1, zero_u, R[:, 0])
-            f = f + pb.stage(zero_x, u0, R[:, 0]) - pb.stage(zero_x, zero_u, R[:, 0])
+        terms = pred.terms(x0, u0)
+        x1_mean = pred.mean_expression(x0, u0, terms)
+        if self.first_step is not None:
+            f = f + self.first_step.expression(x0, u0, R[:, 0], a, terms) + pb.stage_cost.input_part(u0, R[:, 0])
         else:
             f = f + pb.stage(X[:, 0], u0, R[:, 0])
         f_first = f
@@ -178,14 +176,11 @@ class Transcription:
         for c in pb.chance_constraints:
             dist = c.distance_function(n_x)
             self.chance_distance.append(dist)
-            if pred.is_embedding:
-                emb = pred.source
-                smooth = ca.Function("s", [x0], [c.smoothed(x0, dist)])
-                b = _sample_weights(emb, smooth)
+            smoothed = pred.embed(c.smoothed_cost(dist))
+            if smoothed is not None:
+                b = smoothed.weights()
                 self.chance_weights.append(b)
-                prob = ca.dot(column(b), K0) if K0 is not None else 0
-                if prior1 is not None:
-                    prob = prob + c.smoothed(prior1, dist)
+                prob = smoothed.expression(x0, u0, ca.DM(0, 1), column(b), terms)
             else:
                 prob = c.smoothed(X[:, 0], dist)
             first.append(prob)
@@ -228,7 +223,7 @@ class Transcription:
 
     # ---------------------------------------------------------------- packing
     def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-        """``p`` for a state (n_states,), reference rows (H, n_reference) and weights (n_samples,)."""
+        """``p`` for a state (n_states,), reference rows (H, n_reference) and weights (n_features,)."""
         parts = [x0, reference.reshape(self.H, self.n_r).ravel()]  # column k of R is row k: vec(R) = rows stacked
         if self.n_weights:
             parts.append(weights)
@@ -309,17 +304,6 @@ def _nlpsol(name: str, solver: str, nlp: dict[str, Any], opts: dict[str, Any]) -
         return ca.nlpsol(name, solver, nlp, opts)
     except RuntimeError as exc:
         raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
-
-
-def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
-    """``W (g(Y) - g(F~))`` for a CasADi Function ``g(y) -> scalar``, shape (n_samples,)."""
-    if emb.n_samples_ == 0:
-        return np.zeros(0)
-    mapped = fn.map(emb.n_samples_)
-    values = to_numpy(mapped(to_dm(emb.Y_))).ravel()
-    if emb.prior_Y_ is not None:
-        values = values - to_numpy(mapped(to_dm(emb.prior_Y_))).ravel()
-    return emb.solve(values)
 
 
 def solver_options(solver: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -1,0 +1,109 @@
+r"""An embedded cost over a finite action set, with everything step-invariant computed once.
+
+For a state ``x``, a reference and P actions :math:`\tilde u_j`,
+:math:`J = R(x)^\top a(\mathrm{ref}) + C(x, \mathrm{ref})` with
+:math:`R(x)_{ij} = k(x_i, x)\, l(u_i, \tilde u_j)` contracted in O(n_features P) (the input
+factor ``L(U, A)`` is computed once) and the prior term :math:`C_j = c(\tilde f(x, \tilde u_j))`
+from the prior batched over the actions (built once per prior object and action set).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_numpy
+from ..tools.batched import step_at_actions
+from ..tools.discrete_model import DiscreteModel
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .embedded_cost import EmbeddedCost
+    from .estimator import KernelEmbedding
+
+__all__ = ["ActionBasis", "ActionCosts"]
+
+
+class ActionBasis:
+    """The parts of an embedding over an action set that no cost changes: shared by every cost on it.
+
+    Parameters
+    ----------
+    embedding : KernelEmbedding
+        Fitted, with inputs.
+    actions : ndarray of shape (P, n_inputs)
+        Validated actions.
+    jit : bool
+        Compile the prior's batched step with CasADi's JIT.
+    """
+
+    def __init__(self, embedding: "KernelEmbedding", actions: np.ndarray, jit: bool = False) -> None:
+        self.embedding, self.actions, self.jit = embedding, actions, bool(jit)
+        self.features = embedding.representation_.action_features(embedding.n_states_, actions)
+        prior = embedding.prior_
+        #: The user's prior object, the key of the batched-function cache (None for a numeric callable).
+        self.prior_owner = embedding.prior if isinstance(embedding.prior, (DiscreteModel, ca.Function)) else None
+        self._at_actions: Callable[[np.ndarray], np.ndarray] | None = None
+        if prior is not None:
+            if prior.has_symbolic:
+                fn = step_at_actions(prior.symbolic, embedding.n_states_, actions, owner=self.prior_owner, jit=jit)
+                self._at_actions = lambda x: to_numpy(fn(x))
+            else:
+                P, n_out = actions.shape[0], embedding.n_outputs_
+                self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out)
+        #: The last state and its prior next states (a step's cost and constraints need them once).
+        self._memo: list[Any] = [None, None]
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.actions.shape[0])
+
+    def prior_next_states(self, x: np.ndarray) -> np.ndarray | None:
+        """``f~(x, a_j)`` for every action, shape (P, n_outputs), or None without a prior."""
+        if self._at_actions is None:
+            return None
+        memo = self._memo
+        if memo[0] is not None and np.array_equal(memo[0], x):
+            return memo[1]
+        y = self._at_actions(x)
+        y.setflags(write=False)
+        memo[0], memo[1] = np.array(x, dtype=np.float64), y
+        return y
+
+
+class ActionCosts:
+    """One :class:`~pikempc.embedding.embedded_cost.EmbeddedCost` evaluated over an :class:`ActionBasis`."""
+
+    def __init__(self, embedded: "EmbeddedCost", basis: ActionBasis) -> None:
+        self.embedded, self.basis = embedded, basis
+        cost, emb = embedded.cost, basis.embedding
+        self._prior_cost: ca.Function | None = None
+        if cost.quadratic is not None and emb.prior_ is not None and emb.prior_.has_symbolic:
+            self._prior_cost = step_at_actions(
+                emb.prior_.symbolic, emb.n_states_, basis.actions, owner=basis.prior_owner, jit=basis.jit, cost=cost
+            )
+
+    @property
+    def cost(self) -> Any:
+        return self.embedded.cost
+
+    def weights(self, reference: np.ndarray) -> np.ndarray:
+        """The feature weights for a validated reference (n_reference,): shape (n_features,)."""
+        return self.embedded.weights_at(reference)
+
+    def embedded_part(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """``R(x)^T weights``, shape (P,)."""
+        return self.basis.features.contract(x, weights)
+
+    def prior_part(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray | float:
+        """``c(f~(x, a_j); reference)`` for every action, shape (P,), or 0.0 without a prior."""
+        if self._prior_cost is not None:
+            return to_numpy(self._prior_cost(x, reference)).ravel()
+        prior_y = self.basis.prior_next_states(x)
+        return 0.0 if prior_y is None else self.embedded.cost.values(prior_y, reference, finite=False)
+
+    def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Expected cost of every action, shape (P,) (NaN or inf where the prior is undefined)."""
+        return self.embedded_part(x, self.weights(reference)) + self.prior_part(x, reference)

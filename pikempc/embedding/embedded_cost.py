@@ -1,0 +1,188 @@
+r"""The embedded expectation of a cost: the one place that turns a cost into expected values.
+
+For a fitted embedding with representation ``K(x, u)`` (:mod:`.representation`), samples
+``y_i``, prior predictions ``f~_i = f~(x_i, u_i)`` and a cost ``c(y; reference)``,
+
+.. math:: \mathbb E[c(y) \mid x, u] \approx a(\mathrm{ref})^\top K(x, u) + c(\tilde f(x, u); \mathrm{ref}),
+          \qquad a = W\,(\mathbf c - \tilde{\mathbf c})
+
+(PAPER.md section 3; without a prior both prior terms vanish). :class:`EmbeddedCost` offers the
+feature weights ``a`` (solved, through the affine-in-the-reference basis for a quadratic cost, or
+once for a cost without reference), numeric values at ``(X, U)``, the CasADi expression in
+``(x, u, reference, weights)``, and the factored evaluator over a finite action set
+(:meth:`EmbeddedCost.over_actions`) that the action-set controller, the MPC's first step and the
+chance constraints share.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.errors import ValidationError
+from ..base.validation import as_point
+from ..tools.costs import Cost
+from .action_costs import ActionBasis, ActionCosts
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .estimator import KernelEmbedding
+
+__all__ = ["EmbeddedCost"]
+
+
+class EmbeddedCost:
+    r"""``J(x, u; reference) = a(reference)^T K(x, u) + c(f~(x, u); reference)`` for one cost.
+
+    Built by :meth:`KernelEmbedding.embed` (do not construct directly). ``J`` is exact for given
+    weights; derivatives in the reference through :attr:`function` hold the weights fixed.
+
+    Attributes
+    ----------
+    cost : Cost
+    n_reference : int
+    n_weights : int
+        The number of feature weights (the embedding's ``n_features``).
+    """
+
+    def __init__(self, embedding: "KernelEmbedding", cost: Cost) -> None:
+        embedding.check_fitted()
+        self.embedding, self.cost = embedding, cost
+        self.n_reference = cost.n_reference
+        self.n_weights = embedding.representation_.n_features
+        cost.check_on(embedding.Y_)
+        self._fixed: np.ndarray | None = None
+        self._basis: np.ndarray | None = None
+        self._function: ca.Function | None = None
+
+    def __repr__(self) -> str:
+        return f"EmbeddedCost({self.cost!r}, n_weights={self.n_weights})"
+
+    # ----------------------------------------------------------------- weights
+    def _reference(self, reference: Any) -> np.ndarray:
+        if self.n_reference == 0 and reference is None:
+            return np.zeros(0)
+        return as_point(reference, "reference", self.n_reference)
+
+    def weights(self, reference: Any = None) -> np.ndarray:
+        """The feature weights ``a(reference) = W (c(Y) - c(F~))``, shape (n_weights,).
+
+        Solved once for a cost without reference; affine in the reference for a quadratic cost
+        (``B`` solved once, O(n_weights n_reference) per call); otherwise one solve per call.
+        """
+        return self.weights_at(self._reference(reference))
+
+    def weights_at(self, reference: np.ndarray) -> np.ndarray:
+        """:meth:`weights` for an already validated reference (hot path of the controllers)."""
+        if self.n_reference == 0:
+            if self._fixed is None:
+                self._fixed = self._solve(reference)
+                self._fixed.setflags(write=False)
+            return self._fixed
+        if self.cost.quadratic is not None:
+            wz = self.cost.quadratic.weights * reference
+            return self._quadratic_basis() @ np.concatenate([[1.0], -2.0 * wz, [float(wz @ reference)]])
+        return self._solve(reference)
+
+    def _solve(self, reference: np.ndarray) -> np.ndarray:
+        emb = self.embedding
+        values = self.cost.values(emb.Y_, reference)
+        if emb.prior_Y_ is not None:
+            values = values - self.cost.values(emb.prior_Y_, reference)
+        return emb.representation_.solve(values)
+
+    def _quadratic_basis(self) -> np.ndarray:
+        r"""``B = W [q, S, 1]`` (n_weights, n_reference + 2), solved once.
+
+        With :math:`s(y)` the selected outputs and :math:`D = \mathrm{diag}(w)`,
+        :math:`c(y; z) = s^\top D s - 2 z^\top D s + z^\top D z`, so
+        :math:`a(z) = W q - 2 W S D z + (z^\top D z)\, W\mathbf 1\,[\text{no prior}]` with
+        :math:`q_i = s(y_i)^\top D s(y_i) - s(\tilde f_i)^\top D s(\tilde f_i)` and
+        :math:`S_{ik} = s_k(y_i) - s_k(\tilde f_i)`.
+        """
+        if self._basis is None:
+            emb, form = self.embedding, self.cost.quadratic
+            s = emb.Y_[:, form.indices]
+            q = (s * s) @ form.weights
+            if emb.prior_Y_ is not None:
+                s_prior = emb.prior_Y_[:, form.indices]
+                q = q - (s_prior * s_prior) @ form.weights
+                s = s - s_prior
+            ones = np.full((s.shape[0], 1), 0.0 if emb.prior_Y_ is not None else 1.0)
+            self._basis = emb.representation_.solve(np.hstack([q[:, None], s, ones]))
+        return self._basis
+
+    # ----------------------------------------------------------------- values
+    def __call__(self, X: Any, U: Any = None, reference: Any = None) -> np.ndarray:
+        """Numeric ``J`` for every row of X (and U), array of shape (n,)."""
+        emb = self.embedding
+        X, U = emb._inputs(X, U)
+        r = self._reference(reference)
+        value = emb.representation_.features(np.hstack([X, U])) @ self.weights_at(r)
+        prior = emb._prior(X, U)
+        return value if prior is None else value + self.cost.values(prior, r)
+
+    # ----------------------------------------------------------------- symbolic
+    def expression(self, x: Any, u: Any, reference: Any, weights: Any, terms: tuple[Any, Any] | None = None) -> Any:
+        """``J`` on CasADi columns (for building an NLP).
+
+        ``terms`` reuses ``(K(x, u), f~(x, u))`` from :meth:`KernelEmbedding.symbolic_terms`,
+        so that an NLP needing them for several expressions builds each once.
+        """
+        features, prior = self.embedding.symbolic_terms(x, u) if terms is None else terms
+        value = ca.dot(weights, features) if self.n_weights else 0
+        if prior is not None:
+            value = value + self.cost.symbolic(prior, reference)
+        return value
+
+    @property
+    def function(self) -> ca.Function:
+        """``(x, u, reference, weights) -> J``, built once."""
+        if self._function is None:
+            emb = self.embedding
+            x, u = ca.SX.sym("x", emb.n_states_), ca.SX.sym("u", emb.n_inputs_)
+            reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", self.n_weights)
+            J = self.expression(x, u, reference, a)
+            self._function = ca.Function("embedded_cost", [x, u, reference, a], [J], ["x", "u", "reference", "weights"], ["J"])
+        return self._function
+
+    @property
+    def cost_function(self) -> ca.Function:
+        """``(y, reference) -> c``."""
+        return self.cost.function(self.embedding.n_outputs_)
+
+    def check_same(self, other: "EmbeddedCost", n_rows: int = 5, seed: int = 0) -> None:
+        """Raise ValidationError unless ``other`` embeds the same cost: equal weights and equal values
+        on a few samples, at reference 0 and at two seeded random references."""
+        gen = np.random.default_rng(seed)
+        references = [np.zeros(self.n_reference)] + [gen.standard_normal(self.n_reference) for _ in range(2)]
+        Y = self.embedding.Y_
+        rows = np.unique(np.linspace(0, Y.shape[0] - 1, min(n_rows, Y.shape[0])).astype(int)) if Y.shape[0] else np.zeros(0, int)
+        for z in references:
+            mine, theirs = self.weights_at(z), other.weights_at(z)
+            scale = max(1.0, float(np.max(np.abs(theirs), initial=0.0)))
+            if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * scale):
+                raise ValidationError(
+                    f"cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ "
+                    f"(at reference {np.round(z, 4).tolist()})"
+                )
+            if rows.size:
+                numeric, symbolic = other.cost.values(Y[rows], z), self.cost.values(Y[rows], z)
+                if not np.allclose(symbolic, numeric, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(numeric))))):
+                    i = int(np.argmax(np.abs(symbolic - numeric)))
+                    raise ValidationError(
+                        f"cost: expected the CasADi form of the warm start's cost, got one whose values differ on the "
+                        f"samples: at Y_[{rows[i]}] with reference {np.round(z, 4).tolist()} the numeric cost is {numeric[i]:.6g}, "
+                        f"the CasADi cost {symbolic[i]:.6g}"
+                    )
+
+    # ----------------------------------------------------------------- action sets
+    def over_actions(self, actions: np.ndarray, jit: bool = False, *, share: ActionCosts | None = None) -> ActionCosts:
+        """The factored evaluator of this cost over a finite action set (P, n_inputs).
+
+        ``share`` reuses the step-invariant parts (input Gram, batched prior) of another
+        evaluator on the same embedding and actions.
+        """
+        basis = share.basis if share is not None else ActionBasis(self.embedding, actions, jit)
+        return ActionCosts(self, basis)

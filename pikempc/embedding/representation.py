@@ -1,0 +1,151 @@
+r"""How a fitted embedding represents its feature space: the one seam between the estimator and its consumers.
+
+A representation maps a query ``(x, u)`` to a feature vector ``K(x, u)`` of ``n_features``
+entries and values on the samples (e.g. a cost ``c(y_i)``) to feature weights ``a``, so that
+every embedded quantity is ``a^T K(x, u)``. :class:`ExactRepresentation` is the regularised
+Gram system (``K`` over the samples, ``a = (G + lambda I)^{-1} c`` through one Cholesky
+factor); :class:`EmptyRepresentation` is the no-data case (no features: the embedding is its
+prior). Consumers size everything by :attr:`Representation.n_features`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ..base.errors import SingularGramError
+from ..blocks.kernels import Kernel, ProductKernel
+
+__all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures"]
+
+
+class Representation(ABC):
+    """Features of queries and feature weights of sample values.
+
+    Queries are raw joint inputs ``[x, u]`` (rows), unscaled: the representation applies the
+    embedding's feature scaling itself.
+    """
+
+    n_features: int
+
+    @abstractmethod
+    def features(self, Z: np.ndarray) -> np.ndarray:
+        """``K`` for every row of ``Z`` (n, n_states + n_inputs): shape (n, n_features)."""
+
+    @abstractmethod
+    def symbolic_features(self, z: Any) -> Any:
+        """``K(z)`` for a CasADi column ``z = [x; u]``: a column of shape (n_features, 1)."""
+
+    @abstractmethod
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        """Feature weights of values on the samples: (n_samples,) or (n_samples, k) -> (n_features,) or (n_features, k)."""
+
+    @abstractmethod
+    def sample_weights(self, features: np.ndarray) -> np.ndarray:
+        """``beta = W K`` over the samples for feature rows (n, n_features): shape (n, n_samples)."""
+
+    @abstractmethod
+    def action_features(self, n_states: int, actions: np.ndarray) -> "ActionFeatures":
+        """The factored features of the state/input product over a fixed action set."""
+
+
+class ActionFeatures:
+    r"""``R(x)_{ij} = k(x_i, x)\, l(u_i, a_j)`` over a fixed action set, with ``L(U, A)`` computed once.
+
+    :meth:`contract` gives ``R(x)^T a`` (shape (P,)) in O(n_features P) without forming ``R``.
+    """
+
+    def __init__(self, state_kernel: Kernel | None, state_centres: np.ndarray, state_scale: np.ndarray, input_gram: np.ndarray) -> None:
+        self._state_kernel = state_kernel
+        self._state_centres = state_centres
+        self._state_scale = state_scale
+        #: ``L(U, A)``, shape (n_features, P).
+        self.input_gram = input_gram
+
+    def contract(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """``R(x)^T weights`` for a state (n_states,) and feature weights (n_features,): shape (P,)."""
+        if self._state_kernel is None:
+            return np.zeros(self.input_gram.shape[1])
+        k = self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
+        return (weights * k) @ self.input_gram
+
+
+class ExactRepresentation(Representation):
+    """The regularised Gram system of the samples: ``W = (G + lambda I)^{-1}``, factored once.
+
+    Parameters
+    ----------
+    kernel : Kernel
+        The joint kernel on scaled ``[x, u]``.
+    centres : ndarray of shape (M, d)
+        The scaled sample inputs ``Z / feature_scale``.
+    feature_scale : ndarray of shape (d,)
+    regularization : float
+        lambda, added unscaled.
+    """
+
+    def __init__(self, kernel: Kernel, centres: np.ndarray, feature_scale: np.ndarray, regularization: float) -> None:
+        self.kernel, self.centres, self.feature_scale = kernel, centres, feature_scale
+        self.regularization = float(regularization)
+        self.n_features = int(centres.shape[0])
+        self.cholesky = self._factor()
+
+    def _factor(self) -> tuple[np.ndarray, bool]:
+        M, lam = self.n_features, self.regularization
+        gram = self.kernel.gram(self.centres)
+        gram.flat[:: M + 1] += lam
+        try:
+            # gram.T is the same (symmetric) matrix in Fortran order: LAPACK factors it in place
+            return scipy.linalg.cho_factor(gram.T, lower=True, overwrite_a=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            suggestion = max(10.0 * lam, 1e-8)
+            raise SingularGramError(
+                f"the regularised Gram matrix G + lambda I is not numerically positive definite for "
+                f"regularization={lam:g} ({M} samples, kernel {self.kernel!r}); try "
+                f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
+            ) from None
+
+    def features(self, Z: np.ndarray) -> np.ndarray:
+        return self.kernel.evaluate(Z / self.feature_scale, self.centres)
+
+    def symbolic_features(self, z: Any) -> Any:
+        return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
+
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        return scipy.linalg.cho_solve(self.cholesky, values, check_finite=False)
+
+    def sample_weights(self, features: np.ndarray) -> np.ndarray:
+        return self.solve(features.T).T
+
+    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
+        kernel = self.kernel
+        if not isinstance(kernel, ProductKernel):
+            raise TypeError(f"action features need a product of a state and an input kernel, got {kernel!r}")
+        scale = self.feature_scale
+        input_gram = kernel.second(self.centres[:, n_states:], actions / scale[n_states:])
+        return ActionFeatures(kernel.first, np.ascontiguousarray(self.centres[:, :n_states]), scale[:n_states], input_gram)
+
+
+class EmptyRepresentation(Representation):
+    """No samples: no features, every embedded quantity is its prior term alone."""
+
+    n_features = 0
+
+    def features(self, Z: np.ndarray) -> np.ndarray:
+        return np.zeros((Z.shape[0], 0))
+
+    def symbolic_features(self, z: Any) -> Any:
+        return ca.DM(0, 1)
+
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        return np.zeros_like(values)
+
+    def sample_weights(self, features: np.ndarray) -> np.ndarray:
+        return np.zeros((features.shape[0], 0))
+
+    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
+        return ActionFeatures(None, np.zeros((0, n_states)), np.ones(n_states), np.zeros((0, actions.shape[0])))
