@@ -16,6 +16,7 @@ __all__ = [
     "Rng",
     "as_samples",
     "as_number",
+    "as_int",
     "as_probability",
     "as_point",
     "check_positive",
@@ -96,6 +97,25 @@ def as_number(value: Any, name: str, expected: str, valid: Callable[[float], boo
     except (TypeError, ValueError):
         raise ValidationError(f"{name}: expected {expected}, got {value!r}") from None
     if not valid(out):
+        raise ValidationError(f"{name}: expected {expected}, got {value!r}")
+    return out
+
+
+def as_int(value: Any, name: str, minimum: int | None = 0, maximum: int | None = None) -> int:
+    """``value`` as a Python int in [minimum, maximum], else ValidationError "name: expected an integer >= minimum, got value".
+
+    Python and NumPy integers and integral floats (``2.0``) are integers here; bools, strings
+    and non-integral numbers are not. ``None`` as a bound leaves that side open.
+    """
+    bounds = [f"{op} {bound}" for op, bound in ((">=", minimum), ("<=", maximum)) if bound is not None]
+    expected = "an integer " + " and ".join(bounds) if bounds else "an integer"
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        out = int(value)
+    elif isinstance(value, (float, np.floating)) and float(value).is_integer():
+        out = int(value)
+    else:
+        raise ValidationError(f"{name}: expected {expected}, got {value!r}")
+    if (minimum is not None and out < minimum) or (maximum is not None and out > maximum):
         raise ValidationError(f"{name}: expected {expected}, got {value!r}")
     return out
 
