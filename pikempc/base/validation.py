@@ -101,22 +101,24 @@ def as_number(value: Any, name: str, expected: str, valid: Callable[[float], boo
     return out
 
 
-def as_int(value: Any, name: str, minimum: int = 0, maximum: int | None = None) -> int:
-    """``value`` as an int in ``[minimum, maximum]`` (ints, numpy integers, integral floats), else ValidationError.
+def as_int(value: Any, name: str, minimum: int | None = 0, maximum: int | None = None) -> int:
+    """``value`` as a Python int in [minimum, maximum], else a ValidationError naming ``name``.
 
-    Booleans and strings are rejected.
+    Python and NumPy integers and integral floats (``2.0``) are integers here; bools, strings
+    and non-integral numbers are not. ``None`` as a bound leaves that side open.
     """
-    kind = {0: "a non-negative integer", 1: "a positive integer"}.get(minimum, f"an integer >= {minimum}")
-    bounds = kind + ("" if maximum is None else f" <= {maximum}")
-    ok = not isinstance(value, (bool, np.bool_, str, bytes))
-    if ok:
-        try:
-            out = int(value)
-            ok = out == value and out >= minimum and (maximum is None or out <= maximum)
-        except (TypeError, ValueError, OverflowError):
-            ok = False
-    if not ok:
-        raise ValidationError(f"{name}: expected {bounds}, got {value!r}")
+    bounds = [f"{op} {bound}" for op, bound in ((">=", minimum), ("<=", maximum)) if bound is not None]
+    expected = "an integer " + " and ".join(bounds) if bounds else "an integer"
+    if maximum is None and minimum in (0, 1):
+        expected = "a non-negative integer" if minimum == 0 else "a positive integer"
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        out = int(value)
+    elif isinstance(value, (float, np.floating)) and float(value).is_integer():
+        out = int(value)
+    else:
+        raise ValidationError(f"{name}: expected {expected}, got {value!r}")
+    if (minimum is not None and out < minimum) or (maximum is not None and out > maximum):
+        raise ValidationError(f"{name}: expected {expected}, got {value!r}")
     return out
 
 
