@@ -101,16 +101,18 @@ def as_number(value: Any, name: str, expected: str, valid: Callable[[float], boo
     return out
 
 
-def as_int(value: Any, name: str, minimum: int | None = 0, maximum: int | None = None) -> int:
+def as_int(value: Any, name: str, minimum: int | None = 0, maximum: int | None = None, description: str | None = None) -> int:
     """``value`` as a Python int in [minimum, maximum], else a ValidationError naming ``name``.
 
     Python and NumPy integers and integral floats (``2.0``) are integers here; bools, strings
-    and non-integral numbers are not. ``None`` as a bound leaves that side open.
+    and non-integral numbers are not. ``None`` as a bound leaves that side open. ``description``
+    replaces the description of the bounds in the message (e.g. "an integer H >= 1").
     """
     bounds = [f"{op} {bound}" for op, bound in ((">=", minimum), ("<=", maximum)) if bound is not None]
     expected = "an integer " + " and ".join(bounds) if bounds else "an integer"
     if maximum is None and minimum in (0, 1):
         expected = "a non-negative integer" if minimum == 0 else "a positive integer"
+    expected = expected if description is None else description
     if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
         out = int(value)
     elif isinstance(value, (float, np.floating)) and float(value).is_integer():

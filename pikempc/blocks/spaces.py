@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
-from ..base.validation import as_samples
+from ..base.validation import as_int, as_samples
 
 __all__ = ["InputBox", "ActionSet"]
 
@@ -47,13 +47,8 @@ class InputBox:
 
     def sample(self, n: int, rng: int | np.random.Generator | None = None) -> np.ndarray:
         """``n`` inputs drawn uniformly from the box, shape (n, n_inputs)."""
-        try:
-            ok = int(n) == n and n >= 0
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ValidationError(f"n: expected a non-negative integer number of samples, got {n!r}")
-        return np.random.default_rng(rng).uniform(self.low, self.high, size=(int(n), self.n_inputs))
+        n = as_int(n, "n", description="a non-negative integer number of samples")
+        return np.random.default_rng(rng).uniform(self.low, self.high, size=(n, self.n_inputs))
 
     def grid(self, counts: Sequence[int], low: Sequence[float] | None = None, high: Sequence[float] | None = None) -> "ActionSet":
         """A regular grid of actions, ``counts[i]`` points per dimension, over the box or a sub-box."""

@@ -8,7 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.errors import NotFittedError, ShapeError, SingularGramError, ValidationError
+from ..base.errors import NotFittedError, ShapeError, ValidationError
 from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive, input_sequence
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
 from ..tools.costs import Cost, NumericCost, as_cost

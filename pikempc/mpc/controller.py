@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
-from ..base.validation import as_point, as_samples, check_kwargs_empty
+from ..base.validation import as_int, as_point, as_samples, check_kwargs_empty
 from ..blocks.spaces import InputBox
 from ..tools.costs import TrackingCost
 from ..tools.stage_cost import StageCost, scalar_expression
@@ -97,9 +97,7 @@ class MPCProblem:
         self.prediction = PredictionModel(model)
         self.model = model
         self.n_states, self.n_inputs = self.prediction.n_states, self.prediction.n_inputs
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValidationError(f"horizon: expected an integer H >= 1, got {horizon!r}")
-        self.horizon = int(horizon)
+        self.horizon = as_int(horizon, "horizon", minimum=1, description="an integer H >= 1")
         #: The stage cost with its first-step split (state part embedded, input part exact).
         self.stage_cost = StageCost(stage_cost, n_states=self.n_states, n_inputs=self.n_inputs, n_reference=n_reference)
         self.n_reference = self.stage_cost.n_reference

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import NonFiniteError, ShapeError, ValidationError
-from ..base.validation import Rng, as_point, as_samples, check_kwargs_empty
+from ..base.validation import Rng, as_int, as_point, as_samples, check_kwargs_empty
 from ..control.protocol import ControlStep, Controller, StepInfo
 from ..tools.discrete_model import DiscreteModel
 
@@ -158,9 +158,7 @@ def simulate(
         raise TypeError(f"plant: expected a pikempc DiscreteModel, got {type(plant).__name__}")
     if not callable(getattr(controller, "step", None)):
         raise TypeError(f"controller: expected an object with step(x, t, reference), got {type(controller).__name__}")
-    if int(n_steps) != n_steps or n_steps < 0:
-        raise ValidationError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
-    n_steps = int(n_steps)
+    n_steps = as_int(n_steps, "n_steps")
     n_u = int(getattr(controller, "n_inputs", plant.n_inputs))
     if n_u != plant.n_inputs:
         raise ShapeError(f"controller: expected {plant.n_inputs} inputs (the plant's), got a controller with {n_u}")

@@ -7,7 +7,7 @@ from typing import Any
 import casadi as ca
 
 from ..base.errors import SolverError, ValidationError
-from ..base.validation import check_kwargs_empty, check_positive
+from ..base.validation import as_int, check_kwargs_empty, check_positive
 from ..blocks.models import ContinuousModel, symbols
 from .discrete_model import DiscreteModel
 
@@ -51,8 +51,7 @@ def discretize(
     dt = float(check_positive(dt, "dt"))
     if method not in METHODS:
         raise ValidationError(f"method: expected one of {list(METHODS)}, got {method!r}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValidationError(f"substeps: expected a positive integer, got {substeps!r}")
+    substeps = as_int(substeps, "substeps", minimum=1)
     if method in EXPLICIT:
         x, u, p, _ = symbols(model.signature)
         x_next = _explicit(model.function, method, x, u, p, dt, int(substeps))

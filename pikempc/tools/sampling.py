@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
-from ..base.validation import Rng, as_samples
+from ..base.validation import Rng, as_int, as_samples
 from .discrete_model import DiscreteModel
 
 __all__ = ["TransitionData", "uniform_box", "sample_transitions"]
@@ -40,9 +40,7 @@ def uniform_box(low: Sequence[float], high: Sequence[float], n: int, rng: Rng = 
     hi = as_samples(high, "high", n_dim=lo.shape[0], allow_1d="point")[0]
     if np.any(lo > hi):
         raise ValidationError(f"low, high: expected low <= high, got low={lo.tolist()}, high={hi.tolist()}")
-    if int(n) != n or n < 0:
-        raise ValidationError(f"n: expected a non-negative integer, got {n!r}")
-    return np.random.default_rng(rng).uniform(lo, hi, size=(int(n), lo.shape[0]))
+    return np.random.default_rng(rng).uniform(lo, hi, size=(as_int(n, "n"), lo.shape[0]))
 
 
 def sample_transitions(

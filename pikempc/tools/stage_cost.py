@@ -17,7 +17,7 @@ from typing import Any
 
 import casadi as ca
 
-from ..base.errors import ShapeError, ValidationError
+from ..base.errors import ShapeError
 from ..base.validation import as_int
 from .costs import Cost, TrackingCost
 
@@ -89,11 +89,9 @@ class StageCost:
 
 def _n_reference(cost: Any, n_reference: int | None) -> int:
     if isinstance(cost, TrackingCost):
-        if n_reference is not None and int(n_reference) != cost.n_reference:
+        if n_reference is not None and as_int(n_reference, "n_reference") != cost.n_reference:
             raise ShapeError(f"n_reference: expected {cost.n_reference} (the TrackingCost's), got {n_reference}")
         return cost.n_reference
     if n_reference is None:
         return 0
-    if isinstance(n_reference, bool):
-        raise ValidationError(f"n_reference: expected a non-negative integer, got {n_reference!r}")
     return as_int(n_reference, "n_reference")
