@@ -17,9 +17,9 @@ from .base import (
 from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel, Signature
 from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import DiscreteModel, TransitionData, discretize, sample_transitions, uniform_box
-from .control import ActionSetController, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, TrackingCost, chance_constraint, greedy_controller
+from .control import ActionSetController, ChanceConstraint, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, TrackingCost, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate, tracking_errors
-from .mpc import ChanceConstraint, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, state_box
+from .mpc import MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, state_box
 
 __version__ = "0.1.0"
 

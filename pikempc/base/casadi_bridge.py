@@ -9,7 +9,7 @@ import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["to_dm", "to_numpy", "as_casadi_column", "BatchFunction"]
+__all__ = ["to_dm", "to_numpy", "as_casadi_column", "column_function", "BatchFunction"]
 
 # casadi >= 3.8 warns until a NumPy interoperability mode is chosen; we want the
 # casadi-aware mode (numpy ufuncs on CasADi objects stay symbolic).
@@ -41,6 +41,19 @@ def as_casadi_column(expr: Any, n: int, what: str) -> Any:
     if expr.numel() != n:
         raise ShapeError(f"{what}: expected an expression with {n} entries (one per state), got shape {expr.shape}")
     return ca.reshape(expr, n, 1)
+
+
+def column_function(fn: Any, n: int, name: str) -> ca.Function:
+    """``fn`` called once on an SX column of ``n`` entries, as a Function (y) -> non-empty column."""
+    y = ca.SX.sym("y", n)
+    try:
+        value = fn(y)
+    except (TypeError, IndexError, RuntimeError) as exc:
+        raise TypeError(f"{name}: expected a callable on a CasADi column of {n} entries, calling it failed: {exc}") from None
+    value = value if isinstance(value, ca.SX) else ca.SX(value)
+    if value.numel() == 0 or value.size2() != 1:
+        raise ShapeError(f"{name}: expected a non-empty column expression, got shape {value.shape}")
+    return ca.Function(name, [y], [value], ["y"], ["value"])
 
 
 class BatchFunction:

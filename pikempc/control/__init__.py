@@ -1,6 +1,7 @@
 """Controllers: the protocol, the action-set (argmin / LP) controller and the continuous-u NLP controller."""
 
-from .action_set import ActionSetController, ExpectationConstraint, chance_constraint, greedy_controller
+from .action_set import ActionSetController, greedy_controller
+from .constraints import ChanceConstraint, ExpectationConstraint, chance_constraint
 from .action_values import (
     ActionValues,
     EmbeddedActionValues,
@@ -47,6 +48,7 @@ __all__ = [
     "ActionSetController",
     "ExpectationConstraint",
     "chance_constraint",
+    "ChanceConstraint",
     "greedy_controller",
     "ContinuousController",
 ]

@@ -9,66 +9,25 @@ actions (the fast path). With expectation constraints :math:`\mathbb E[g_k(y)] \
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from ..base.errors import ValidationError
-from ..base.validation import as_number, as_probability, check_kwargs_empty
+from ..base.validation import check_kwargs_empty
 from ..blocks.spaces import ActionSet, InputBox
 from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
 from .action_values import ActionValues, make_action_values
+from .constraints import ChanceConstraint, ExpectationConstraint
 from .lp import ActionLP
 from .protocol import NONFINITE, OPTIMAL, ControllerBase, ControlStep, StepInfo
 
-__all__ = ["ExpectationConstraint", "chance_constraint", "ActionSetController", "greedy_controller"]
+__all__ = ["ActionSetController", "greedy_controller"]
 
 MIXED_RULES = ("sample", "argmax")
 _NO_REFERENCE = np.zeros(0)
-
-
-@dataclass(frozen=True)
-class ExpectationConstraint:
-    r"""``E[g(y; z) | x, u] <= upper``, embedded like the cost (linear in the action weights).
-
-    Parameters
-    ----------
-    function : callable
-        ``g(Y, reference) -> (n,)`` vectorised over the rows of Y (n, n_outputs).
-    upper : float
-        The bound (e.g. the risk level delta of a chance constraint).
-    name : str
-    uses_reference : bool, default True
-        False when ``g`` ignores the reference (e.g. a chance constraint): its sample weights
-        are then solved once when the controller is built instead of at every step.
-    """
-
-    function: Callable[[np.ndarray, np.ndarray], Any]
-    upper: float
-    name: str = "constraint"
-    uses_reference: bool = True
-
-    def __post_init__(self) -> None:
-        if not callable(self.function):
-            raise TypeError(f"function: expected a callable g(Y, reference) -> (n,), got {type(self.function).__name__}")
-        upper = as_number(self.upper, "upper", "a finite number (the bound)", valid=lambda v: True)
-        if not np.isfinite(upper):
-            raise ValidationError(f"upper: expected a finite bound, got {self.upper!r}")
-        object.__setattr__(self, "upper", upper)
-
-
-def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name: str = "chance") -> ExpectationConstraint:
-    """``P(y in A | x, u) = E[1{y in A}] <= delta`` from a vectorised ``indicator(Y) -> bool (n,)``.
-
-    The embedded probability is an estimate: it can leave [0, 1] slightly.
-    """
-    delta = as_probability(delta, "delta")
-    if not callable(indicator):
-        raise TypeError(f"indicator: expected a callable indicator(Y) -> (n,) of bools, got {type(indicator).__name__}")
-    return ExpectationConstraint(lambda Y, z: np.asarray(indicator(Y), dtype=np.float64), delta, name, uses_reference=False)
 
 
 class ActionSetController(ControllerBase):
@@ -82,8 +41,8 @@ class ActionSetController(ControllerBase):
     actions : ActionSet or array_like of shape (P, n_inputs)
     cost : TrackingCost or callable
         ``TrackingCost`` (quadratic fast path: O(M P) per step) or ``cost(Y, reference) -> (n,)``.
-    constraints : sequence of ExpectationConstraint, optional
-        Embedded expected-value constraints; their presence switches to the LP.
+    constraints : sequence of ExpectationConstraint or ChanceConstraint, optional
+        Embedded expected-value (or probability) constraints; their presence switches to the LP.
     n_reference : int, optional
         Width of the reference for a callable cost (a TrackingCost knows its own).
     box : InputBox, optional
@@ -122,7 +81,7 @@ class ActionSetController(ControllerBase):
         source: KernelEmbedding | DiscreteModel,
         actions: Any,
         cost: Any,
-        constraints: Sequence[ExpectationConstraint] = (),
+        constraints: Sequence[ExpectationConstraint | ChanceConstraint] = (),
         n_reference: int | None = None,
         box: InputBox | None = None,
         lp_backend: str = "highs",
@@ -143,11 +102,13 @@ class ActionSetController(ControllerBase):
         self.n_states, self.n_inputs, self.n_reference = self.values.n_states, self.values.n_inputs, self.values.n_reference
         self.constraints = tuple(constraints)
         for c in self.constraints:
-            if not isinstance(c, ExpectationConstraint):
-                raise TypeError(f"constraints: expected ExpectationConstraint entries, got {type(c).__name__}")
+            if not isinstance(c, (ExpectationConstraint, ChanceConstraint)):
+                raise TypeError(f"constraints: expected ExpectationConstraint or ChanceConstraint entries, got {type(c).__name__}")
         # every constraint shares the cost's input Gram and batched prior; one that ignores the
         # reference gets n_reference = 0, so that its sample weights are solved once, here
-        self._constraint_values = [self.values.for_cost(c.function, self.n_reference if c.uses_reference else 0) for c in self.constraints]
+        self._constraint_values = [
+            self.values.for_cost(c.expectation_cost(self.values.n_outputs, self.n_reference)) for c in self.constraints
+        ]
         self._constraint_uses_reference = tuple(bool(c.uses_reference) for c in self.constraints)
         self._upper = np.array([float(c.upper) for c in self.constraints])
         self.use_lp = bool(always_lp or self.constraints)

@@ -62,6 +62,7 @@ class ActionValues:
 
     actions: np.ndarray
     n_states: int
+    n_outputs: int
     n_inputs: int
     n_reference: int
 
@@ -110,7 +111,7 @@ class ModelActionValues(ActionValues):
         if not isinstance(model, DiscreteModel):
             raise TypeError(f"model: expected a pikempc DiscreteModel, got {type(model).__name__}")
         self.model = model
-        self.n_states, self.n_inputs = model.n_states, model.n_inputs
+        self.n_states, self.n_inputs, self.n_outputs = model.n_states, model.n_inputs, model.n_states
         self.actions = as_actions(actions, self.n_inputs, box)
         self.cost = as_cost(cost, n_reference, numeric=True)
         self.n_reference = self.cost.n_reference
@@ -171,7 +172,7 @@ class EmbeddedActionValues(ActionValues):
         if embedding.n_inputs_ == 0:
             raise ValidationError("embedding: expected an embedding fitted with inputs U, got an autonomous one")
         self.embedding = embedding
-        self.n_states, self.n_inputs = embedding.n_states_, embedding.n_inputs_
+        self.n_states, self.n_inputs, self.n_outputs = embedding.n_states_, embedding.n_inputs_, embedding.n_outputs_
         self.actions = as_actions(actions, self.n_inputs, box) if share is None else share.actions
         self.cost = as_cost(cost, n_reference, numeric=True)
         self.n_reference = self.cost.n_reference

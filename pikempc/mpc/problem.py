@@ -114,6 +114,8 @@ class MPCProblem:
         self.input_rate = None if input_rate is None else _input_rate(input_rate, self.n_inputs)
         self.state_constraints = _typed(state_constraints, StateConstraint, "state_constraints")
         self.chance_constraints = _typed(chance_constraints, ChanceConstraint, "chance_constraints")
+        for c in self.chance_constraints:
+            c.distance_function(self.n_states)  # the NLP needs a signed distance: a clear error now, not at build
         self._reference = self._check_stored_reference(reference)
 
     def __repr__(self) -> str:
