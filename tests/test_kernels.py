@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -11,6 +13,7 @@ from hypothesis.extra.numpy import arrays
 
 import pikempc as pk
 from conftest import rbf
+from pikempc.blocks import Hyperparameter
 
 
 @pytest.mark.parametrize("ell", [0.3, 1.7, [0.2, 1.0, 3.0]])
@@ -140,3 +143,228 @@ def test_nonpositive_length_scale_rejected(bad):
 def test_length_scale_dimension_mismatch():
     with pytest.raises(ValueError, match=r"length_scale: expected 2 entries \(one per dimension\), got 3"):
         pk.GaussianKernel([1.0, 1.0, 1.0])(np.zeros((2, 2)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Test-only kernels (not Gaussian): the product's non-fused path, shared hyperparameters.
+
+
+class LaplacianL1Kernel(pk.Kernel):
+    """``exp(-|a - b|_1 / ell)``: a product of 1-D Laplacian (Matern-1/2) kernels, hence PSD."""
+
+    def __init__(self, length_scale=1.0):
+        if not float(length_scale) > 0:
+            raise pk.ValidationError(f"length_scale: expected a positive number, got {length_scale!r}")
+        self.length_scale = float(length_scale)
+
+    def __repr__(self):
+        return f"LaplacianL1Kernel({self.length_scale})"
+
+    @property
+    def hyperparameters(self):
+        return (Hyperparameter("length_scale", self.length_scale, (1e-5, 1e5)),)
+
+    def evaluate(self, a, b=None):
+        b = a if b is None else b
+        return np.exp(-np.abs(a[:, None, :] - b[None, :, :]).sum(axis=2) / self.length_scale)
+
+    def symbolic(self, centres, z):
+        centres = np.atleast_2d(np.asarray(centres, float))
+        diff = ca.DM(np.ascontiguousarray(centres.T)) - ca.repmat(z, 1, centres.shape[0])
+        return ca.exp(-ca.sum1(ca.fabs(diff)) / self.length_scale).T
+
+
+class OnesKernel(pk.Kernel):
+    """``k = 1``: PSD (rank one), no hyperparameters, the default ``evaluate_diag``."""
+
+    def __repr__(self):
+        return "OnesKernel()"
+
+    def evaluate(self, a, b=None):
+        return np.ones((a.shape[0], (a if b is None else b).shape[0]))
+
+    def symbolic(self, centres, z):
+        return ca.DM.ones(np.atleast_2d(centres).shape[0], 1) + 0 * z[0]
+
+
+def laplacian_l1(A, B, ell):
+    return np.exp(-np.abs(np.asarray(A)[:, None, :] - np.asarray(B)[None, :, :]).sum(axis=2) / ell)
+
+
+G, P = pk.GaussianKernel, pk.ProductKernel
+
+# ---------------------------------------------------------------------------------------------
+# 1. Declared hyperparameters, get_params / set_params
+
+
+def test_gaussian_declares_length_scale():
+    (h,) = G(0.7).hyperparameters
+    assert h == Hyperparameter("length_scale", np.array(0.7), (1e-5, 1e5))
+    assert h.value.shape == () and not h.value.flags.writeable
+    (h,) = G([0.5, 2.0]).hyperparameters
+    np.testing.assert_array_equal(h.value, [0.5, 2.0])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        h.name = "sigma"
+
+
+def test_with_hyperparameters_returns_a_new_kernel(rng):
+    k = G(0.7)
+    A = rng.normal(size=(5, 2))
+    k2 = k.with_hyperparameters(length_scale=[0.3, 2.0])
+    assert k2 is not k and isinstance(k2, G)
+    assert float(k.length_scale) == 0.7  # unchanged
+    np.testing.assert_allclose(k2(A), rbf(A, A, [0.3, 2.0]), rtol=1e-12)
+    assert k.with_hyperparameters() is not k
+
+
+def test_with_hyperparameters_rejects_unknown_names_and_bad_values():
+    with pytest.raises(
+        TypeError,
+        match=r"^with_hyperparameters\(\) got unexpected keyword argument\(s\): ell, sigma; the kernel has hyperparameters \['length_scale'\]$",
+    ):
+        G(1.0).with_hyperparameters(sigma=1.0, ell=2.0)
+    with pytest.raises(pk.ValidationError, match="length_scale: expected positive finite values"):
+        G(1.0).with_hyperparameters(length_scale=-1.0)
+    with pytest.raises(pk.ValidationError, match="length_scale: expected a scalar or a 1-D array"):
+        G(1.0).with_hyperparameters(length_scale=np.ones((2, 2)))
+
+
+def test_product_hyperparameters_are_prefixed(rng):
+    k = P(G([0.4, 0.8]), G(1.3), split=2)
+    assert [h.name for h in k.hyperparameters] == ["first__length_scale", "second__length_scale"]
+    np.testing.assert_array_equal(k.hyperparameters[0].value, [0.4, 0.8])
+    assert k.hyperparameters[1].bounds == (1e-5, 1e5)
+    Z = rng.normal(size=(6, 3))
+    k2 = k.with_hyperparameters(second__length_scale=0.2)
+    assert k2.first is k.first and float(k2.second.length_scale) == 0.2 and k2.split == 2
+    np.testing.assert_allclose(k2(Z), rbf(Z[:, :2], Z[:, :2], [0.4, 0.8]) * rbf(Z[:, 2:], Z[:, 2:], 0.2), rtol=1e-12)
+
+
+def test_product_accepts_the_shared_length_scale(rng):
+    Z = rng.normal(size=(6, 3))
+    k = P(G([0.4, 0.8]), G(1.3), split=2).with_hyperparameters(length_scale=0.5)
+    assert [float(h.value) for h in k.hyperparameters] == [0.5, 0.5]
+    np.testing.assert_allclose(k(Z), rbf(Z, Z, 0.5), rtol=1e-12)
+    # a prefixed name takes precedence over the shared one for its factor
+    k = P(G(1.0), G(1.0), split=2).with_hyperparameters(length_scale=0.5, first__length_scale=2.0)
+    assert [float(h.value) for h in k.hyperparameters] == [2.0, 0.5]
+    # only the factors declaring the name get it
+    k = P(OnesKernel(), G(1.0), split=1).with_hyperparameters(length_scale=0.5)
+    assert isinstance(k.first, OnesKernel) and float(k.second.length_scale) == 0.5
+    # the non-Gaussian factor's own length scale is set too
+    k = P(LaplacianL1Kernel(1.0), G(1.0), split=1).with_hyperparameters(length_scale=0.5)
+    assert k.first.length_scale == 0.5 and float(k.second.length_scale) == 0.5
+
+
+def test_nested_product_hyperparameters():
+    k = P(P(G(0.4), G([1.0, 2.0]), split=1), G(0.9), split=3)
+    assert [h.name for h in k.hyperparameters] == ["first__first__length_scale", "first__second__length_scale", "second__length_scale"]
+    assert k.shared_hyperparameter_names() == ["length_scale"]
+    k2 = k.with_hyperparameters(length_scale=3.0, first__second__length_scale=[7.0, 8.0])
+    assert [np.asarray(h.value).tolist() for h in k2.hyperparameters] == [3.0, [7.0, 8.0], 3.0]
+    # a prefixed shared name sets every factor of that nested product
+    k3 = k.with_hyperparameters(first__length_scale=5.0)
+    assert [np.asarray(h.value).tolist() for h in k3.hyperparameters] == [5.0, 5.0, 0.9]
+
+
+def test_product_with_hyperparameters_errors():
+    k = P(G(1.0), G(1.0), split=1)
+    with pytest.raises(
+        TypeError,
+        match=(
+            r"^with_hyperparameters\(\) got unexpected keyword argument\(s\): first__sigma; the kernel has hyperparameters "
+            r"\['first__length_scale', 'second__length_scale'\] \(or the shared name\(s\) \['length_scale'\], "
+            r"set on every factor declaring them\)$"
+        ),
+    ):
+        k.with_hyperparameters(first__sigma=1.0)
+    with pytest.raises(TypeError, match=r"got unexpected keyword argument\(s\): length_scale; the kernel has hyperparameters \[\]$"):
+        P(OnesKernel(), OnesKernel(), split=1).with_hyperparameters(length_scale=1.0)
+    with pytest.raises(pk.ValidationError, match="length_scale: expected positive finite values"):
+        k.with_hyperparameters(second__length_scale=0.0)
+    with pytest.raises(pk.ValidationError, match="length_scale: expected positive finite values"):
+        k.with_hyperparameters(length_scale=np.nan)
+
+
+def test_get_params_are_the_constructor_arguments(rng):
+    g = G([0.5, 2.0])
+    assert set(g.get_params()) == {"length_scale"}
+    k = P(g, G(1.3), split=2)
+    params = k.get_params()
+    assert set(params) == {"first", "second", "split"} and params["first"] is g and params["split"] == 2
+    Z = rng.normal(size=(5, 3))
+    np.testing.assert_array_equal(type(k)(**params)(Z), k(Z))
+    np.testing.assert_array_equal(type(g)(**g.get_params())(Z[:, :2]), g(Z[:, :2]))
+
+
+def test_set_params_validates_first_and_returns_self(rng):
+    g = G(1.0)
+    assert g.set_params(length_scale=0.5) is g and float(g.length_scale) == 0.5
+    with pytest.raises(pk.ValidationError, match="length_scale: expected positive finite values"):
+        g.set_params(length_scale=-2.0)
+    assert float(g.length_scale) == 0.5  # unchanged by the failed call
+    with pytest.raises(TypeError, match=r"^set_params\(\) got unexpected keyword argument\(s\): sigma; the kernel has parameters \['length_scale'\]$"):
+        g.set_params(sigma=1.0)
+    k = P(G(1.0), G(1.0), split=1)
+    with pytest.raises(TypeError, match=r"set_params\(\) got unexpected keyword argument\(s\): first__length_scale; the kernel has parameters \['first', 'second', 'split'\]"):
+        k.set_params(first__length_scale=1.0)
+    with pytest.raises(ValueError, match="split: expected a positive integer"):
+        k.set_params(split=0)
+    assert k.split == 1
+
+
+def test_the_fused_product_follows_changes_of_its_factors(rng):
+    Z = rng.normal(size=(6, 2))
+    g = G(1.0)
+    k = P(g, G(1.0), split=1)
+    np.testing.assert_allclose(k(Z), rbf(Z, Z, 1.0), rtol=1e-12)
+    g.set_params(length_scale=0.3)  # the cached joint Gaussian must not go stale
+    np.testing.assert_allclose(k(Z), rbf(Z[:, :1], Z[:, :1], 0.3) * rbf(Z[:, 1:], Z[:, 1:], 1.0), rtol=1e-12)
+    k.set_params(second=G(0.2))
+    np.testing.assert_allclose(k(Z), rbf(Z, Z, [0.3, 0.2]), rtol=1e-12)
+
+
+def test_length_scale_is_a_read_only_copy():
+    ell = np.array([0.5, 1.0])
+    k = G(ell)
+    ell[0] = 100.0
+    assert k.length_scale.tolist() == [0.5, 1.0] and not k.length_scale.flags.writeable
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. diag, 3. the product's factors
+
+
+def test_diag_without_the_gram(rng):
+    A = rng.normal(size=(7, 3))
+    np.testing.assert_array_equal(G([0.2, 1.0, 3.0]).diag(A), np.ones(7))
+    k = P(LaplacianL1Kernel(0.5), G(0.4), split=1)
+    np.testing.assert_allclose(k.diag(A), np.diag(k(A)), rtol=1e-14)
+    np.testing.assert_array_equal(OnesKernel().diag(A), np.ones(7))  # the generic default
+    assert G(1.0).diag(np.zeros((0, 2))).shape == (0,)
+    with pytest.raises(pk.NonFiniteError, match="a: expected finite values"):
+        G(1.0).diag(np.array([[0.0, np.nan]]))
+    with pytest.raises(ValueError, match=r"length_scale: expected 2 entries \(one per dimension\), got 3"):
+        G([1.0, 1.0, 1.0]).diag(np.zeros((2, 2)))
+
+
+def test_product_factors(rng):
+    k = P(G([0.4, 0.8]), G(1.3), split=2)
+    Z, Zb = rng.normal(size=(8, 3)), rng.normal(size=(4, 3))
+    kx, ku = k.factors(Z, Zb)
+    np.testing.assert_allclose(kx, rbf(Z[:, :2], Zb[:, :2], [0.4, 0.8]), rtol=1e-12)
+    np.testing.assert_allclose(ku, rbf(Z[:, 2:], Zb[:, 2:], 1.3), rtol=1e-12)
+    np.testing.assert_allclose(kx * ku, k(Z, Zb), rtol=1e-12)
+    gx, gu = k.factors(Z)
+    np.testing.assert_allclose(gx * gu, k(Z), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(gu, gu.T, atol=1e-15)
+    assert isinstance(k.first, G) and isinstance(k.second, G) and k.split == 2
+
+
+def test_product_needs_more_columns_than_split():
+    k = P(G(1.0), G(1.0), split=2)
+    for call in (lambda: k(np.zeros((3, 2))), lambda: k.diag(np.zeros((3, 2))), lambda: k.factors(np.zeros((3, 1)))):
+        with pytest.raises(pk.ShapeError, match=r"split=2 expected more than 2 columns"):
+            call()
+    with pytest.raises(ValueError, match=r"z: expected a CasADi column of shape \(3, 1\)"):
+        k.symbolic(np.zeros((4, 3)), ca.SX.sym("z", 2))

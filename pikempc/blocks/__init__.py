@@ -1,7 +1,16 @@
 """Building blocks: kernels, continuous-time models, input spaces."""
 
-from .kernels import GaussianKernel, Kernel, ProductKernel
+from .kernels import GaussianKernel, Hyperparameter, Kernel, ProductKernel
 from .models import ContinuousModel, Signature
 from .spaces import ActionSet, InputBox
 
-__all__ = ["Kernel", "GaussianKernel", "ProductKernel", "ContinuousModel", "Signature", "ActionSet", "InputBox"]
+__all__ = [
+    "Kernel",
+    "Hyperparameter",
+    "GaussianKernel",
+    "ProductKernel",
+    "ContinuousModel",
+    "Signature",
+    "ActionSet",
+    "InputBox",
+]

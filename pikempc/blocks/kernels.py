@@ -1,49 +1,28 @@
-"""Kernels evaluated on numpy arrays (Gram matrices) and on CasADi symbols, by the same object."""
+"""Kernels evaluated on numpy arrays (Gram matrices) and on CasADi symbols, by the same object.
+
+:class:`GaussianKernel` and :class:`ProductKernel` are defined here; :class:`Kernel` (the
+protocol) and :class:`Hyperparameter` live in :mod:`.kernel_base` and are importable from here.
+"""
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from ..base.errors import ValidationError
+from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_samples, check_positive
+from .kernel_base import Hyperparameter, Kernel, reject_unknown
 
-__all__ = ["Kernel", "GaussianKernel", "ProductKernel"]
+__all__ = ["Kernel", "Hyperparameter", "GaussianKernel", "ProductKernel"]
 
 # Below this many (n_a * n_b * d) entries a cross-Gram is computed from explicit differences
 # (exact, and cheaper for a handful of query points); above it through one matrix product.
 _DIRECT_LIMIT = 1 << 16
 
-
-class Kernel(ABC):
-    """A positive-definite kernel on R^d.
-
-    Numeric evaluation takes arrays of shape (n_samples, d) (samples are rows);
-    symbolic evaluation takes numeric centres and one CasADi column vector.
-    """
-
-    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-        """Cross-Gram matrix ``k(a_i, b_j)`` of shape (n_a, n_b); ``b=None`` gives the Gram of ``a``."""
-        a = as_samples(a, "a")
-        return self.evaluate(a, None if b is None else as_samples(b, "b", n_dim=a.shape[1]))
-
-    @abstractmethod
-    def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-        """Like calling the kernel, without validation: ``a``, ``b`` are finite float arrays (n, d).
-
-        For hot paths whose arrays are already checked (an embedding's own samples).
-        """
-
-    @abstractmethod
-    def symbolic(self, centres: np.ndarray, z: Any) -> Any:
-        """Column ``k(centres_i, z)`` of shape (n_centres, 1) for a CasADi column ``z`` (SX or MX)."""
-
-    def gram(self, a: np.ndarray) -> np.ndarray:
-        """Gram matrix of ``a``, shape (n, n): symmetric (to rounding) and positive semi-definite."""
-        return self(a)
+#: Search bounds of a length scale (as scikit-learn's RBF kernel).
+LENGTH_SCALE_BOUNDS = (1e-5, 1e5)
 
 
 class GaussianKernel(Kernel):
@@ -52,7 +31,8 @@ class GaussianKernel(Kernel):
     Parameters
     ----------
     length_scale : float or array_like of shape (d,)
-        The bandwidth sigma, one for all dimensions or one per dimension.
+        The bandwidth sigma, one for all dimensions or one per dimension. Declared as the
+        hyperparameter ``length_scale`` (bounds ``(1e-5, 1e5)``).
 
     Examples
     --------
@@ -60,18 +40,25 @@ class GaussianKernel(Kernel):
     >>> k = GaussianKernel(0.5)
     >>> k(np.zeros((1, 2)), np.ones((1, 2))).round(4)
     array([[0.0183]])
+    >>> k.with_hyperparameters(length_scale=2.0)
+    GaussianKernel(length_scale=2.0)
     """
 
     def __init__(self, length_scale: float | np.ndarray = 1.0) -> None:
-        self.length_scale = check_positive(length_scale, "length_scale")
-        if self.length_scale.ndim > 1:
-            raise ValidationError(
-                f"length_scale: expected a scalar or a 1-D array, got shape {self.length_scale.shape}"
-            )
+        ell = np.array(check_positive(length_scale, "length_scale"), dtype=np.float64)
+        if ell.ndim > 1:
+            raise ValidationError(f"length_scale: expected a scalar or a 1-D array, got shape {ell.shape}")
+        ell.setflags(write=False)  # a copy: later changes to the caller's array do not reach the kernel
+        self.length_scale = ell
 
     def __repr__(self) -> str:
         ell = self.length_scale
         return f"GaussianKernel(length_scale={ell.item() if ell.ndim == 0 else ell.tolist()})"
+
+    @property
+    def hyperparameters(self) -> tuple[Hyperparameter, ...]:
+        """``(Hyperparameter("length_scale", ...),)``."""
+        return (Hyperparameter("length_scale", self.length_scale, LENGTH_SCALE_BOUNDS),)
 
     def length_scales(self, d: int) -> np.ndarray:
         """The length scale of each of ``d`` dimensions, shape (d,)."""
@@ -103,6 +90,11 @@ class GaussianKernel(Kernel):
         out *= -0.5
         return np.exp(out, out=out)
 
+    def evaluate_diag(self, a: np.ndarray) -> np.ndarray:
+        """Ones, shape (n,)."""
+        self.length_scales(a.shape[1])  # the same dimension check as evaluate
+        return np.ones(a.shape[0])
+
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
         centres = as_samples(centres, "centres")
         n, d = centres.shape
@@ -115,6 +107,9 @@ class GaussianKernel(Kernel):
         return ca.exp(-0.5 * ca.sum1(diff**2)).T
 
 
+_FACTORS = ("first", "second")
+
+
 class ProductKernel(Kernel):
     """Product ``k(a[:split], b[:split]) * l(a[split:], b[split:])`` of a state and an input kernel.
 
@@ -124,41 +119,163 @@ class ProductKernel(Kernel):
         Kernels on the leading ``split`` columns and on the remaining ones.
     split : int
         Number of leading columns handled by ``first``.
+
+    Notes
+    -----
+    The hyperparameters are the factors', prefixed scikit-learn style: ``first__length_scale``,
+    ``second__length_scale`` (``first__first__length_scale`` for a nested product).
+    :meth:`with_hyperparameters` also accepts an unprefixed name that a factor accepts, such as
+    ``length_scale``, and sets it on every factor that does.
+
+    When both factors are Gaussian (or products of Gaussians) the product is one Gaussian with
+    per-dimension length scales; numeric evaluation then goes through it (one pass over the
+    output).
+
+    Examples
+    --------
+    >>> k = ProductKernel(GaussianKernel(0.5), GaussianKernel(2.0), split=2)
+    >>> [h.name for h in k.hyperparameters]
+    ['first__length_scale', 'second__length_scale']
+    >>> k.with_hyperparameters(length_scale=1.0)
+    ProductKernel(GaussianKernel(length_scale=1.0), GaussianKernel(length_scale=1.0), split=2)
     """
 
     def __init__(self, first: Kernel, second: Kernel, split: int) -> None:
         if not isinstance(first, Kernel) or not isinstance(second, Kernel):
             raise TypeError(f"first, second: expected Kernel instances, got {type(first).__name__}, {type(second).__name__}")
-        if int(split) != split or split < 1:
+        if isinstance(split, bool) or int(split) != split or split < 1:
             raise ValidationError(f"split: expected a positive integer, got {split!r}")
         self.first, self.second, self.split = first, second, int(split)
-        self._joint: dict[int, GaussianKernel | None] = {}
+        # d -> (first's length scales, second's length scales, joint Gaussian); see _joint_gaussian
+        self._joint: dict[int, tuple[np.ndarray, np.ndarray, GaussianKernel]] = {}
 
     def __repr__(self) -> str:
         return f"ProductKernel({self.first!r}, {self.second!r}, split={self.split})"
 
+    # -- hyperparameters -----------------------------------------------------------------------
+
+    @property
+    def hyperparameters(self) -> tuple[Hyperparameter, ...]:
+        """The factors' hyperparameters, named ``first__<name>`` and ``second__<name>``."""
+        return tuple(
+            Hyperparameter(f"{prefix}__{h.name}", h.value, h.bounds)
+            for prefix in _FACTORS
+            for h in getattr(self, prefix).hyperparameters
+        )
+
+    def shared_hyperparameter_names(self) -> list[str]:
+        """Unprefixed names :meth:`with_hyperparameters` sets on every factor accepting them."""
+        return sorted({name for factor in (self.first, self.second) for name in _accepted(factor) if "__" not in name})
+
+    def with_hyperparameters(self, **values: Any) -> ProductKernel:
+        """A new product kernel with the given hyperparameter values.
+
+        Parameters
+        ----------
+        **values
+            A prefixed name (``first__length_scale=0.5``) sets one factor's hyperparameter; a
+            shared unprefixed name (``length_scale=0.5``) sets it on every factor that accepts
+            it. For its factor a prefixed name takes precedence over the shared one.
+
+        Raises
+        ------
+        TypeError
+            For a name neither declared (nor accepted by a nested product) nor shared.
+        ValidationError
+            For an invalid value (raised by a factor's constructor).
+        """
+        unknown = set(values) - _accepted(self)
+        if unknown:
+            shared = self.shared_hyperparameter_names()
+            hint = f" (or the shared name(s) {shared}, set on every factor declaring them)" if shared else ""
+            reject_unknown("with_hyperparameters", unknown, [h.name for h in self.hyperparameters], "hyperparameters", hint)
+        factors = []
+        for prefix in _FACTORS:
+            factor = getattr(self, prefix)
+            accepted = _accepted(factor)
+            own = {name: value for name, value in values.items() if "__" not in name and name in accepted}
+            own.update({name[len(prefix) + 2 :]: value for name, value in values.items() if name.startswith(prefix + "__")})
+            factors.append(factor.with_hyperparameters(**own) if own else factor)
+        return ProductKernel(factors[0], factors[1], self.split)
+
+    # -- numeric -------------------------------------------------------------------------------
+
+    def _check_dim(self, d: int) -> None:
+        if d <= self.split:
+            raise ShapeError(
+                f"a product kernel with split={self.split} expected more than {self.split} columns "
+                f"(the first kernel's, then the second's), got {d}"
+            )
+
     def _joint_gaussian(self, d: int) -> GaussianKernel | None:
-        """Both factors Gaussian: their product is one Gaussian with per-dimension scales (cached per d)."""
-        if d not in self._joint:
-            joint = None
-            if isinstance(self.first, GaussianKernel) and isinstance(self.second, GaussianKernel):
-                first = np.broadcast_to(self.first.length_scale, (self.split,))
-                second = np.broadcast_to(self.second.length_scale, (d - self.split,))
-                joint = GaussianKernel(np.concatenate([first, second]))
-            self._joint[d] = joint
-        return self._joint[d]
+        """Both factors Gaussian (or products of Gaussians): their product as one Gaussian on R^d.
+
+        Cached per ``d``; the cache is checked against the factors' length-scale arrays (which
+        are read-only, and replaced by ``set_params``), so it never goes stale.
+        """
+        first = _as_gaussian(self.first, self.split)
+        second = _as_gaussian(self.second, d - self.split) if first is not None else None
+        if first is None or second is None:
+            return None
+        hit = self._joint.get(d)
+        if hit is None or hit[0] is not first.length_scale or hit[1] is not second.length_scale:
+            ell = np.concatenate([first.length_scales(self.split), second.length_scales(d - self.split)])
+            hit = self._joint[d] = (first.length_scale, second.length_scale, GaussianKernel(ell))
+        return hit[2]
+
+    def factors(self, a: np.ndarray, b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The two factor cross-Grams ``(K_first, K_second)``, each of shape (n_a, n_b).
+
+        ``K_first = first(a[:, :split], b[:, :split])`` and ``K_second`` likewise on the
+        remaining columns; their elementwise product is the kernel. Unvalidated, like
+        :meth:`evaluate`; ``b=None`` gives the factors' Grams of ``a``.
+        """
+        self._check_dim(a.shape[1])
+        s = self.split
+        return (
+            self.first.evaluate(a[:, :s], None if b is None else b[:, :s]),
+            self.second.evaluate(a[:, s:], None if b is None else b[:, s:]),
+        )
 
     def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        self._check_dim(a.shape[1])
         joint = self._joint_gaussian(a.shape[1])
         if joint is not None:  # one pass over the (n_a, n_b) output instead of three
             return joint.evaluate(a, b)
-        s = self.split
-        b = a if b is None else b
-        out = self.first.evaluate(a[:, :s], b[:, :s])
-        out *= self.second.evaluate(a[:, s:], b[:, s:])
+        out, second = self.factors(a, b)
+        out *= second
         return out
+
+    def evaluate_diag(self, a: np.ndarray) -> np.ndarray:
+        """The product of the factors' diagonals on the split columns, shape (n,)."""
+        self._check_dim(a.shape[1])
+        s = self.split
+        return self.first.evaluate_diag(a[:, :s]) * self.second.evaluate_diag(a[:, s:])
+
+    # -- symbolic ------------------------------------------------------------------------------
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
         centres = as_samples(centres, "centres")
+        n, d = centres.shape
+        if z.shape != (d, 1):
+            raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
+        self._check_dim(d)
         s = self.split
         return self.first.symbolic(centres[:, :s], z[:s]) * self.second.symbolic(centres[:, s:], z[s:])
+
+
+def _as_gaussian(kernel: Kernel, d: int) -> GaussianKernel | None:
+    """``kernel`` on R^d as one Gaussian (itself, or a product of Gaussians fused), else None."""
+    if isinstance(kernel, GaussianKernel):
+        return kernel
+    if isinstance(kernel, ProductKernel) and d > kernel.split:
+        return kernel._joint_gaussian(d)
+    return None
+
+
+def _accepted(kernel: Kernel) -> set[str]:
+    """The names ``kernel.with_hyperparameters`` accepts: declared, and for a product also shared."""
+    if not isinstance(kernel, ProductKernel):
+        return {h.name for h in kernel.hyperparameters}
+    prefixed = {f"{prefix}__{name}" for prefix in _FACTORS for name in _accepted(getattr(kernel, prefix))}
+    return prefixed | set(kernel.shared_hyperparameter_names())

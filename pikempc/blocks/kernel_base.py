@@ -1,0 +1,197 @@
+"""The kernel protocol: numeric and symbolic evaluation, declared hyperparameters, constructor parameters.
+
+:class:`Kernel` is the base of :class:`~pikempc.blocks.kernels.GaussianKernel`,
+:class:`~pikempc.blocks.kernels.ProductKernel` and any user kernel; import it from
+:mod:`pikempc.blocks.kernels`.
+"""
+
+from __future__ import annotations
+
+import inspect
+from abc import ABC, abstractmethod
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..base.validation import as_samples
+
+__all__ = ["Hyperparameter", "Kernel"]
+
+
+@dataclass(frozen=True, eq=False)
+class Hyperparameter:
+    """A hyperparameter a kernel declares: its name, current value and search bounds.
+
+    Parameters
+    ----------
+    name : str
+        The keyword :meth:`Kernel.with_hyperparameters` accepts for it (for a factor of a
+        :class:`~pikempc.blocks.kernels.ProductKernel`, prefixed like ``first__length_scale``).
+    value : ndarray
+        The current value: a 0-d array (scalar) or of shape (d,) (one per dimension); read-only.
+    bounds : tuple of float
+        ``(low, high)``: the range a search (a grid, an optimiser) should stay within. The
+        kernel's constructor does not enforce it; it only rejects invalid values.
+    """
+
+    name: str
+    value: np.ndarray
+    bounds: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        value = np.array(self.value, dtype=np.float64)
+        value.setflags(write=False)
+        object.__setattr__(self, "value", value)
+        object.__setattr__(self, "bounds", (float(self.bounds[0]), float(self.bounds[1])))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Hyperparameter):
+            return NotImplemented
+        return self.name == other.name and self.bounds == other.bounds and np.array_equal(self.value, other.value)
+
+    __hash__ = None  # type: ignore[assignment]  # the value is an array
+
+
+def reject_unknown(where: str, given: Iterable[str], known: Iterable[str], what: str, hint: str = "") -> None:
+    """Raise ``TypeError`` naming the keywords of ``given`` that are not in ``known``."""
+    known = list(known)
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise TypeError(
+            f"{where}() got unexpected keyword argument(s): {', '.join(unknown)}; "
+            f"the kernel has {what} {known}{hint}"
+        )
+
+
+class Kernel(ABC):
+    """A positive-definite kernel on R^d.
+
+    Numeric evaluation takes arrays of shape (n_samples, d) (samples are rows); symbolic
+    evaluation takes numeric centres and one CasADi column vector.
+
+    A subclass implements :meth:`evaluate` and :meth:`symbolic`, stores each constructor
+    argument under its own name (so that :meth:`get_params` can read it back, as in
+    scikit-learn), and declares its :attr:`hyperparameters`; :meth:`evaluate_diag` has a
+    generic (slow) default.
+    """
+
+    # -- numeric -----------------------------------------------------------------------------
+
+    def __call__(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        """Cross-Gram matrix ``k(a_i, b_j)`` of shape (n_a, n_b); ``b=None`` gives the Gram of ``a``."""
+        a = as_samples(a, "a")
+        return self.evaluate(a, None if b is None else as_samples(b, "b", n_dim=a.shape[1]))
+
+    @abstractmethod
+    def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        """Like calling the kernel, without validation: ``a``, ``b`` are finite float arrays (n, d).
+
+        For hot paths whose arrays are already checked (an embedding's own samples).
+        """
+
+    def gram(self, a: np.ndarray) -> np.ndarray:
+        """Gram matrix of ``a``, shape (n, n): symmetric (to rounding) and positive semi-definite."""
+        return self(a)
+
+    def diag(self, a: np.ndarray) -> np.ndarray:
+        """Diagonal ``k(a_i, a_i)`` of the Gram of ``a`` (n, d) without forming it: shape (n,)."""
+        return self.evaluate_diag(as_samples(a, "a"))
+
+    def evaluate_diag(self, a: np.ndarray) -> np.ndarray:
+        """Like :meth:`diag`, without validation.
+
+        The default evaluates the kernel one sample at a time; subclasses override it.
+        """
+        return np.array([self.evaluate(a[i : i + 1])[0, 0] for i in range(a.shape[0])], dtype=np.float64)
+
+    # -- symbolic ----------------------------------------------------------------------------
+
+    @abstractmethod
+    def symbolic(self, centres: np.ndarray, z: Any) -> Any:
+        """Column ``k(centres_i, z)`` of shape (n_centres, 1) for a CasADi column ``z`` (SX or MX).
+
+        Parameters
+        ----------
+        centres : array_like of shape (n_centres, d)
+            Numeric centres (samples are rows).
+        z : casadi.SX or casadi.MX of shape (d, 1)
+        """
+
+    # -- hyperparameters and constructor parameters ------------------------------------------
+
+    @property
+    def hyperparameters(self) -> tuple[Hyperparameter, ...]:
+        """The hyperparameters this kernel declares (none by default)."""
+        return ()
+
+    def with_hyperparameters(self, **values: Any) -> Kernel:
+        """A new kernel like this one with the given hyperparameter values.
+
+        Parameters
+        ----------
+        **values
+            ``name=value`` for names in :attr:`hyperparameters`.
+
+        Returns
+        -------
+        Kernel
+            A new kernel; this one is unchanged.
+
+        Notes
+        -----
+        The default rebuilds the kernel as ``type(self)(**{**self.get_params(), **values})``,
+        so each hyperparameter must be a constructor argument of the same name; a kernel whose
+        hyperparameters are not (a composite one, like the product) overrides this method.
+
+        Raises
+        ------
+        TypeError
+            For a name the kernel does not declare.
+        ValidationError
+            For an invalid value (raised by the constructor).
+        """
+        reject_unknown("with_hyperparameters", values, [h.name for h in self.hyperparameters], "hyperparameters")
+        return type(self)(**{**self.get_params(), **values})
+
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        signature = inspect.signature(cls.__init__)
+        skip = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
+        return [p.name for p in list(signature.parameters.values())[1:] if p.kind not in skip]
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor arguments, by name (scikit-learn's convention).
+
+        ``type(k)(**k.get_params())`` builds a kernel equal to ``k``. Nested kernels (the
+        factors of a product) are returned as objects, not expanded.
+        """
+        params = {}
+        for name in self._param_names():
+            try:
+                params[name] = getattr(self, name)
+            except AttributeError:
+                raise AttributeError(
+                    f"get_params: {type(self).__name__} does not store its constructor argument {name!r} as the "
+                    f"attribute self.{name} (scikit-learn's convention); store it, or override get_params"
+                ) from None
+        return params
+
+    def set_params(self, **params: Any) -> Kernel:
+        """Set constructor arguments in place and return ``self`` (scikit-learn's convention).
+
+        The new arguments are validated by the constructor first, so an invalid value leaves
+        the kernel unchanged. Prefer :meth:`with_hyperparameters`, which returns a new kernel:
+        a kernel may be shared (by both factors of a product, or by a fitted embedding).
+
+        Raises
+        ------
+        TypeError
+            For a name that is not a constructor argument.
+        """
+        reject_unknown("set_params", params, self._param_names(), "parameters")
+        rebuilt = type(self)(**{**self.get_params(), **params})
+        self.__dict__.clear()
+        self.__dict__.update(rebuilt.__dict__)
+        return self
