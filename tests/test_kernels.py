@@ -368,3 +368,78 @@ def test_product_needs_more_columns_than_split():
             call()
     with pytest.raises(ValueError, match=r"z: expected a CasADi column of shape \(3, 1\)"):
         k.symbolic(np.zeros((4, 3)), ca.SX.sym("z", 2))
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. The fused symbolic Gaussian
+
+
+def difference_form(centres, z, ell):
+    """The plain symbolic Gaussian: differences (c_i - z) / ell, squared and summed (d x n ops)."""
+    ell = np.broadcast_to(np.asarray(ell, float), (centres.shape[1],))
+    diff = (ca.DM(np.ascontiguousarray(centres.T)) - ca.repmat(z, 1, centres.shape[0])) / ca.repmat(ca.DM(ell), 1, centres.shape[0])
+    return ca.exp(-0.5 * ca.sum1(diff**2)).T
+
+
+@pytest.mark.parametrize("sym", [ca.SX, ca.MX])
+@pytest.mark.parametrize("offset", [0.0, 1e3])
+@pytest.mark.parametrize(
+    "kernel, ell",
+    [
+        (G(0.7), 0.7),
+        (G([0.3, 1.0, 2.0, 0.5, 1.5]), [0.3, 1.0, 2.0, 0.5, 1.5]),
+        (P(G([0.4, 0.8, 1.1]), G(0.6), split=3), [0.4, 0.8, 1.1, 0.6, 0.6]),
+        (P(P(G(0.9), G(0.5), split=2), G(1.7), split=4), [0.9, 0.9, 0.5, 0.5, 1.7]),
+    ],
+)
+def test_fused_symbolic_equals_the_difference_form(rng, sym, offset, kernel, ell):
+    centres = offset + rng.normal(size=(40, 5))
+    z = sym.sym("z", 5)
+    col = kernel.symbolic(centres, z)
+    assert col.shape == (40, 1)
+    fused = ca.Function("fused", [z], [col, ca.jacobian(col, z)])
+    plain = ca.Function("plain", [z], [difference_form(centres, z, ell)])
+    h = 1e-6
+    for z0 in offset + rng.normal(size=(5, 5)):
+        value, jac = (v.full() for v in fused(z0))
+        np.testing.assert_allclose(value, plain(z0).full(), rtol=1e-12, atol=0)
+        np.testing.assert_allclose(value[:, 0], rbf(centres, z0[None], ell)[:, 0], rtol=1e-12, atol=0)
+        fd = np.column_stack([(kernel(centres, (z0 + h * e)[None]) - kernel(centres, (z0 - h * e)[None]))[:, 0] / (2 * h) for e in np.eye(5)])
+        np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-8)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    offset=st.floats(-1e3, 1e3),
+    ell=st.floats(0.3, 5.0),
+    seed=st.integers(0, 2**16),
+)
+def test_fused_symbolic_accurate_far_from_the_origin(offset, ell, seed):
+    g = np.random.default_rng(seed)
+    centres, z0 = offset + g.normal(size=(20, 3)), offset + g.normal(size=3)
+    z = ca.SX.sym("z", 3)
+    value = ca.Function("k", [z], [G(ell).symbolic(centres, z)])(z0).full()[:, 0]
+    np.testing.assert_allclose(value, rbf(centres, z0[None], ell)[:, 0], rtol=1e-12, atol=0)
+
+
+def _count(fun, op):
+    return sum(fun.instruction_id(k) == op for k in range(fun.n_instructions()))
+
+
+def test_fused_symbolic_is_cheaper_and_uses_one_exp_per_centre(rng):
+    n, d = 500, 5
+    centres, ell = rng.normal(size=(n, d)), np.array([0.5, 1.0, 1.5, 0.7, 2.0])
+    z = ca.SX.sym("z", d)
+    new = ca.Function("new", [z], [G(ell).symbolic(centres, z)])
+    old = ca.Function("old", [z], [difference_form(centres, z, ell)])
+    assert new.n_instructions() < 0.9 * old.n_instructions()
+    product = ca.Function("p", [z], [P(G(ell[:3]), G(ell[3:]), split=3).symbolic(centres, z)])
+    assert _count(product, ca.OP_EXP) == n and product.n_instructions() == new.n_instructions()
+    mixed = ca.Function("m", [z], [P(G(ell[:3]), LaplacianL1Kernel(1.0), split=3).symbolic(centres, z)])
+    assert _count(mixed, ca.OP_EXP) == 2 * n
+
+
+def test_symbolic_with_no_centres():
+    z = ca.SX.sym("z", 2)
+    assert G(1.0).symbolic(np.zeros((0, 2)), z).shape == (0, 1)
+    assert P(G(1.0), G(1.0), split=1).symbolic(np.zeros((0, 2)), z).shape == (0, 1)

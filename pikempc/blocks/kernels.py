@@ -96,15 +96,25 @@ class GaussianKernel(Kernel):
         return np.ones(a.shape[0])
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
+        """Column ``k(centres_i, z)``, shape (n_centres, 1), for a CasADi column ``z`` (d, 1).
+
+        Fused form: with ``v = (z - m) / ell`` and ``C_i = (centres_i - m) / ell``, where ``m``
+        is the mean of the centres (centring keeps the expansion accurate far from the origin),
+        ``k_i = exp(C_i . v - |C_i|^2 / 2 - |v|^2 / 2)``: one matrix-vector product with the
+        ``|C_i|^2`` precomputed, about 3 d + 4 operations per centre instead of 4 d + 2 for the
+        differences ``C_i - v`` (for SX; for MX one product node instead of elementwise ones).
+        """
         centres = as_samples(centres, "centres")
         n, d = centres.shape
         if z.shape != (d, 1):
             raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
         ell = self.length_scales(d)
-        scaled_centres = ca.DM(np.ascontiguousarray((centres / ell).T))  # (d, n)
-        scaled_z = z / ca.DM(ell)
-        diff = scaled_centres - ca.repmat(scaled_z, 1, n)
-        return ca.exp(-0.5 * ca.sum1(diff**2)).T
+        mean = centres.mean(axis=0) if n else np.zeros(d)
+        scaled = (centres - mean) / ell  # (n, d)
+        bias = -0.5 * np.einsum("ij,ij->i", scaled, scaled)
+        v = (z - ca.DM(mean)) / ca.DM(ell)
+        # mac(A, v, c) = c + A v: the accumulation starts at c, saving one addition per centre
+        return ca.exp(ca.mac(ca.DM(scaled), v, ca.DM(bias) - 0.5 * ca.sumsqr(v)))
 
 
 _FACTORS = ("first", "second")
@@ -128,8 +138,8 @@ class ProductKernel(Kernel):
     ``length_scale``, and sets it on every factor that does.
 
     When both factors are Gaussian (or products of Gaussians) the product is one Gaussian with
-    per-dimension length scales; numeric evaluation then goes through it (one pass over the
-    output).
+    per-dimension length scales; numeric and symbolic evaluation then go through it (one pass
+    over the output, one exponential per centre).
 
     Examples
     --------
@@ -255,11 +265,19 @@ class ProductKernel(Kernel):
     # -- symbolic ------------------------------------------------------------------------------
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
+        """Column ``k(centres_i, z)``, shape (n_centres, 1), for a CasADi column ``z`` (d, 1).
+
+        Two Gaussian factors are fused into one Gaussian (one exponential per centre); other
+        factors are evaluated symbolically on their columns and multiplied.
+        """
         centres = as_samples(centres, "centres")
         n, d = centres.shape
         if z.shape != (d, 1):
             raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
         self._check_dim(d)
+        joint = self._joint_gaussian(d)
+        if joint is not None:
+            return joint.symbolic(centres, z)
         s = self.split
         return self.first.symbolic(centres[:, :s], z[:s]) * self.second.symbolic(centres[:, s:], z[s:])
 
