@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 
 import pikempc as pk
 from conftest import rbf
-from pikempc.blocks import Hyperparameter
+from pikempc.blocks import Hyperparameter, check_kernel
 
 
 @pytest.mark.parametrize("ell", [0.3, 1.7, [0.2, 1.0, 3.0]])
@@ -146,7 +146,7 @@ def test_length_scale_dimension_mismatch():
 
 
 # ---------------------------------------------------------------------------------------------
-# Test-only kernels (not Gaussian): the product's non-fused path, shared hyperparameters.
+# Test-only kernels (not Gaussian): the contract checks and the product's non-fused path.
 
 
 class LaplacianL1Kernel(pk.Kernel):
@@ -192,6 +192,28 @@ def laplacian_l1(A, B, ell):
 
 
 G, P = pk.GaussianKernel, pk.ProductKernel
+
+KERNEL_CONFIGURATIONS = {
+    "gaussian scalar": (G(0.7), 3),
+    "gaussian per-dimension": (G([0.4, 1.0, 2.5]), 3),
+    "product of gaussians, scalar": (P(G(0.5), G(1.3), split=2), 3),
+    "product of gaussians, per-dimension": (P(G([0.4, 0.8]), G([1.3, 0.6]), split=2), 4),
+    "product gaussian x laplacian": (P(G([0.5, 0.9]), LaplacianL1Kernel(1.2), split=2), 3),
+    "product laplacian x gaussian": (P(LaplacianL1Kernel(0.8), G(0.6), split=1), 3),
+    "laplacian alone": (LaplacianL1Kernel(0.9), 2),
+    "ones alone": (OnesKernel(), 2),
+    "product ones x gaussian": (P(OnesKernel(), G(0.8), split=1), 3),
+    "nested product of gaussians": (P(P(G(0.4), G([1.0, 2.0]), split=1), G(0.9), split=3), 5),
+    "nested product with a laplacian": (P(G(0.7), P(LaplacianL1Kernel(1.1), G([0.5, 1.5]), split=1), split=2), 5),
+}
+
+
+@pytest.mark.parametrize("name", list(KERNEL_CONFIGURATIONS))
+def test_check_kernel_on_every_configuration(name):
+    kernel, n_dim = KERNEL_CONFIGURATIONS[name]
+    check_kernel(kernel, n_dim)
+    check_kernel(kernel, n_dim, rng=np.random.default_rng(7))
+
 
 # ---------------------------------------------------------------------------------------------
 # 1. Declared hyperparameters, get_params / set_params
@@ -443,3 +465,60 @@ def test_symbolic_with_no_centres():
     z = ca.SX.sym("z", 2)
     assert G(1.0).symbolic(np.zeros((0, 2)), z).shape == (0, 1)
     assert P(G(1.0), G(1.0), split=1).symbolic(np.zeros((0, 2)), z).shape == (0, 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# 5. check_kernel finds broken kernels
+
+
+class _AsymmetricKernel(G):
+    def evaluate(self, a, b=None):
+        out = super().evaluate(a, b)
+        return out + 1e-6 * np.triu(out, 1) if b is None else out
+
+
+class _WrongDiagKernel(G):
+    def evaluate_diag(self, a):
+        return 0.5 * np.ones(a.shape[0])
+
+
+class _WrongSymbolicKernel(G):
+    def symbolic(self, centres, z):
+        return (1 + 1e-9) * super().symbolic(centres, z)
+
+
+class _WrongJacobianKernel(G):
+    def symbolic(self, centres, z):
+        col = super().symbolic(centres, z)
+        return ca.stop_diff(col, 1) if isinstance(z, ca.MX) else col  # right values, zero MX Jacobian
+
+
+class _NotAKernelSquare(LaplacianL1Kernel):
+    def evaluate(self, a, b=None):
+        return -super().evaluate(a, b)  # symmetric, negative definite
+
+
+class _BadParamsKernel(G):
+    def __init__(self, sigma=1.0):
+        super().__init__(sigma)
+
+
+@pytest.mark.parametrize(
+    "kernel, message",
+    [
+        (_AsymmetricKernel(1.0), r"the Gram is not symmetric: max \|G - G\^T\| = "),
+        (_NotAKernelSquare(1.0), r"the Gram is not positive semi-definite: smallest eigenvalue"),
+        (_WrongDiagKernel(1.0), r"diag\(a\) against the Gram's diagonal: differs by 0.5"),
+        (_WrongSymbolicKernel(1.0), r"symbolic\(SX\) against the numeric kernel at z="),
+        (_WrongJacobianKernel(1.0), r"the symbolic\(MX\) Jacobian against central finite differences at z="),
+        (_BadParamsKernel(1.0), r"type\(kernel\)\(\*\*kernel.get_params\(\)\) failed: get_params: _BadParamsKernel does not store its constructor argument 'sigma'"),
+    ],
+)
+def test_check_kernel_reports_failures(kernel, message):
+    with pytest.raises(AssertionError, match=r"^check_kernel\(.*, n_dim=2\): " + message):
+        check_kernel(kernel, 2)
+
+
+def test_check_kernel_rejects_a_non_kernel():
+    with pytest.raises(TypeError, match="kernel: expected a pikempc Kernel, got function"):
+        check_kernel(lambda a, b: a @ b.T, 2)

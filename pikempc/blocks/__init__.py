@@ -1,5 +1,6 @@
 """Building blocks: kernels, continuous-time models, input spaces."""
 
+from .kernel_checks import check_kernel
 from .kernels import GaussianKernel, Hyperparameter, Kernel, ProductKernel
 from .models import ContinuousModel, Signature
 from .spaces import ActionSet, InputBox
@@ -9,6 +10,7 @@ __all__ = [
     "Hyperparameter",
     "GaussianKernel",
     "ProductKernel",
+    "check_kernel",
     "ContinuousModel",
     "Signature",
     "ActionSet",

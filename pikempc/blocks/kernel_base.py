@@ -74,7 +74,7 @@ class Kernel(ABC):
     A subclass implements :meth:`evaluate` and :meth:`symbolic`, stores each constructor
     argument under its own name (so that :meth:`get_params` can read it back, as in
     scikit-learn), and declares its :attr:`hyperparameters`; :meth:`evaluate_diag` has a
-    generic (slow) default.
+    generic (slow) default. :func:`pikempc.blocks.check_kernel` tests the contract.
     """
 
     # -- numeric -----------------------------------------------------------------------------
