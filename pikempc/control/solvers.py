@@ -1,0 +1,344 @@
+"""The one registry of numerical solvers: per backend its options, its construction and its result.
+
+Every other module asks this one: no solver name is compared and no ``stats()`` read elsewhere.
+
+* **NLP backends** (:data:`NLP_SOLVERS`, CasADi ``nlpsol`` plugins): an :class:`NLPBackend` holds
+  the quiet options (silent, ``error_on_fail: False``), the tuning per purpose (``"one_step"``:
+  the one-step continuous-u controller started from a good action; ``"mpc"``: the receding-horizon
+  NLP, re-solved one sampling time later anyway), the warm-start options (used only for solves
+  from a previous primal-dual point) and the JIT options. :meth:`NLPBackend.build` constructs
+  the ``nlpsol`` (a :class:`~pikempc.SolverError` on failure) and :meth:`NLPBackend.solve` calls
+  it and reads the result into one :class:`SolverOutcome`.
+* **LP backends** (:data:`LP_BACKENDS`): classes of :class:`LinearProgram`, each built once for a
+  size and then solved with new numbers, returning an :class:`LPOutcome`.
+
+A new backend (fatrop, an RTI scheme, another LP code) is one new entry in ``_NLP`` or ``_LP``.
+
+>>> backend = nlp_backend("ipopt")                                       # doctest: +SKIP
+>>> solver = backend.build("demo", nlp, backend.options("mpc", {"ipopt.max_iter": 50}))  # doctest: +SKIP
+>>> outcome = backend.solve(solver, x0=0.0, p=1.0)                       # doctest: +SKIP
+>>> outcome.success, outcome.status, outcome.x                          # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..base.casadi_bridge import to_numpy
+from ..base.errors import SolverError, ValidationError
+from .protocol import INFEASIBLE, OPTIMAL, SOLVER_FAILED
+
+__all__ = [
+    "SolverOutcome",
+    "NLPBackend",
+    "NLP_SOLVERS",
+    "WARM_START_IPOPT",
+    "nlp_backend",
+    "quiet_nlp_options",
+    "LPOutcome",
+    "LinearProgram",
+    "LP_BACKENDS",
+    "lp_backend",
+]
+
+
+# ================================================================================== NLP backends
+@dataclass(frozen=True, eq=False)
+class SolverOutcome:
+    """What one NLP solve returned.
+
+    Attributes
+    ----------
+    success : bool
+        The solver's own verdict (``stats()["success"]``); False when it raised.
+    status : str
+        The solver's return status, or ``"exception: <text>"`` when it raised.
+    iterations : int
+        The solver's iteration count (0 when it raised).
+    x, lam_x, lam_g : ndarray of shape (n_x,), (n_x,), (n_g,) or None
+        Primal solution and multipliers of the bounds and constraints (None when it raised).
+    f : ndarray of shape (1,) or None
+        The objective at ``x`` (None when it raised).
+    """
+
+    success: bool
+    status: str
+    iterations: int
+    x: np.ndarray | None = None
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
+    f: np.ndarray | None = None
+
+
+def _jit_options() -> dict[str, Any]:
+    """CasADi JIT: compile the NLP's functions with the system C compiler (fresh dict per call)."""
+    return {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
+
+
+def _flat(value: Any) -> np.ndarray | None:
+    return None if value is None else to_numpy(value).ravel()
+
+
+@dataclass(frozen=True, eq=False)
+class NLPBackend:
+    """One CasADi ``nlpsol`` plugin and everything pikempc knows about it.
+
+    Parameters
+    ----------
+    name : str
+        The registry name, also the CasADi plugin name.
+    quiet : dict
+        Options that silence the plugin (``error_on_fail: False`` is added by :meth:`options`).
+    tuning : dict of str to dict
+        Options per purpose (``"one_step"``, ``"mpc"``).
+    warm_start : dict
+        Options of solves that start from a previous primal-dual point (empty: none).
+    """
+
+    name: str
+    quiet: Mapping[str, Any]
+    tuning: Mapping[str, Mapping[str, Any]]
+    warm_start: Mapping[str, Any] = field(default_factory=dict)
+
+    def options(self, purpose: str | None = None, extra: Mapping[str, Any] | None = None, jit: bool = False) -> dict[str, Any]:
+        """The ``nlpsol`` options: quiet, then JIT, then the tuning of ``purpose``, then ``extra``.
+
+        Later entries override earlier ones (user options override tuning override quiet).
+
+        Parameters
+        ----------
+        purpose : {"one_step", "mpc"} or None
+            Whose tuning to apply; None: none.
+        extra : dict, optional
+            User options (e.g. ``{"ipopt.max_iter": 50}``), applied last.
+        jit : bool
+            Compile the NLP's functions with CasADi's JIT (needs a C compiler).
+        """
+        opts: dict[str, Any] = {**self.quiet, "error_on_fail": False}
+        if jit:
+            opts.update(_jit_options())
+        if purpose is not None:
+            if purpose not in self.tuning:
+                raise ValidationError(f"purpose: expected one of {list(self.tuning)}, got {purpose!r}")
+            opts.update(self.tuning[purpose])
+        opts.update(extra or {})
+        return opts
+
+    def build(self, name: str, nlp: Mapping[str, Any], options: Mapping[str, Any]) -> ca.Function:
+        """``casadi.nlpsol(name, plugin, nlp, options)``, or a :class:`~pikempc.SolverError`.
+
+        Parameters
+        ----------
+        name : str
+            Name of the CasADi Function.
+        nlp : dict
+            The NLP: ``{"x": ..., "p": ..., "f": ..., "g": ...}`` (CasADi expressions).
+        options : dict
+            Typically from :meth:`options`.
+        """
+        try:
+            return ca.nlpsol(name, self.name, nlp, options)
+        except RuntimeError as exc:
+            raise SolverError(f"solver: cannot build CasADi nlpsol {self.name!r} with options {options}: {exc}") from None
+
+    def solve(self, solver: Any, **inputs: Any) -> SolverOutcome:
+        """Call ``solver(**inputs)`` (x0, lbx, ubx, lbg, ubg, p, lam_x0, lam_g0) and read its stats.
+
+        A ``RuntimeError`` raised by the solver (e.g. a failing callback) becomes an outcome with
+        ``success`` False, ``status`` ``"exception: <text>"`` and no arrays.
+        """
+        try:
+            sol = solver(**inputs)
+            stats = solver.stats()
+        except RuntimeError as exc:
+            return SolverOutcome(False, f"exception: {exc}", 0)
+        return SolverOutcome(
+            success=bool(stats.get("success", False)),
+            status=str(stats.get("return_status", "")),
+            iterations=int(stats.get("iter_count", 0)),
+            x=_flat(sol.get("x")),
+            lam_x=_flat(sol.get("lam_x")),
+            lam_g=_flat(sol.get("lam_g")),
+            f=_flat(sol.get("f")),
+        )
+
+
+#: IPOPT options of the warm solves (a previous solution's shifted multipliers available): start
+#: from the shifted primal-dual point, keep it (almost) where it is, and start the barrier
+#: parameter small. Never for cold solves (the first step of a run, the step after a fallback).
+WARM_START_IPOPT: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.mu_init": 1e-6,
+}
+
+_NLP: dict[str, NLPBackend] = {
+    "ipopt": NLPBackend(
+        "ipopt",
+        quiet={"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False},
+        tuning={
+            # one-step problems from a good warm start: tight tolerance, few iterations, small initial barrier
+            "one_step": {"ipopt.tol": 1e-8, "ipopt.max_iter": 100, "ipopt.mu_init": 1e-3},
+            "mpc": {"ipopt.tol": 1e-6, "ipopt.max_iter": 200},
+        },
+        warm_start=WARM_START_IPOPT,
+    ),
+    "sqpmethod": NLPBackend(
+        "sqpmethod",
+        quiet={
+            "qpsol": "qrqp",
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
+        },
+        tuning={
+            "one_step": {"max_iter": 50, "convexify_strategy": "regularize"},
+            "mpc": {"max_iter": 100, "convexify_strategy": "eigen-clip"},
+        },
+    ),
+}
+
+#: Names of the NLP backends, in registry order.
+NLP_SOLVERS: tuple[str, ...] = tuple(_NLP)
+
+
+def nlp_backend(name: str) -> NLPBackend:
+    """The NLP backend called ``name``, or a :class:`~pikempc.ValidationError` naming the choices."""
+    if name not in NLP_SOLVERS:
+        raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {name!r}")
+    return _NLP[name]
+
+
+def quiet_nlp_options(solver: str, extra: Mapping[str, Any] | None = None, jit: bool = False) -> dict[str, Any]:
+    """Options for ``casadi.nlpsol(..., solver, ...)``: silent, no exception on failure, then ``extra``.
+
+    No tuning is applied; ``nlp_backend(solver).options(purpose, extra, jit)`` adds it.
+    """
+    return nlp_backend(solver).options(None, extra, jit=jit)
+
+
+# =================================================================================== LP backends
+@dataclass(frozen=True, eq=False)
+class LPOutcome:
+    """What one LP solve returned.
+
+    Attributes
+    ----------
+    status : str
+        ``"optimal"``, ``"infeasible"`` or ``"solver_failed"``.
+    x : ndarray of shape (n_x,) or None
+        The solution (None unless ``status == "optimal"``).
+    message : str
+        The solver's own status text.
+    """
+
+    status: str
+    x: np.ndarray | None
+    message: str
+
+
+class LinearProgram:
+    r"""An LP of a fixed size, built once: :math:`\min c^\top x` s.t. :math:`A_{eq} x = b_{eq}`,
+    :math:`A_{ub} x \le b_{ub}`, :math:`0 \le x \le ub`.
+
+    Parameters
+    ----------
+    n_x, n_eq, n_ub : int
+        Numbers of variables, equality rows and inequality rows.
+    label : str
+        Name of the underlying solver object (where the backend has one).
+
+    Attributes
+    ----------
+    name : str
+        The registry name of the backend.
+    """
+
+    name = ""
+
+    def __init__(self, n_x: int, n_eq: int, n_ub: int, label: str = "lp") -> None:
+        self.n_x, self.n_eq, self.n_ub = int(n_x), int(n_eq), int(n_ub)
+
+    def solve(
+        self, c: np.ndarray, A_eq: np.ndarray, b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray, ub: np.ndarray | None = None
+    ) -> LPOutcome:
+        """Solve for costs ``c`` (n_x,), rows ``A_eq`` (n_eq, n_x), ``A_ub`` (n_ub, n_x) and their
+        right-hand sides; ``ub`` (n_x,) upper bounds (entries ``inf`` or 0), None: unbounded."""
+        raise NotImplementedError
+
+
+class HighsLP(LinearProgram):
+    """CasADi's ``highs`` conic plugin, built once (silent, ``error_on_fail: False``)."""
+
+    name = "highs"
+
+    def __init__(self, n_x: int, n_eq: int, n_ub: int, label: str = "lp") -> None:
+        super().__init__(n_x, n_eq, n_ub)
+        if not ca.has_conic(self.name):
+            raise SolverError(f"backend: CasADi has no {self.name!r} conic plugin here; use backend='scipy'")
+        opts: dict = {"error_on_fail": False, "highs": {"output_flag": False}}
+        structure = {"h": ca.Sparsity(self.n_x, self.n_x), "a": ca.Sparsity.dense(self.n_eq + self.n_ub, self.n_x)}
+        self._solver = ca.conic(label, self.name, structure, opts)
+
+    def solve(
+        self, c: np.ndarray, A_eq: np.ndarray, b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray, ub: np.ndarray | None = None
+    ) -> LPOutcome:
+        A = np.vstack([A_eq, A_ub])
+        lba = np.concatenate([b_eq, np.full(self.n_ub, -np.inf)])
+        uba = np.concatenate([b_eq, b_ub])
+        try:
+            sol = self._solver(g=c, a=A, lba=lba, uba=uba, lbx=0.0, ubx=np.inf if ub is None else ub)
+        except RuntimeError as exc:  # the plugin itself raised
+            return LPOutcome(SOLVER_FAILED, None, str(exc))
+        stats = self._solver.stats()
+        message = str(stats.get("return_status", ""))
+        if not stats.get("success", False):
+            return LPOutcome(INFEASIBLE if "infeasible" in message.lower() else SOLVER_FAILED, None, message)
+        return LPOutcome(OPTIMAL, np.asarray(sol["x"]).ravel(), message)
+
+
+class ScipyLP(LinearProgram):
+    """``scipy.optimize.linprog`` with its HiGHS method (set up anew at each call)."""
+
+    name = "scipy"
+
+    def solve(
+        self, c: np.ndarray, A_eq: np.ndarray, b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray, ub: np.ndarray | None = None
+    ) -> LPOutcome:
+        from scipy.optimize import linprog
+
+        bounds = (0.0, None) if ub is None else [(0.0, None if np.isposinf(u) else u) for u in ub]
+        res = linprog(
+            c,
+            A_ub=A_ub if self.n_ub else None,
+            b_ub=b_ub if self.n_ub else None,
+            A_eq=A_eq if self.n_eq else None,
+            b_eq=b_eq if self.n_eq else None,
+            bounds=bounds,
+            method="highs",
+        )
+        if res.status == 0:
+            return LPOutcome(OPTIMAL, res.x, str(res.message))
+        return LPOutcome(INFEASIBLE if res.status == 2 else SOLVER_FAILED, None, str(res.message))
+
+
+_LP: dict[str, type[LinearProgram]] = {"highs": HighsLP, "scipy": ScipyLP}
+
+#: Names of the LP backends, in registry order.
+LP_BACKENDS: tuple[str, ...] = tuple(_LP)
+
+
+def lp_backend(name: str) -> type[LinearProgram]:
+    """The LP backend (a :class:`LinearProgram` class) called ``name``, or a ValidationError."""
+    if name not in LP_BACKENDS:
+        raise ValidationError(f"backend: expected one of {list(LP_BACKENDS)}, got {name!r}")
+    return _LP[name]
