@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
-from ..base.errors import SolverError, ValidationError
+from ..base.errors import ValidationError
 from ..base.validation import check_kwargs_empty
 from ..blocks.spaces import InputBox
 from ..embedding.estimator import KernelEmbedding
@@ -24,12 +24,10 @@ from ..embedding.symbolic import EmbeddedCost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
 from .costs import TrackingCost, casadi_cost, evaluate_cost
-from .nlp_options import quiet_nlp_options
 from .protocol import NONFINITE, OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
+from .solvers import NLP_SOLVERS, nlp_backend
 
 __all__ = ["ContinuousController", "NLP_SOLVERS"]
-
-NLP_SOLVERS = ("ipopt", "sqpmethod")
 
 
 class ContinuousController(ControllerBase):
@@ -85,8 +83,7 @@ class ContinuousController(ControllerBase):
         values = warm_start.values
         if not isinstance(values, EmbeddedActionValues):
             raise TypeError("warm_start: expected an action-set controller on a fitted KernelEmbedding, got one on a model")
-        if solver not in NLP_SOLVERS:
-            raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {solver!r}")
+        self._backend = nlp_backend(solver)
         if int(n_starts) != n_starts or not 1 <= n_starts <= warm_start.n_actions:
             raise ValidationError(f"n_starts: expected an integer in [1, {warm_start.n_actions}], got {n_starts!r}")
         if box is None:
@@ -111,11 +108,7 @@ class ContinuousController(ControllerBase):
         theta, a = ca.SX.sym("theta", self.n_reference), ca.SX.sym("weights", emb.n_samples_)
         J = self.embedded_cost.function(x, u, theta, a)
         nlp = {"x": u, "p": ca.vertcat(x, theta, a), "f": J}
-        opts = _options(solver, jit, solver_options)
-        try:
-            self.nlp = ca.nlpsol("continuous_u", solver, nlp, opts)
-        except RuntimeError as exc:
-            raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
+        self.nlp = self._backend.build("continuous_u", nlp, self._backend.options("one_step", solver_options, jit=jit))
 
     def _check_same_cost(self, values: EmbeddedActionValues) -> None:
         """The CasADi cost must be the warm start's numeric cost: compare at z = 0 and at two
@@ -166,18 +159,14 @@ class ContinuousController(ControllerBase):
         best_u, best_J, status, iterations = best_action, action_cost, WORSE_THAN_ACTION, 0
         solver_status = ""
         for j in order:
-            try:
-                sol = self.nlp(x0=self.warm_start.actions[j], lbx=self.box.low, ubx=self.box.high, p=params)
-                stats = self.nlp.stats()
-            except RuntimeError as exc:  # a failing callback
-                stats, sol = {"success": False, "return_status": f"exception: {exc}"}, None
-            iterations += int(stats.get("iter_count", 0))
-            solver_status = str(stats.get("return_status", ""))
-            if not stats.get("success", False) or sol is None:
+            sol = self._backend.solve(self.nlp, x0=self.warm_start.actions[j], lbx=self.box.low, ubx=self.box.high, p=params)
+            iterations += sol.iterations
+            solver_status = sol.status
+            if not sol.success or sol.x is None:
                 if status != OPTIMAL:
                     status = SOLVER_FAILED
                 continue
-            u = np.clip(np.asarray(sol["x"]).ravel(), self.box.low, self.box.high)
+            u = np.clip(sol.x, self.box.low, self.box.high)
             J_u = float(self.embedded_cost.function(x, u, reference, weights))
             if np.isfinite(J_u) and J_u <= best_J + self.tolerance:
                 best_u, best_J, status = u, min(J_u, best_J), OPTIMAL
@@ -191,10 +180,3 @@ class ContinuousController(ControllerBase):
         }
         info = StepInfo(status, best_J, time.perf_counter() - start, fallback, details)
         return ControlStep(np.array(best_u, dtype=np.float64), info)
-
-
-def _options(solver: str, jit: bool, extra: dict[str, Any] | None) -> dict[str, Any]:
-    # one-step problems from a good warm start: tight tolerance, few iterations, small initial barrier
-    tuning = {"ipopt": {"ipopt.tol": 1e-8, "ipopt.max_iter": 100, "ipopt.mu_init": 1e-3},
-              "sqpmethod": {"max_iter": 50, "convexify_strategy": "regularize"}}[solver]
-    return quiet_nlp_options(solver, {**tuning, **(extra or {})}, jit=jit)
