@@ -13,24 +13,13 @@ from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import EmbeddedActionValues, make_action_values
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
+from ..control.solvers import WARM_START_IPOPT, SolverOutcome, nlp_backend
 from ..embedding.symbolic import EmbeddedCost
 from .problem import MPCProblem
 from .result import MPCStepInfo
 from .transcription import Transcription, column
 
 __all__ = ["MPCController", "WARM_START_IPOPT"]
-
-#: IPOPT options of the warm solves (``warm_start=True``, a previous solution's shifted
-#: multipliers available): start from the shifted primal-dual point, keep it (almost) where it is,
-#: and start the barrier parameter small. They live in a second nlpsol instance, built once, and
-#: never apply to cold solves (the first step of a run, the step after a fallback).
-WARM_START_IPOPT: dict[str, Any] = {
-    "ipopt.warm_start_init_point": "yes",
-    "ipopt.warm_start_bound_push": 1e-9,
-    "ipopt.warm_start_slack_bound_push": 1e-9,
-    "ipopt.warm_start_mult_bound_push": 1e-9,
-    "ipopt.mu_init": 1e-6,
-}
 
 
 class MPCController(ControllerBase):
@@ -101,10 +90,17 @@ class MPCController(ControllerBase):
         self.horizon = self.reference_horizon = problem.horizon
         self.warm_start = bool(warm_start)
         start = time.perf_counter()
+        self._backend = backend = nlp_backend(solver)
         if warm_solver_options is None:
-            warm_solver_options = WARM_START_IPOPT if solver == "ipopt" else {}
+            warm_solver_options = backend.warm_start
         warm_options = dict(warm_solver_options) if self.warm_start else {}
-        self.transcription = Transcription(problem, solver, dict(solver_options or {}), warm_options)
+        options = dict(solver_options or {})
+        self.transcription = tr = Transcription(problem)
+        # two nlpsol instances on one NLP graph, both built once: cold solves, and (with warm-start
+        # options) solves from a previous primal-dual point; the user's options take precedence
+        tr.solver = backend.build("mpc", tr.nlp, backend.options("mpc", options))
+        if warm_options:
+            tr.warm_solver = backend.build("mpc_warm", tr.nlp, backend.options("mpc", {**warm_options, **options}))
         pred = problem.prediction
         self.embedded_cost: EmbeddedCost | None = None
         if pred.is_embedding:
@@ -132,7 +128,7 @@ class MPCController(ControllerBase):
         self.reset()
 
     def __repr__(self) -> str:
-        return f"MPCController({self.problem!r}, solver={self.transcription.solver_name!r}, warm_start={self.warm_start})"
+        return f"MPCController({self.problem!r}, solver={self._backend.name!r}, warm_start={self.warm_start})"
 
     def reset(self) -> None:
         """Forget the previous plan and input (before a new closed-loop run)."""
@@ -197,14 +193,15 @@ class MPCController(ControllerBase):
         p = tr.parameters(x, ref, weights)
         sol, success, solver_status, iterations = None, False, failure or "", 0
         if failure is None:
-            sol, success, solver_status, iterations = self._solve(x, ref, weights, p)
-        if success and sol is not None:
-            w = to_numpy(sol["x"]).ravel()
+            sol = self._solve(x, ref, weights, p)
+            success, solver_status, iterations = sol.success, sol.status, sol.iterations
+        if success and sol is not None and sol.x is not None:
+            w = sol.x
             U, X, S = tr.unpack(w)
             U = self._feasible_inputs(U)
             status, fallback = OPTIMAL, False
             if self.warm_start:
-                self._duals = tr.shift_duals(to_numpy(sol["lam_x"]).ravel(), to_numpy(sol["lam_g"]).ravel())
+                self._duals = tr.shift_duals(sol.lam_x, sol.lam_g)
         else:
             U = self._shifted(self._plan)[0] if self._plan is not None else np.tile(self.u_init, (self.horizon, 1))
             X = self.problem.prediction.rollout(x, U)[1:]  # the fallback plan predicted from the measured state
@@ -234,8 +231,8 @@ class MPCController(ControllerBase):
         )
         return ControlStep(u, info)
 
-    def _solve(self, x: np.ndarray, ref: np.ndarray, weights: np.ndarray | None, p: np.ndarray) -> tuple[Any, bool, str, int]:
-        """One NLP solve from the (warm or cold) guess: (solution or None, success, status, iterations)."""
+    def _solve(self, x: np.ndarray, ref: np.ndarray, weights: np.ndarray | None, p: np.ndarray) -> SolverOutcome:
+        """One NLP solve from the (warm or cold) guess, read by the solver registry."""
         tr = self.transcription
         U0, X0, S0 = self._guess(x)
         if self._actions is not None:
@@ -250,12 +247,7 @@ class MPCController(ControllerBase):
         # the warm-start options only where there is a previous primal-dual point to start from
         solver = tr.warm_solver if duals and tr.warm_solver is not None else tr.solver
         args = {"x0": tr.pack(U0, X0, S0), "lbx": tr.lbw, "ubx": tr.ubw, "lbg": lbg, "ubg": ubg, "p": p}
-        try:
-            sol = solver(**{k: column(v) for k, v in args.items()}, **duals)
-            stats = solver.stats()
-            return sol, bool(stats.get("success", False)), str(stats.get("return_status", "")), int(stats.get("iter_count", 0))
-        except RuntimeError as exc:
-            return None, False, f"exception: {exc}", 0
+        return self._backend.solve(solver, **{k: column(v) for k, v in args.items()}, **duals)
 
     def _feasible_inputs(self, U: np.ndarray) -> np.ndarray:
         """Remove the solver's rounding outside the box and the first-step rate limit."""

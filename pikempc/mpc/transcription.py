@@ -6,7 +6,9 @@ states ``x_1..x_H`` (n_states x H) and the slacks of soft constraints. Parameter
 embedding, the first-step sample weights ``a = W (c(Y; r_0) - c(F~; r_0))`` (n_samples).
 The feature vector ``K(x_0, u_0)`` is built once and shared by the first-step embedded cost,
 the first mean prediction and the first-step chance constraints. Everything is SX, built once;
-each control step only calls the solver with new numbers.
+each control step only calls the solver with new numbers. The transcription builds no solver:
+:class:`~pikempc.mpc.MPCController` builds them from :attr:`Transcription.nlp` through the
+solver registry (:mod:`pikempc.control.solvers`).
 """
 
 from __future__ import annotations
@@ -18,9 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
-from ..base.errors import SolverError, ValidationError
-from ..control.continuous import NLP_SOLVERS
-from ..control.nlp_options import quiet_nlp_options
+from ..control.solvers import NLP_SOLVERS, nlp_backend
 from .problem import MPCProblem
 
 __all__ = ["Transcription", "NLP_SOLVERS", "solver_options", "column"]
@@ -57,20 +57,18 @@ class Transcription:
     Parameters
     ----------
     problem : MPCProblem
-    solver : {"ipopt", "sqpmethod"}
-    options : dict, optional
-        Options merged into the ``nlpsol`` options (of both instances).
-    warm_options : dict, optional
-        Extra options of a second ``nlpsol`` instance, :attr:`warm_solver`, for solves that
-        start from a previous primal-dual solution (``options`` take precedence over them).
-        Both instances are built once, here; the NLP expression graph is shared.
 
     Attributes
     ----------
-    solver : casadi.Function
-        The ``nlpsol`` instance for cold solves (no previous solution).
+    nlp : dict
+        The NLP ``{"x": w, "p": p, "f": f, "g": g}`` (SX), for ``nlpsol``; bounds in
+        :attr:`lbw`, :attr:`ubw`, :attr:`lbg`, :attr:`ubg`.
+    solver : casadi.Function or None
+        The ``nlpsol`` instance of cold solves (no previous solution). Set by the owning
+        :class:`~pikempc.mpc.MPCController` (None until then); never built here.
     warm_solver : casadi.Function or None
-        The ``nlpsol`` instance with ``warm_options`` (None without them): for warm solves only.
+        The ``nlpsol`` instance of warm solves (from a previous primal-dual solution), set by the
+        owning controller when it has warm-start options; None otherwise.
     objective : casadi.Function
         ``(w, p) -> f``, to evaluate the cost of any plan (e.g. a fallback).
     chance_first : casadi.Function or None
@@ -79,13 +77,8 @@ class Transcription:
         Where the slacks are in ``w``.
     """
 
-    def __init__(
-        self, problem: MPCProblem, solver: str = "ipopt", options: dict[str, Any] | None = None, warm_options: dict[str, Any] | None = None
-    ) -> None:
-        if solver not in NLP_SOLVERS:
-            raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {solver!r}")
+    def __init__(self, problem: MPCProblem) -> None:
         self.problem = pb = problem
-        self.solver_name = solver
         pred = pb.prediction
         H, n_x, n_u, n_r, M = pb.horizon, pb.n_states, pb.n_inputs, pb.n_reference, pred.n_samples
         self.H, self.n_x, self.n_u, self.n_r = H, n_x, n_u, n_r
@@ -220,11 +213,9 @@ class Transcription:
         self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
         self.constraints = ca.Function("mpc_constraints", [w, p], [g_all], ["w", "p"], ["g"])
         self.chance_first = ca.Function("chance_first", [w, p], [ca.vertcat(*first)], ["w", "p"], ["prob"]) if first else None
-        nlp = {"x": w, "p": p, "f": f, "g": g_all}
-        self.solver = _nlpsol("mpc", solver, nlp, solver_options(solver, options))
-        self.warm_solver = None
-        if warm_options:
-            self.warm_solver = _nlpsol("mpc_warm", solver, nlp, solver_options(solver, {**warm_options, **(options or {})}))
+        self.nlp: dict[str, Any] = {"x": w, "p": p, "f": f, "g": g_all}
+        self.solver: Any = None
+        self.warm_solver: Any = None
 
     # ---------------------------------------------------------------- packing
     def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
@@ -304,13 +295,6 @@ def _shift(v: np.ndarray, blocks: tuple[tuple[slice, int], ...]) -> np.ndarray:
     return out
 
 
-def _nlpsol(name: str, solver: str, nlp: dict[str, Any], opts: dict[str, Any]) -> ca.Function:
-    try:
-        return ca.nlpsol(name, solver, nlp, opts)
-    except RuntimeError as exc:
-        raise SolverError(f"solver: cannot build CasADi nlpsol {solver!r} with options {opts}: {exc}") from None
-
-
 def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
     """``W (g(Y) - g(F~))`` for a CasADi Function ``g(y) -> scalar``, shape (n_samples,)."""
     if emb.n_samples_ == 0:
@@ -323,8 +307,8 @@ def _sample_weights(emb: Any, fn: ca.Function) -> np.ndarray:
 
 
 def solver_options(solver: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Default ``nlpsol`` options (quiet, no exception on failure) merged with ``extra``."""
-    # MPC accuracy: a step is re-solved one sampling time later anyway
-    tuning = {"ipopt": {"ipopt.tol": 1e-6, "ipopt.max_iter": 200},
-              "sqpmethod": {"max_iter": 100, "convexify_strategy": "eigen-clip"}}[solver]
-    return quiet_nlp_options(solver, {**tuning, **(extra or {})})
+    """Default MPC ``nlpsol`` options (quiet, no exception on failure, MPC tuning) merged with ``extra``.
+
+    Kept for compatibility: ``nlp_backend(solver).options("mpc", extra)`` of :mod:`pikempc.control.solvers`.
+    """
+    return nlp_backend(solver).options("mpc", extra)
