@@ -14,10 +14,9 @@ Every other module asks this one: no solver name is compared and no ``stats()`` 
 
 A new backend (fatrop, an RTI scheme, another LP code) is one new entry in ``_NLP`` or ``_LP``.
 
->>> backend = nlp_backend("ipopt")                                       # doctest: +SKIP
+>>> backend = nlp_backend("ipopt")                                              # doctest: +SKIP
 >>> solver = backend.build("demo", nlp, backend.options("mpc", {"ipopt.max_iter": 50}))  # doctest: +SKIP
->>> outcome = backend.solve(solver, x0=0.0, p=1.0)                       # doctest: +SKIP
->>> outcome.success, outcome.status, outcome.x                          # doctest: +SKIP
+>>> backend.solve(solver, x0=0.0, p=1.0).status                                # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -33,18 +32,10 @@ from ..base.casadi_bridge import to_numpy
 from ..base.errors import SolverError, ValidationError
 from .protocol import INFEASIBLE, OPTIMAL, SOLVER_FAILED
 
-__all__ = [
-    "SolverOutcome",
-    "NLPBackend",
-    "NLP_SOLVERS",
-    "WARM_START_IPOPT",
-    "nlp_backend",
-    "quiet_nlp_options",
-    "LPOutcome",
-    "LinearProgram",
-    "LP_BACKENDS",
-    "lp_backend",
-]
+_Array = np.ndarray
+
+__all__ = ["SolverOutcome", "NLPBackend", "NLP_SOLVERS", "WARM_START_IPOPT", "nlp_backend", "quiet_nlp_options",
+           "LPOutcome", "LinearProgram", "HighsLP", "ScipyLP", "LP_BACKENDS", "lp_backend"]
 
 
 # ================================================================================== NLP backends
@@ -192,14 +183,8 @@ _NLP: dict[str, NLPBackend] = {
     ),
     "sqpmethod": NLPBackend(
         "sqpmethod",
-        quiet={
-            "qpsol": "qrqp",
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "print_time": False,
-            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
-        },
+        quiet={"qpsol": "qrqp", "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
+               "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}},
         tuning={
             "one_step": {"max_iter": 50, "convexify_strategy": "regularize"},
             "mpc": {"max_iter": 100, "convexify_strategy": "eigen-clip"},
@@ -268,9 +253,7 @@ class LinearProgram:
     def __init__(self, n_x: int, n_eq: int, n_ub: int, label: str = "lp") -> None:
         self.n_x, self.n_eq, self.n_ub = int(n_x), int(n_eq), int(n_ub)
 
-    def solve(
-        self, c: np.ndarray, A_eq: np.ndarray, b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray, ub: np.ndarray | None = None
-    ) -> LPOutcome:
+    def solve(self, c: _Array, A_eq: _Array, b_eq: _Array, A_ub: _Array, b_ub: _Array, ub: _Array | None = None) -> LPOutcome:
         """Solve for costs ``c`` (n_x,), rows ``A_eq`` (n_eq, n_x), ``A_ub`` (n_ub, n_x) and their
         right-hand sides; ``ub`` (n_x,) upper bounds (entries ``inf`` or 0), None: unbounded."""
         raise NotImplementedError
@@ -289,9 +272,7 @@ class HighsLP(LinearProgram):
         structure = {"h": ca.Sparsity(self.n_x, self.n_x), "a": ca.Sparsity.dense(self.n_eq + self.n_ub, self.n_x)}
         self._solver = ca.conic(label, self.name, structure, opts)
 
-    def solve(
-        self, c: np.ndarray, A_eq: np.ndarray, b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray, ub: np.ndarray | None = None
-    ) -> LPOutcome:
+    def solve(self, c: _Array, A_eq: _Array, b_eq: _Array, A_ub: _Array, b_ub: _Array, ub: _Array | None = None) -> LPOutcome:
         A = np.vstack([A_eq, A_ub])
         lba = np.concatenate([b_eq, np.full(self.n_ub, -np.inf)])
         uba = np.concatenate([b_eq, b_ub])
@@ -311,9 +292,7 @@ class ScipyLP(LinearProgram):
 
     name = "scipy"
 
-    def solve(
-        self, c: np.ndarray, A_eq: np.ndarray, b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray, ub: np.ndarray | None = None
-    ) -> LPOutcome:
+    def solve(self, c: _Array, A_eq: _Array, b_eq: _Array, A_ub: _Array, b_ub: _Array, ub: _Array | None = None) -> LPOutcome:
         from scipy.optimize import linprog
 
         bounds = (0.0, None) if ub is None else [(0.0, None if np.isposinf(u) else u) for u in ub]
