@@ -1,4 +1,5 @@
-"""Controllers: the protocol, the action-set (argmin / LP) controller and the continuous-u NLP controller."""
+"""Controllers: the protocol, the action-set (argmin / LP) controller, the continuous-u NLP controller
+and the solver registry (:mod:`pikempc.control.solvers`) they all ask."""
 
 from .action_set import ActionSetController, ExpectationConstraint, chance_constraint, greedy_controller
 from .action_values import (
@@ -23,6 +24,7 @@ from .protocol import (
     ControllerBase,
     StepInfo,
 )
+from .solvers import LP_BACKENDS, NLP_SOLVERS, LPOutcome, NLPBackend, SolverOutcome, lp_backend, nlp_backend
 
 __all__ = [
     "Controller",
@@ -49,4 +51,11 @@ __all__ = [
     "chance_constraint",
     "greedy_controller",
     "ContinuousController",
+    "NLP_SOLVERS",
+    "LP_BACKENDS",
+    "NLPBackend",
+    "SolverOutcome",
+    "LPOutcome",
+    "nlp_backend",
+    "lp_backend",
 ]

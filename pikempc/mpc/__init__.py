@@ -15,12 +15,13 @@ cost exactly; later steps propagate the embedding's mean (an approximation, see
 >>> step.u, step.info.predicted_states, step.info.status              # doctest: +SKIP
 """
 
+from ..control.solvers import NLP_SOLVERS, WARM_START_IPOPT
 from .constraints import DEFAULT_EPS, ChanceConstraint, StateConstraint, disk, state_box
-from .controller import WARM_START_IPOPT, MPCController
+from .controller import MPCController
 from .prediction import PredictionModel
 from .problem import MPCProblem
 from .result import MPCStepInfo
-from .transcription import NLP_SOLVERS, Transcription
+from .transcription import Transcription
 
 __all__ = [
     "MPCProblem",

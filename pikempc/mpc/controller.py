@@ -51,7 +51,8 @@ class MPCController(ControllerBase):
         start of :class:`~pikempc.control.ContinuousController`.
     warm_solver_options : dict, optional
         Solver options of the warm solves only (those with a previous solution's multipliers);
-        default :data:`WARM_START_IPOPT` with IPOPT, none with sqpmethod. ``solver_options``
+        default the backend's warm-start options of :mod:`pikempc.control.solvers`
+        (:data:`WARM_START_IPOPT` with IPOPT, none with sqpmethod). ``solver_options``
         take precedence. ``{}``: warm solves use the same options as cold ones (then only the
         shifted start differs).
 
