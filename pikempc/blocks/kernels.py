@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
-from ..base.validation import as_samples, check_positive
+from ..base.validation import as_int, as_samples, check_positive
 from .kernel_base import Hyperparameter, Kernel, reject_unknown
 
 __all__ = ["Kernel", "Hyperparameter", "GaussianKernel", "ProductKernel"]
@@ -153,9 +153,7 @@ class ProductKernel(Kernel):
     def __init__(self, first: Kernel, second: Kernel, split: int) -> None:
         if not isinstance(first, Kernel) or not isinstance(second, Kernel):
             raise TypeError(f"first, second: expected Kernel instances, got {type(first).__name__}, {type(second).__name__}")
-        if isinstance(split, bool) or int(split) != split or split < 1:
-            raise ValidationError(f"split: expected a positive integer, got {split!r}")
-        self.first, self.second, self.split = first, second, int(split)
+        self.first, self.second, self.split = first, second, as_int(split, "split", minimum=1)
         # d -> (first's length scales, second's length scales, joint Gaussian); see _joint_gaussian
         self._joint: dict[int, tuple[np.ndarray, np.ndarray, GaussianKernel]] = {}
 

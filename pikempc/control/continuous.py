@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import ValidationError
-from ..base.validation import check_kwargs_empty
+from ..base.validation import as_int, check_kwargs_empty
 from ..blocks.spaces import InputBox
 from ..embedding import EmbeddedCost
 from ..tools.costs import as_cost
@@ -82,8 +82,7 @@ class ContinuousController(ControllerBase):
         if not isinstance(values, EmbeddedActionValues):
             raise TypeError("warm_start: expected an action-set controller on a fitted KernelEmbedding, got one on a model")
         self._backend = nlp_backend(solver)
-        if int(n_starts) != n_starts or not 1 <= n_starts <= warm_start.n_actions:
-            raise ValidationError(f"n_starts: expected an integer in [1, {warm_start.n_actions}], got {n_starts!r}")
+        n_starts = as_int(n_starts, "n_starts", minimum=1, maximum=warm_start.n_actions)
         if box is None:
             box = warm_start.source_box
         if box is None:
