@@ -22,6 +22,7 @@ from ..embedding import EmbeddedCost
 from ..tools.costs import as_cost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
+from .seeding import ActionSeeder
 from .protocol import NONFINITE, OPTIMAL, SOLVER_FAILED, WORSE_THAN_ACTION, ControllerBase, ControlStep, StepInfo
 from .solvers import NLP_SOLVERS, nlp_backend
 
@@ -100,6 +101,7 @@ class ContinuousController(ControllerBase):
         if cost is not None:
             self.embedded_cost = values.embedding.embed(as_cost(cost, self.n_reference))
             self.embedded_cost.check_same(values.embedded)
+        self._seeder = ActionSeeder(values)
         x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
         reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", self.embedded_cost.n_weights)
         J = self.embedded_cost.function(x, u, reference, a)
@@ -112,16 +114,14 @@ class ContinuousController(ControllerBase):
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
-        values = self.warm_start.values
         weights = self.embedded_cost.weights_at(reference)
-        J_actions = values.embedded_part(x, weights) + values.prior_part(x, reference)
-        usable = np.flatnonzero(np.isfinite(J_actions))
-        if usable.size == 0:
+        order, J_actions = self._seeder.best(x, reference, weights, self.n_starts)
+        n_usable = int(np.count_nonzero(np.isfinite(J_actions)))
+        if order.size == 0:
             j = self.warm_start.fallback_index
             details = {"action_index": j, "action_cost": float("nan"), "iterations": 0, "solver_status": "", "n_nonfinite": self.warm_start.n_actions}
             info = StepInfo(NONFINITE, float("nan"), time.perf_counter() - start, True, details)
             return ControlStep(self.warm_start.actions[j].copy(), info)
-        order = usable[np.argsort(J_actions[usable])[: self.n_starts]]
         best_action = self.warm_start.actions[order[0]]
         action_cost = float(self.embedded_cost.function(x, best_action, reference, weights))
         params = np.concatenate([x, reference, weights])
@@ -145,7 +145,7 @@ class ContinuousController(ControllerBase):
             "action_cost": action_cost,
             "iterations": iterations,
             "solver_status": solver_status,
-            "n_nonfinite": self.warm_start.n_actions - int(usable.size),
+            "n_nonfinite": self.warm_start.n_actions - n_usable,
         }
         info = StepInfo(status, best_J, time.perf_counter() - start, fallback, details)
         return ControlStep(np.array(best_u, dtype=np.float64), info)

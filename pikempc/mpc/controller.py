@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
-from ..control.action_values import EmbeddedActionValues, make_action_values
+from ..control.action_values import make_action_values
+from ..control.seeding import ActionSeeder
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
 from ..control.solvers import WARM_START_IPOPT, SolverOutcome, nlp_backend
 from .problem import MPCProblem
@@ -266,25 +266,16 @@ class _ActionStarts:
     """Best first input over a finite action set, by the first-step expected cost.
 
     The state part of the stage cost is evaluated over the actions by the embedding's own
-    evaluator (or along the model), the input part exactly: the same split as the NLP.
+    evaluator (or along the model), the input part exactly: the same split as the NLP, ranked
+    by the seeder the continuous-u controller uses.
     """
 
     def __init__(self, problem: MPCProblem, actions: Any) -> None:
         self.problem = pb = problem
         self.transcription: Transcription | None = None
-        self.values = make_action_values(pb.model, actions, pb.stage_cost.state_part, pb.n_reference, pb.input_box)
-        self.actions = self.values.actions
-        self._input_map = pb.stage_cost.input_part.map(self.actions.shape[0])
-
-    def costs(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-        """First-step expected cost of every action, shape (P,)."""
-        values = self.values
-        r0 = reference[0]
-        if isinstance(values, EmbeddedActionValues):
-            J = values.embedded_part(x, weights) + values.prior_part(x, r0)
-        else:
-            J = values.values(x, r0)
-        return J + to_numpy(self._input_map(to_dm(self.actions), column(r0))).ravel()
+        values = make_action_values(pb.model, actions, pb.stage_cost.state_part, pb.n_reference, pb.input_box)
+        self.seeder = ActionSeeder(values, pb.stage_cost.input_part)
+        self.actions = values.actions
 
     def improve(
         self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, U: np.ndarray, X: np.ndarray,
@@ -293,10 +284,10 @@ class _ActionStarts:
         """The guess (U, X) with its first input replaced by the best action where that helps."""
         if not cold and self.problem.horizon > 1:
             return U, X
-        J = self.costs(x, reference, weights)
-        if not np.any(np.isfinite(J)):  # no action has a finite cost here: keep the guess
+        best, J = self.seeder.best(x, reference[0], weights)
+        if best.size == 0:  # no action has a finite cost here: keep the guess
             return U, X
-        j = int(np.argmin(np.where(np.isfinite(J), J, np.inf)))
+        j = int(best[0])
         if not cold:
             tr = self.transcription
             if tr.first_step_cost(tr.pack(U, X, S), p) <= J[j]:
