@@ -54,8 +54,9 @@ class KernelEmbedding:
     regularization_grid : sequence of float, optional
         lambda values searched when ``regularization="loo"``; default ``logspace(-10, 0, 21)``.
     length_scale_grid : sequence of float, optional
-        Length scales searched when ``regularization="loo"`` (Gaussian kernels only; the value
-        replaces the length scale of both kernels). Default: keep the given kernels.
+        Length scales searched when ``regularization="loo"``: the value replaces the scalar
+        ``length_scale`` hyperparameter of both kernels (any kernel that declares one, e.g.
+        Gaussian). Default: keep the given kernels.
 
     Attributes
     ----------
@@ -128,18 +129,18 @@ class KernelEmbedding:
         self.X_, self.U_, self.Y_, self.prior_Y_ = X, U, Y, (prior_Y if prior is not None else None)
         self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
-        kernels = self._base_kernels()
+        joint = self._joint(self._base_kernels())
         self.selection_: LeaveOneOutResult | None = None
         if lam == "loo" and M == 1:
             raise ValidationError("regularization='loo': leave-one-out needs at least 2 samples, got 1; give lambda explicitly")
         if lam == "loo" and M > 1:
-            self.selection_ = self._select(kernels, targets)
+            self.selection_ = self._select(joint, targets)
             if self.length_scale_grid is not None:
-                kernels = self._kernels_with_length_scale(kernels, self.selection_.length_scale)
+                joint = self._with_length_scale(joint, self.selection_.length_scale)
             lam = self.selection_.regularization
         elif lam == "loo":
             lam = 1.0  # no samples: lambda plays no role, the embedding is the prior
-        self.kernel_ = kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
+        self.kernel_ = joint
         self.regularization_ = float(lam)
         self.representation_ = (
             ExactRepresentation(self.kernel_, self.Z_, self.feature_scale_, self.regularization_) if M else EmptyRepresentation()
@@ -163,29 +164,35 @@ class KernelEmbedding:
                 raise TypeError(f"{name}: expected a pikempc Kernel, got {type(k).__name__}")
         return kernel, input_kernel
 
-    def _kernels_with_length_scale(self, kernels: tuple[Kernel, Kernel], ell: float) -> tuple[Kernel, Kernel]:
-        if not all(isinstance(k, GaussianKernel) for k in kernels):
-            raise TypeError("length_scale_grid: searching length scales needs Gaussian kernels")
-        if self.input_kernel is not None or any(k.length_scale.ndim for k in kernels):
+    def _with_length_scale(self, joint: Kernel, ell: float) -> Kernel:
+        """The joint kernel with its declared ``length_scale`` hyperparameter(s) set to ``ell``."""
+        scales = [h for h in joint.hyperparameters if h.name.split("__")[-1] == "length_scale"]
+        if not scales:
+            raise TypeError(f"length_scale_grid: searching length scales needs a kernel that declares a length_scale hyperparameter, got {joint!r}")
+        if self.input_kernel is not None or any(np.ndim(h.value) for h in scales):
             raise ValidationError(
                 "length_scale_grid: a searched length scale replaces the scalar length scale shared by the state "
                 "and input kernels; got a separate input_kernel or per-dimension length scales, which the search "
                 "would discard (use standardize=True for per-dimension scaling, or leave length_scale_grid=None)"
             )
-        return GaussianKernel(ell), GaussianKernel(ell)
+        return joint.with_hyperparameters(length_scale=ell)
 
-    def _select(self, kernels: tuple[Kernel, Kernel], targets: np.ndarray) -> LeaveOneOutResult:
+    def _select(self, joint: Kernel, targets: np.ndarray) -> LeaveOneOutResult:
         lams = DEFAULT_REGULARIZATION_GRID if self.regularization_grid is None else self.regularization_grid
         lams = check_positive(lams, "regularization_grid").ravel()
         if self.length_scale_grid is None:
-            return select_by_loo(lambda _: self._joint(kernels).gram(self.Z_), targets, [None], lams)
+            return select_by_loo(lambda _: joint.gram(self.Z_), targets, [None], lams)
         ells = check_positive(self.length_scale_grid, "length_scale_grid").ravel()
-        return select_by_loo(
-            lambda ell: self._joint(self._kernels_with_length_scale(kernels, ell)).gram(self.Z_), targets, ells, lams
-        )
+        return select_by_loo(lambda ell: self._with_length_scale(joint, ell).gram(self.Z_), targets, ells, lams)
 
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
-        return kernels[0] if self.n_inputs_ == 0 else ProductKernel(kernels[0], kernels[1], self.n_states_)
+        """The joint kernel on ``[x, u]``: the state kernel alone, or its product with the input kernel.
+
+        Built from copies of the given kernels (``type(k)(**k.get_params())``), so that changing a
+        kernel after ``fit`` does not change the fitted embedding.
+        """
+        first, second = (type(k)(**k.get_params()) for k in kernels)
+        return first if self.n_inputs_ == 0 else ProductKernel(first, second, split=self.n_states_)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Feature weights of values on the samples: ``W rhs = (G + lambda I)^{-1} rhs`` (W is never formed).
