@@ -15,7 +15,7 @@ from ..tools.costs import Cost, NumericCost, as_cost
 from .embedded_cost import EmbeddedCost
 from .prior import as_prior
 from .representation import EmptyRepresentation, ExactRepresentation
-from .selection import LeaveOneOutResult, select_by_loo
+from .selection import LeaveOneOutResult
 
 __all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
 
@@ -181,9 +181,9 @@ class KernelEmbedding:
         lams = DEFAULT_REGULARIZATION_GRID if self.regularization_grid is None else self.regularization_grid
         lams = check_positive(lams, "regularization_grid").ravel()
         if self.length_scale_grid is None:
-            return select_by_loo(lambda _: joint.gram(self.Z_), targets, [None], lams)
+            return ExactRepresentation.leave_one_out(lambda _: joint, self.Z_, targets, [None], lams)
         ells = check_positive(self.length_scale_grid, "length_scale_grid").ravel()
-        return select_by_loo(lambda ell: self._with_length_scale(joint, ell).gram(self.Z_), targets, ells, lams)
+        return ExactRepresentation.leave_one_out(lambda ell: self._with_length_scale(joint, ell), self.Z_, targets, ells, lams)
 
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
         """The joint kernel on ``[x, u]``: the state kernel alone, or its product with the input kernel.

@@ -11,6 +11,7 @@ prior). Consumers size everything by :attr:`Representation.n_features`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import casadi as ca
@@ -19,6 +20,7 @@ import scipy.linalg
 
 from ..base.errors import SingularGramError
 from ..blocks.kernels import Kernel, ProductKernel
+from .selection import LeaveOneOutResult, select_by_loo
 
 __all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures"]
 
@@ -108,6 +110,16 @@ class ExactRepresentation(Representation):
                 f"regularization={lam:g} ({M} samples, kernel {self.kernel!r}); try "
                 f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
             ) from None
+
+    @staticmethod
+    def leave_one_out(
+        kernel_for: Callable[[Any], Kernel], centres: np.ndarray, targets: np.ndarray, length_scales: Sequence[Any], regularizations: np.ndarray
+    ) -> LeaveOneOutResult:
+        """Closed-form leave-one-out over a (length scale, lambda) grid of this system (:func:`select_by_loo`).
+
+        ``kernel_for(length_scale)`` gives the joint kernel of a grid point (``None``: the given one).
+        """
+        return select_by_loo(lambda ell: kernel_for(ell).gram(centres), targets, length_scales, regularizations)
 
     def features(self, Z: np.ndarray) -> np.ndarray:
         return self.kernel.evaluate(Z / self.feature_scale, self.centres)
