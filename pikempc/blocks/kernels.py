@@ -20,6 +20,10 @@ __all__ = ["Kernel", "Hyperparameter", "GaussianKernel", "ProductKernel"]
 # Below this many (n_a * n_b * d) entries a cross-Gram is computed from explicit differences
 # (exact, and cheaper for a handful of query points); above it through one matrix product.
 _DIRECT_LIMIT = 1 << 16
+# The symbolic fused Gaussian shifts its centres by their mean when that mean lies more than this
+# many length scales from the origin (GaussianKernel.symbolic): the expansion's rounding grows with
+# the square of that distance, and below it stays around 1e-13 relative.
+_CENTRE_BEYOND = 10.0
 
 #: Search bounds of a length scale (as scikit-learn's RBF kernel).
 LENGTH_SCALE_BOUNDS = (1e-5, 1e5)
@@ -98,11 +102,12 @@ class GaussianKernel(Kernel):
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
         """Column ``k(centres_i, z)``, shape (n_centres, 1), for a CasADi column ``z`` (d, 1).
 
-        Fused form: with ``v = (z - m) / ell`` and ``C_i = (centres_i - m) / ell``, where ``m``
-        is the mean of the centres (centring keeps the expansion accurate far from the origin),
+        Fused form: with ``v = z / ell`` and ``C_i = centres_i / ell``,
         ``k_i = exp(C_i . v - |C_i|^2 / 2 - |v|^2 / 2)``: one matrix-vector product with the
         ``|C_i|^2`` precomputed, about 3 d + 4 operations per centre instead of 4 d + 2 for the
         differences ``C_i - v`` (for SX; for MX one product node instead of elementwise ones).
+        When the mean of the centres lies more than 10 length scales from the origin, both are
+        first shifted by it (``C_i - m``, ``v - m``), so that the expansion does not cancel.
         """
         centres = as_samples(centres, "centres")
         n, d = centres.shape
@@ -110,11 +115,15 @@ class GaussianKernel(Kernel):
             raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
         ell = self.length_scales(d)
         mean = centres.mean(axis=0) if n else np.zeros(d)
-        scaled = (centres - mean) / ell  # (n, d)
+        if np.max(np.abs(mean / ell), initial=0.0) > _CENTRE_BEYOND:
+            # centres far from the origin (in length scales): centre them, else the expansion cancels
+            scaled = (centres - mean) / ell
+            v = (z - ca.DM(mean)) / ca.DM(ell)
+        else:
+            scaled = centres / ell
+            v = z * ca.DM(1.0 / ell)
         bias = -0.5 * np.einsum("ij,ij->i", scaled, scaled)
-        v = (z - ca.DM(mean)) / ca.DM(ell)
-        # mac(A, v, c) = c + A v: the accumulation starts at c, saving one addition per centre
-        return ca.exp(ca.mac(ca.DM(scaled), v, ca.DM(bias) - 0.5 * ca.sumsqr(v)))
+        return ca.exp(ca.mtimes(ca.DM(scaled), v) + ca.DM(bias) - 0.5 * ca.sumsqr(v))
 
 
 _FACTORS = ("first", "second")
