@@ -288,6 +288,14 @@ POSITIONAL_RECORDS = frozenset({
     "SimulationResult",
 })
 
+#: Public constructors allowed more than one positional parameter (default 1), by class name.
+#: The exception is a mathematical pair that every user writes positionally: the bounds
+#: ``InputBox(low, high)`` and the two factors ``ProductKernel(first, second, *, split)``.
+POSITIONAL_PARAMETERS = {
+    "InputBox": 2,
+    "ProductKernel": 2,
+}
+
 
 def test_public_constructors_keyword_only():
     import pikempc
@@ -304,15 +312,21 @@ def test_public_constructors_keyword_only():
         except (TypeError, ValueError):
             continue
         params = [p for p in params if p.kind is not p.VAR_KEYWORD]
-        if len(params) <= 1:
+        allowed = POSITIONAL_PARAMETERS.get(name, 1)
+        if len(params) <= allowed:
             continue
-        bad = [p.name for p in params[1:] if p.kind is not p.KEYWORD_ONLY]
+        bad = [p.name for p in params[allowed:] if p.kind is not p.KEYWORD_ONLY]
         if bad:
             kind = "dataclass" if dataclasses.is_dataclass(cls) else "class"
             where = f"{Path(inspect.getsourcefile(cls)).resolve().relative_to(ROOT).as_posix()}:{inspect.getsourcelines(cls)[1]}"
+            first = "the first" if allowed == 1 else f"the first {allowed}"
             offenders.append(
-                f"{where}: {kind} {name}({', '.join(p.name for p in params)}): positional after the first: {', '.join(bad)}"
+                f"{where}: {kind} {name}({', '.join(p.name for p in params)}): positional after {first}: {', '.join(bad)}"
             )
+    offenders += [
+        f"tests/test_structure.py: POSITIONAL_PARAMETERS names {name}, not in pikempc.__all__"
+        for name in sorted(set(POSITIONAL_PARAMETERS) - set(pikempc.__all__))
+    ]
     _fail("public constructors taking more than the first argument positionally", offenders)
 
 
