@@ -159,7 +159,7 @@ class ProductKernel(Kernel):
     ProductKernel(GaussianKernel(length_scale=1.0), GaussianKernel(length_scale=1.0), split=2)
     """
 
-    def __init__(self, first: Kernel, second: Kernel, split: int) -> None:
+    def __init__(self, first: Kernel, second: Kernel, *, split: int) -> None:
         if not isinstance(first, Kernel) or not isinstance(second, Kernel):
             raise TypeError(f"first, second: expected Kernel instances, got {type(first).__name__}, {type(second).__name__}")
         self.first, self.second, self.split = first, second, as_int(split, "split", minimum=1)
@@ -213,7 +213,7 @@ class ProductKernel(Kernel):
             own = {name: value for name, value in values.items() if "__" not in name and name in accepted}
             own.update({name[len(prefix) + 2 :]: value for name, value in values.items() if name.startswith(prefix + "__")})
             factors.append(factor.with_hyperparameters(**own) if own else factor)
-        return ProductKernel(factors[0], factors[1], self.split)
+        return ProductKernel(factors[0], factors[1], split=self.split)
 
     # -- numeric -------------------------------------------------------------------------------
 

@@ -42,6 +42,7 @@ class Signature:
     def __init__(
         self,
         states: int | Sequence[str],
+        *,
         inputs: int | Sequence[str] = (),
         parameters: Mapping[str, float] | None = None,
     ) -> None:
@@ -88,7 +89,7 @@ class Signature:
                 f"the model has parameters {list(self.parameters)}"
             )
         values = self.parameter_vector(overrides)
-        return Signature(self.state_names, self.input_names, dict(zip(self.parameter_names, values)))
+        return Signature(self.state_names, inputs=self.input_names, parameters=dict(zip(self.parameter_names, values)))
 
 
 def symbols(signature: Signature, kind: type = ca.SX) -> tuple[Any, Any, Any, dict[str, Any]]:
@@ -145,6 +146,7 @@ class ContinuousModel(NamedDimensions):
     def __init__(
         self,
         rhs: Callable[..., Any],
+        *,
         states: int | Sequence[str],
         inputs: int | Sequence[str] = (),
         parameters: Mapping[str, float] | None = None,
@@ -152,7 +154,7 @@ class ContinuousModel(NamedDimensions):
     ) -> None:
         if not callable(rhs):
             raise TypeError(f"rhs: expected a callable (t, x, u, p) -> xdot, got {type(rhs).__name__}")
-        self.signature = Signature(states, inputs, parameters)
+        self.signature = Signature(states, inputs=inputs, parameters=parameters)
         self.name = str(name)
         t = ca.SX.sym("t")
         x, u, p, named = symbols(self.signature)

@@ -63,7 +63,7 @@ class InputBox:
 class ActionSet:
     """A finite set of P actions, array of shape (P, n_inputs), optionally checked against a box."""
 
-    def __init__(self, actions: np.ndarray, box: InputBox | None = None) -> None:
+    def __init__(self, actions: np.ndarray, *, box: InputBox | None = None) -> None:
         actions = as_samples(actions, "actions", n_dim=None if box is None else box.n_inputs)
         if actions.shape[0] == 0:
             raise ShapeError("actions: expected at least one action, got an empty set")

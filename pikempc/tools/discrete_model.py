@@ -64,7 +64,7 @@ class DiscreteModel(NamedDimensions):
         """
         if not callable(step):
             raise TypeError(f"step: expected a callable (x, u, p) -> x_next, got {type(step).__name__}")
-        signature = Signature(states, inputs, parameters)
+        signature = Signature(states, inputs=inputs, parameters=parameters)
         x, u, p, named = symbols(signature)
         x_next = as_casadi_column(step(x, u, named), signature.n_states, "step")
         function = ca.Function(f"{name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
