@@ -116,7 +116,7 @@ def test_direct_and_matrix_product_cross_grams_agree(monkeypatch):
 
 def test_a_discrete_model_from_an_unnamed_function_gets_the_named_signature():
     x, u, p = ca.SX.sym("a", 2), ca.SX.sym("b", 1), ca.SX.sym("c", 0)
-    model = pk.DiscreteModel(ca.Function("f", [x, u, p], [2 * x + u]), pk.Signature(2, inputs=1), name="double")
+    model = pk.DiscreteModel(ca.Function("f", [x, u, p], [2 * x + u]), signature=pk.Signature(2, inputs=1), name="double")
     assert model.function.name_in() == ["x", "u", "p"] and model.function.name_out() == ["x_next"]
     np.testing.assert_allclose(model(np.ones((2, 2)), [[1.0], [2.0]]), [[3.0, 3.0], [4.0, 4.0]])
 

@@ -169,7 +169,7 @@ class TrackingCost(Cost):
         Positive weights ``w_k``, one per index; default all ones.
     """
 
-    def __init__(self, indices: Sequence[int], weights: Sequence[float] | None = None) -> None:
+    def __init__(self, indices: Sequence[int], *, weights: Sequence[float] | None = None) -> None:
         idx = [int(i) for i in np.atleast_1d(indices)]
         if not idx or any(i < 0 for i in idx) or len(set(idx)) != len(idx):
             raise ValidationError(f"indices: expected distinct non-negative output indices, got {indices!r}")

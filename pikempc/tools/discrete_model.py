@@ -35,7 +35,7 @@ class DiscreteModel(NamedDimensions):
     samples (rows) in one mapped CasADi call, without a Python loop.
     """
 
-    def __init__(self, step: ca.Function, signature: Signature, dt: float | None = None, name: str = "model") -> None:
+    def __init__(self, step: ca.Function, *, signature: Signature, dt: float | None = None, name: str = "model") -> None:
         expected = (signature.n_states, signature.n_inputs, signature.n_parameters)
         got = tuple(step.size1_in(i) * step.size2_in(i) for i in range(step.n_in()))
         if step.n_in() != 3 or got != expected:
@@ -68,7 +68,7 @@ class DiscreteModel(NamedDimensions):
         x, u, p, named = symbols(signature)
         x_next = as_casadi_column(step(x, u, named), signature.n_states, "step")
         function = ca.Function(f"{name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
-        return cls(function, signature, dt=dt, name=name)
+        return cls(function, signature=signature, dt=dt, name=name)
 
     def __repr__(self) -> str:
         return (
@@ -78,7 +78,7 @@ class DiscreteModel(NamedDimensions):
 
     def with_parameters(self, **overrides: float) -> "DiscreteModel":
         """The same step with other parameter defaults (e.g. a wrong prior)."""
-        return DiscreteModel(self.function, self.signature.with_parameters(overrides), self.dt, self.name)
+        return DiscreteModel(self.function, signature=self.signature.with_parameters(overrides), dt=self.dt, name=self.name)
 
     def symbolic(self, x: Any, u: Any = None, p: Any = None) -> Any:
         """The step applied to CasADi symbols; ``p=None`` uses the default parameters."""

@@ -60,7 +60,7 @@ def discretize(
         x, u, p, _ = symbols(model.signature, ca.MX)
         x_next = _plugin(model, method, x, u, p, dt, integrator_options or {})
     step = ca.Function(f"{model.name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
-    return DiscreteModel(step, model.signature, dt=dt, name=model.name)
+    return DiscreteModel(step, signature=model.signature, dt=dt, name=model.name)
 
 
 def _explicit(f: ca.Function, method: str, x, u, p, dt: float, substeps: int):
