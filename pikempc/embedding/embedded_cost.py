@@ -46,7 +46,7 @@ class EmbeddedCost:
         The number of feature weights (the embedding's ``n_features``).
     """
 
-    def __init__(self, embedding: "KernelEmbedding", cost: Cost) -> None:
+    def __init__(self, embedding: "KernelEmbedding", *, cost: Cost) -> None:
         embedding.check_fitted()
         self.embedding, self.cost = embedding, cost
         self.n_reference = cost.n_reference

@@ -74,6 +74,7 @@ class KernelEmbedding:
     def __init__(
         self,
         prior: Any = None,
+        *,
         kernel: Kernel | None = None,
         input_kernel: Kernel | None = None,
         regularization: float | str = 1e-3,
@@ -274,7 +275,7 @@ class KernelEmbedding:
         self.check_fitted()
         if not isinstance(cost, Cost):
             raise TypeError(f"cost: expected a pikempc Cost (e.g. Cost(lambda y, reference: ...)), got {type(cost).__name__}")
-        return EmbeddedCost(self, cost)
+        return EmbeddedCost(self, cost=cost)
 
     def expectation(self, cost: Callable[[np.ndarray], Any], X: Any, U: Any = None) -> np.ndarray:
         """Embedded expectation ``E[c(y) | x, u]`` of a vectorised cost, array of shape (n,).
