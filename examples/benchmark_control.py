@@ -54,7 +54,7 @@ LAMBDA = 1e-3
 
 def _controller(data, M, prior, continuous=None):
     emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.75), regularization=LAMBDA).fit(data.X[:M], data.U[:M], data.Y[:M])
-    ctrl = pk.ActionSetController(emb, uc.action_set(), pk.TrackingCost([0, 1]))
+    ctrl = pk.ActionSetController(emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]))
     if continuous:
         ctrl = pk.ContinuousController(ctrl, box=uc.INPUT_BOX, solver=continuous)
     return ctrl
@@ -109,7 +109,7 @@ def main(args: argparse.Namespace) -> dict:
     # 1b. the same with the prior's batched step over the actions JIT-compiled (built once per prior and action set)
     if shutil.which("gcc") or shutil.which("cc"):
         start = time.perf_counter()
-        jitted = pk.ActionSetController(ctrl.values.embedding, uc.action_set(), pk.TrackingCost([0, 1]), jit=True)
+        jitted = pk.ActionSetController(ctrl.values.embedding, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), jit=True)
         compile_time = time.perf_counter() - start
         steps = np.concatenate(
             [pk.simulate(uc.true_model(), jitted, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
@@ -119,7 +119,7 @@ def main(args: argparse.Namespace) -> dict:
 
     # 1c. the constrained LP step (two chance constraints)
     chance = [pk.chance_constraint(lambda Y: Y[:, 0] > 0.5, 0.2), pk.chance_constraint(lambda Y: Y[:, 1] > 0.5, 0.2)]
-    lp = pk.ActionSetController(ctrl.values.embedding, uc.action_set(), pk.TrackingCost([0, 1]), constraints=chance, rng=0)
+    lp = pk.ActionSetController(ctrl.values.embedding, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=chance, rng=0)
     steps = np.concatenate(
         [pk.simulate(uc.true_model(), lp, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
     )
@@ -142,7 +142,7 @@ def main(args: argparse.Namespace) -> dict:
     # greedy controller on a new prior object builds both; later controllers on it reuse them)
     fresh = uc.prior_model()
     start = time.perf_counter()
-    pk.greedy_controller(fresh, uc.action_set(), pk.TrackingCost([0, 1]))
+    pk.greedy_controller(fresh, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]))
     build = time.perf_counter() - start
     out["batched_prior_build_ms"] = build * 1e3
     print(f"    (not included above: the one-off build of the prior's batched step and cost over the 210 actions, "

@@ -42,7 +42,7 @@ def controllers(emb: pk.KernelEmbedding) -> dict[tuple[str, int], tuple[object, 
     """(method, horizon) -> (controller, build seconds)."""
     out: dict[tuple[str, int], tuple[object, float]] = {}
     start = time.perf_counter()
-    out[("action_set", 1)] = (pk.ActionSetController(emb, uc.action_set(), pk.TrackingCost([0, 1])), time.perf_counter() - start)
+    out[("action_set", 1)] = (pk.ActionSetController(emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1])), time.perf_counter() - start)
     for H in HORIZONS:
         start = time.perf_counter()
         problem = pk.MPCProblem(emb, H, stage_cost, n_reference=2, input_box=uc.INPUT_BOX)

@@ -104,12 +104,12 @@ def build_controller(spec: RunSpec, data: pk.TransitionData, lam: float | None) 
     start = time.perf_counter()
     if spec.method in ("prior", "oracle"):
         model = PRIOR if spec.method == "prior" else MEAN_MODEL
-        ctrl = pk.greedy_controller(model, actions, cost)
+        ctrl = pk.greedy_controller(model, actions=actions, cost=cost)
         return ctrl, time.perf_counter() - start
     prior = PRIOR if spec.method.startswith("pike") else None
     X, U, Y = data.X[: spec.M], data.U[: spec.M], data.Y[: spec.M]
     emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization=lam).fit(X, U, Y)
-    ctrl = pk.ActionSetController(emb, actions, cost)
+    ctrl = pk.ActionSetController(emb, actions=actions, cost=cost)
     if spec.method == "pike_continuous":
         ctrl = pk.ContinuousController(ctrl, box=uc.INPUT_BOX)
     return ctrl, time.perf_counter() - start

@@ -89,8 +89,8 @@ def test_perfect_prior_gives_prior_greedy(actions):
     U = uc.INPUT_BOX.sample(80, gen)
     prior = uc.prior_model()
     emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.75)).fit(X, U, prior(X, U))
-    pike = pk.ActionSetController(emb, actions, COST)
-    greedy = pk.greedy_controller(prior, actions, COST)
+    pike = pk.ActionSetController(emb, actions=actions, cost=COST)
+    greedy = pk.greedy_controller(prior, actions=actions, cost=COST)
     for x, z in zip(*_queries(4, 1)):
         np.testing.assert_allclose(pike.action_costs(x, z), greedy.action_costs(x, z), atol=1e-9)
         np.testing.assert_array_equal(pike(x, 0, z), greedy(x, 0, z))
@@ -106,8 +106,8 @@ def test_model_action_values_are_cost_along_model(actions):
 
 @pytest.mark.parametrize("backend", ["highs", "scipy"])
 def test_argmin_and_lp_agree_unconstrained(pike, actions, backend):
-    fast = pk.ActionSetController(pike, actions, COST)
-    lp = pk.ActionSetController(pike, actions, COST, always_lp=True, lp_backend=backend, mixed="argmax")
+    fast = pk.ActionSetController(pike, actions=actions, cost=COST)
+    lp = pk.ActionSetController(pike, actions=actions, cost=COST, always_lp=True, lp_backend=backend, mixed="argmax")
     for x, z in zip(*_queries(8, 2)):
         a, b = fast.step(x, 0, z), lp.step(x, 0, z)
         assert a.info.status == OPTIMAL and b.info.status == OPTIMAL
@@ -124,8 +124,8 @@ def _unsafe(Y):
 @pytest.mark.parametrize("backend", ["highs", "scipy"])
 def test_constrained_lp_is_feasible_and_on_simplex(pike, actions, backend):
     delta = 0.3
-    ctrl = pk.ActionSetController(pike, actions, COST, constraints=[pk.chance_constraint(_unsafe, delta)], lp_backend=backend, rng=0)
-    free = pk.ActionSetController(pike, actions, COST)
+    ctrl = pk.ActionSetController(pike, actions=actions, cost=COST, constraints=[pk.chance_constraint(_unsafe, delta)], lp_backend=backend, rng=0)
+    free = pk.ActionSetController(pike, actions=actions, cost=COST)
     x, z = np.array([0.2, 0.0, np.pi / 2]), np.array([0.6, 0.0])  # the target lies inside the unsafe set
     step = ctrl.step(x, 0, z)
     assert step.info.status == OPTIMAL and not step.info.fallback
@@ -144,7 +144,7 @@ def test_constrained_lp_is_feasible_and_on_simplex(pike, actions, backend):
 
 def test_infeasible_lp_is_reported_with_least_violation_fallback(pike, actions):
     g = pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper=-5.0, name="x1 below -5")  # impossible from x1 ~ 0
-    ctrl = pk.ActionSetController(pike, actions, COST, constraints=[g])
+    ctrl = pk.ActionSetController(pike, actions=actions, cost=COST, constraints=[g])
     x, z = np.array([0.0, 0.0, np.pi / 2]), np.array([0.5, 0.5])
     step = ctrl.step(x, 0, z)
     assert step.info.status == INFEASIBLE and step.info.fallback and not step.info.success
@@ -165,21 +165,21 @@ def test_lp_reports_infeasible_directly():
 # ------------------------------------------------------------------------------ bad input
 def test_action_set_of_wrong_width(pike):
     with pytest.raises(pk.ShapeError, match="expected 2 columns"):
-        pk.ActionSetController(pike, np.zeros((5, 3)), COST)
+        pk.ActionSetController(pike, actions=np.zeros((5, 3)), cost=COST)
 
 
 def test_empty_action_set(pike):
     with pytest.raises(pk.ShapeError, match="at least one action"):
-        pk.ActionSetController(pike, np.zeros((0, 2)), COST)
+        pk.ActionSetController(pike, actions=np.zeros((0, 2)), cost=COST)
 
 
 def test_actions_outside_box(pike):
     with pytest.raises(pk.ValidationError, match="inside InputBox"):
-        pk.ActionSetController(pike, np.array([[0.5, 0.0], [2.0, 0.0]]), COST, box=uc.INPUT_BOX)
+        pk.ActionSetController(pike, actions=np.array([[0.5, 0.0], [2.0, 0.0]]), cost=COST, box=uc.INPUT_BOX)
 
 
 def test_reference_of_wrong_shape(pike, actions):
-    ctrl = pk.ActionSetController(pike, actions, COST)
+    ctrl = pk.ActionSetController(pike, actions=actions, cost=COST)
     with pytest.raises(pk.ShapeError, match="reference"):
         ctrl.step(uc.X0, 0, [0.1, 0.2, 0.3])
     with pytest.raises(pk.ShapeError, match="reference"):
@@ -189,7 +189,7 @@ def test_reference_of_wrong_shape(pike, actions):
 
 
 def test_nan_state(pike, actions):
-    ctrl = pk.ActionSetController(pike, actions, COST)
+    ctrl = pk.ActionSetController(pike, actions=actions, cost=COST)
     with pytest.raises(pk.NonFiniteError, match="x: expected finite values"):
         ctrl.step([0.0, np.nan, 0.0], 0, [0.0, 0.0])
     with pytest.raises(pk.ShapeError, match="x: expected 3 columns"):
@@ -198,32 +198,32 @@ def test_nan_state(pike, actions):
 
 def test_cost_of_wrong_shape(pike, actions):
     with pytest.raises(pk.ShapeError, match="one value per row"):
-        pk.ActionSetController(pike, actions, lambda Y, z: Y[:, :2], n_reference=2)
+        pk.ActionSetController(pike, actions=actions, cost=lambda Y, z: Y[:, :2], n_reference=2)
     with pytest.raises(pk.ShapeError, match="one value per row"):
-        pk.greedy_controller(uc.prior_model(), actions, lambda Y, z: np.sum(Y), n_reference=2)
+        pk.greedy_controller(uc.prior_model(), actions=actions, cost=lambda Y, z: np.sum(Y), n_reference=2)
     with pytest.raises(TypeError, match="cost"):
-        pk.ActionSetController(pike, actions, "not a cost")
+        pk.ActionSetController(pike, actions=actions, cost="not a cost")
 
 
 def test_other_bad_arguments(pike, actions):
     with pytest.raises(TypeError, match="unexpected keyword"):
-        pk.ActionSetController(pike, actions, COST, horizon=3)
+        pk.ActionSetController(pike, actions=actions, cost=COST, horizon=3)
     with pytest.raises(pk.ValidationError, match="mixed"):
-        pk.ActionSetController(pike, actions, COST, mixed="mean")
+        pk.ActionSetController(pike, actions=actions, cost=COST, mixed="mean")
     with pytest.raises(pk.ValidationError, match="delta"):
         pk.chance_constraint(_unsafe, 1.5)
     with pytest.raises(pk.ShapeError, match="indices"):
-        pk.ActionSetController(pike, actions, pk.TrackingCost([0, 5]))
+        pk.ActionSetController(pike, actions=actions, cost=pk.TrackingCost([0, 5]))
     with pytest.raises(pk.NotFittedError):
-        pk.ActionSetController(pk.KernelEmbedding(), actions, COST)
+        pk.ActionSetController(pk.KernelEmbedding(), actions=actions, cost=COST)
     with pytest.raises(TypeError, match="KernelEmbedding or a DiscreteModel"):
-        pk.ActionSetController(object(), actions, COST)
+        pk.ActionSetController(object(), actions=actions, cost=COST)
     with pytest.raises(pk.ValidationError, match="backend"):
-        pk.ActionSetController(pike, actions, COST, always_lp=True, lp_backend="glpk")
+        pk.ActionSetController(pike, actions=actions, cost=COST, always_lp=True, lp_backend="glpk")
 
 
 def test_unconstrained_step_is_fast_path(pike, actions):
-    ctrl = pk.ActionSetController(pike, actions, COST)
+    ctrl = pk.ActionSetController(pike, actions=actions, cost=COST)
     assert ctrl.lp is None and not ctrl.use_lp
     step = ctrl.step(uc.X0, 0, [0.0, 0.0])
     assert step.info.success and step.info.solve_time > 0
@@ -253,7 +253,7 @@ def test_batched_prior_is_built_once_per_prior_and_action_set(data, actions):
     n_traces = len(traces)
     # a refit, an equal (copied) action array and a new controller reuse the prior's batched functions
     QuadraticActionValues(fits[0], np.asarray(actions.actions).copy(), COST)
-    pk.ActionSetController(fits[1], actions, COST)
+    pk.ActionSetController(fits[1], actions=actions, cost=COST)
     assert len(traces) == n_traces
     np.testing.assert_array_equal(a.prior_next_states(x), b.prior_next_states(x))
     np.testing.assert_allclose(a.prior_next_states(x), prior(np.repeat(x[None], len(actions), 0), actions.actions), rtol=1e-12)
@@ -269,7 +269,7 @@ def test_discarded_models_are_not_kept_alive(actions):
 
     model = uc.prior_model()
     ref = weakref.ref(model)
-    ctrl = pk.greedy_controller(model, actions, COST)
+    ctrl = pk.greedy_controller(model, actions=actions, cost=COST)
     assert np.all(np.isfinite(ctrl.action_costs(uc.X0, np.zeros(2))))
     del ctrl, model
     gc.collect()
@@ -278,8 +278,8 @@ def test_discarded_models_are_not_kept_alive(actions):
 
 @pytest.mark.slow
 def test_jit_batched_prior_agrees(pike, actions):
-    jit = pk.ActionSetController(pike, actions, COST, jit=True)
-    plain = pk.ActionSetController(pike, actions, COST)
+    jit = pk.ActionSetController(pike, actions=actions, cost=COST, jit=True)
+    plain = pk.ActionSetController(pike, actions=actions, cost=COST)
     for x, z in zip(*_queries(3, 9)):
         np.testing.assert_allclose(jit.action_costs(x, z), plain.action_costs(x, z), rtol=1e-12, atol=1e-12)
 
@@ -317,11 +317,11 @@ def _sqrt_controllers(sqrt_pike):
     cost = pk.TrackingCost([0])
     below = pk.ExpectationConstraint(lambda Y, z: Y[:, 0], upper=10.0, name="y below 10")
     return {
-        "argmin": pk.greedy_controller(_sqrt_model(), SQRT_ACTIONS, cost),
-        "quadratic": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, cost),
-        "generic": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, lambda Y, z: (Y[:, 0] - z[0]) ** 2, n_reference=1),
-        "lp": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, cost, constraints=[below], mixed="argmax"),
-        "lp_scipy": pk.ActionSetController(sqrt_pike, SQRT_ACTIONS, cost, always_lp=True, lp_backend="scipy", mixed="argmax"),
+        "argmin": pk.greedy_controller(_sqrt_model(), actions=SQRT_ACTIONS, cost=cost),
+        "quadratic": pk.ActionSetController(sqrt_pike, actions=SQRT_ACTIONS, cost=cost),
+        "generic": pk.ActionSetController(sqrt_pike, actions=SQRT_ACTIONS, cost=lambda Y, z: (Y[:, 0] - z[0]) ** 2, n_reference=1),
+        "lp": pk.ActionSetController(sqrt_pike, actions=SQRT_ACTIONS, cost=cost, constraints=[below], mixed="argmax"),
+        "lp_scipy": pk.ActionSetController(sqrt_pike, actions=SQRT_ACTIONS, cost=cost, always_lp=True, lp_backend="scipy", mixed="argmax"),
     }
 
 
@@ -401,7 +401,7 @@ def test_chance_constraint_weights_solved_once_and_gram_shared(pike, actions):
     indicator = _Counting(lambda Y, z: _unsafe(Y))
     chance = pk.chance_constraint(lambda Y: indicator(Y, None), 0.3)
     assert not chance.uses_reference
-    ctrl = pk.ActionSetController(pike, actions, COST, constraints=[chance], rng=0)
+    ctrl = pk.ActionSetController(pike, actions=actions, cost=COST, constraints=[chance], rng=0)
     indicator.rows.clear()
     reference_values = EmbeddedActionValues(pike, actions, lambda Y, r: _unsafe(Y).astype(float), n_reference=2)
     for x, z in zip(*_queries(4, 5)):
@@ -424,11 +424,11 @@ def test_make_action_values_and_unshadowed_module(pike, data_driven, actions):
 
     assert isinstance(pikempc.control.action_values, types.ModuleType)
     make = pikempc.control.make_action_values
-    assert type(make(pike, actions, COST)) is QuadraticActionValues
-    assert type(make(data_driven, actions, tracking, n_reference=2)) is EmbeddedActionValues
-    assert type(make(uc.prior_model(), actions, COST)) is ModelActionValues
+    assert type(make(pike, actions=actions, cost=COST)) is QuadraticActionValues
+    assert type(make(data_driven, actions=actions, cost=tracking, n_reference=2)) is EmbeddedActionValues
+    assert type(make(uc.prior_model(), actions=actions, cost=COST)) is ModelActionValues
     with pytest.raises(pk.ShapeError, match="n_reference"):
-        make(pike, actions, COST, n_reference=3)
+        make(pike, actions=actions, cost=COST, n_reference=3)
 
 
 def test_constraint_bound_and_sample_count_validation():

@@ -17,7 +17,7 @@ COST = pk.TrackingCost([0, 1])
 def warm():
     data = uc.sample_data(200, rng=11)
     emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
-    return pk.ActionSetController(emb, uc.action_set((5, 11)), COST)
+    return pk.ActionSetController(emb, actions=uc.action_set((5, 11)), cost=COST)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +85,7 @@ def test_multistart_is_at_least_as_good(warm, continuous):
 
 def test_numeric_cost_needs_matching_casadi_cost(warm):
     emb = warm.values.embedding
-    numeric = pk.ActionSetController(emb, warm.actions, lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1), n_reference=2)
+    numeric = pk.ActionSetController(emb, actions=warm.actions, cost=lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1), n_reference=2)
     ok = pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, th: ca.sumsqr(y[:2] - th))
     x, z = np.array([0.1, 0.1, 0.1]), np.array([0.2, 0.2])
     assert ok.step(x, 0, z).info.status == OPTIMAL
@@ -105,9 +105,9 @@ def test_bad_arguments(warm):
     with pytest.raises(TypeError, match="unexpected keyword"):
         pk.ContinuousController(warm, box=uc.INPUT_BOX, horizon=2)
     with pytest.raises(TypeError, match="on a model"):
-        pk.ContinuousController(pk.greedy_controller(uc.prior_model(), warm.actions, COST), box=uc.INPUT_BOX)
+        pk.ContinuousController(pk.greedy_controller(uc.prior_model(), actions=warm.actions, cost=COST), box=uc.INPUT_BOX)
     constrained = pk.ActionSetController(
-        warm.values.embedding, warm.actions, COST, constraints=[pk.chance_constraint(lambda Y: Y[:, 0] > 0, 0.5)]
+        warm.values.embedding, actions=warm.actions, cost=COST, constraints=[pk.chance_constraint(lambda Y: Y[:, 0] > 0, 0.5)]
     )
     with pytest.raises(pk.ValidationError, match="unconstrained"):
         pk.ContinuousController(constrained, box=uc.INPUT_BOX)
@@ -122,7 +122,7 @@ def test_no_finite_action_cost_gives_nonfinite_fallback():
     gen = np.random.default_rng(2)
     X, U = gen.uniform(1.0, 2.0, (30, 1)), gen.uniform(0.0, 1.0, (30, 1))
     emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.5), regularization=1e-3).fit(X, U, np.sqrt(X + U))
-    warm = pk.ActionSetController(emb, pk.InputBox([-2.0], [1.0]).grid([4]), pk.TrackingCost([0]))
+    warm = pk.ActionSetController(emb, actions=pk.InputBox([-2.0], [1.0]).grid([4]), cost=pk.TrackingCost([0]))
     ctrl = pk.ContinuousController(warm)
     step = ctrl.step([-5.0], 0, [1.0])
     assert step.info.status == pk.control.NONFINITE and step.info.fallback and np.isnan(step.info.cost)
@@ -133,7 +133,7 @@ def test_no_finite_action_cost_gives_nonfinite_fallback():
 
 def test_casadi_cost_checked_away_from_zero_reference_and_on_sample_values(warm):
     emb = warm.values.embedding
-    numeric = pk.ActionSetController(emb, warm.actions, lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1), n_reference=2)
+    numeric = pk.ActionSetController(emb, actions=warm.actions, cost=lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1), n_reference=2)
     # equal to the numeric cost at z = 0 only: caught at the seeded random references
     with pytest.raises(pk.ValidationError, match="sample weights differ"):
         pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, th: (y[0] - 3 * th[0]) ** 2 + (y[1] - 3 * th[1]) ** 2)

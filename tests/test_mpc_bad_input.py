@@ -55,19 +55,19 @@ def test_inconsistent_bounds(model):
 @pytest.mark.parametrize("delta", [-0.1, 1.5, np.nan, "x"])
 def test_delta_outside_unit_interval(delta):
     with pytest.raises(pk.ValidationError, match=r"delta: expected a probability in \[0, 1\]"):
-        ChanceConstraint(disk([0.0, 0.0], 0.3), delta)
+        ChanceConstraint(disk([0.0, 0.0], 0.3), delta=delta)
 
 
 def test_delta_zero_is_rejected_for_the_smoothed_constraint():
     """The smoothed indicator is positive everywhere: E[s] <= 0 can never hold in the NLP."""
     with pytest.raises(pk.ValidationError, match=r"delta: .*got 0; .*can never be met"):
-        ChanceConstraint(disk([0.0, 0.0], 0.3), 0.0)
+        ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.0)
 
 
 @pytest.mark.parametrize("eps", [0.0, 1.0, -0.1, "x"])
 def test_eps_outside_open_unit_interval(eps):
     with pytest.raises(pk.ValidationError, match=r"eps: expected a number in \(0, 1\)"):
-        ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, eps=eps)
+        ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, eps=eps)
 
 
 def test_other_arguments(model):
@@ -82,9 +82,9 @@ def test_other_arguments(model):
     with pytest.raises(pk.ShapeError, match=r"n_reference: expected 2 \(the TrackingCost's\), got 3"):
         MPCProblem(model, 3, TrackingCost([0, 1]), n_reference=3)
     with pytest.raises(pk.ValidationError, match=r"sharpness"):
-        ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, sharpness=0.0)
+        ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, sharpness=0.0)
     with pytest.raises(pk.ValidationError, match=r"steps: expected one of"):
-        ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, steps="last")
+        ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, steps="last")
     with pytest.raises(pk.ValidationError, match=r"penalty: expected a positive"):
         StateConstraint(lambda x: x[0], soft=True, penalty=-1.0)
     with pytest.raises(pk.ValidationError, match=r"solver: expected one of \['ipopt', 'sqpmethod'\], got 'snopt'"):

@@ -56,7 +56,7 @@ def test_chance_constraint_holds_in_embedded_probability(obstacle_setup):
     emb, center, radius = obstacle_setup
     delta = 0.05
     goal = np.array([[0.8, 0.0]])
-    chance = ChanceConstraint(disk(center, radius), delta, sharpness=20.0)
+    chance = ChanceConstraint(disk(center, radius), delta=delta, sharpness=20.0)
     problem = MPCProblem(emb, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=goal)
     x0 = np.array([-0.8, 0.05, np.pi / 2])
     res = simulate(uc.true_model(), MPCController(problem), x0, 25, reference=np.repeat(goal, 25, axis=0), disturbance=uc.disturbance, rng=4)
@@ -79,7 +79,7 @@ def test_chance_constraint_holds_in_embedded_probability(obstacle_setup):
 
 def test_chance_constraint_on_a_model_is_deterministic():
     model = uc.true_model()
-    chance = ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, sharpness=30.0)
+    chance = ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, sharpness=30.0)
     problem = MPCProblem(model, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     res = simulate(model, MPCController(problem), np.array([-0.8, 0.0, np.pi / 2]), 20, reference=np.tile([0.8, 0.0], (20, 1)))
     d = np.linalg.norm(res.states[:, :2], axis=1)
@@ -95,7 +95,7 @@ def test_chance_constraint_on_the_true_model_never_enters_the_set(delta):
     With the unshifted sigmoid (1/2 on the boundary) delta = 0.6 let the closed loop into the disk.
     """
     model = uc.true_model()
-    chance = ChanceConstraint(disk([0.0, 0.0], 0.3), delta, sharpness=20.0)
+    chance = ChanceConstraint(disk([0.0, 0.0], 0.3), delta=delta, sharpness=20.0)
     problem = MPCProblem(model, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     res = simulate(model, MPCController(problem), np.array([-0.8, 0.0, np.pi / 2]), 25, reference=np.tile([0.8, 0.0], (25, 1)))
     assert all(s == "optimal" for s in res.status)
@@ -110,8 +110,8 @@ def test_soft_chance_constraint_stays_solvable_where_the_hard_one_is_infeasible(
     model = uc.true_model()
     x0 = np.array([0.0, 0.0, np.pi / 2])
     kw = dict(n_reference=2, input_box=uc.INPUT_BOX)
-    hard = ChanceConstraint(disk([0.0, 0.0], 0.5), 0.05, steps="first")
-    soft = ChanceConstraint(disk([0.0, 0.0], 0.5), 0.05, steps="first", soft=True, penalty=10.0)
+    hard = ChanceConstraint(disk([0.0, 0.0], 0.5), delta=0.05, steps="first")
+    soft = ChanceConstraint(disk([0.0, 0.0], 0.5), delta=0.05, steps="first", soft=True, penalty=10.0)
     a = MPCController(MPCProblem(model, 3, stage, chance_constraints=[hard], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
     b = MPCController(MPCProblem(model, 3, stage, chance_constraints=[soft], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
     assert a.info.status == "solver_failed" and a.info.fallback

@@ -55,7 +55,7 @@ def test_first_step_cost_is_the_embedded_cost(embedding):
 
 def test_horizon_one_matches_continuous_controller(embedding):
     cost = TrackingCost([0, 1])
-    continuous = ContinuousController(ActionSetController(embedding, uc.action_set(), cost), box=uc.INPUT_BOX)
+    continuous = ContinuousController(ActionSetController(embedding, actions=uc.action_set(), cost=cost), box=uc.INPUT_BOX)
     mpc = MPCController(
         MPCProblem(embedding, 1, cost, input_box=uc.INPUT_BOX), warm_start=False, actions=uc.action_set(), solver_options={"ipopt.tol": 1e-8}
     )
@@ -137,7 +137,7 @@ def test_the_first_step_prior_is_built_once(embedding, monkeypatch):
     from pikempc.mpc import ChanceConstraint, Transcription, disk
 
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u)  # noqa: E731
-    problem = MPCProblem(embedding, 3, stage, n_reference=2, chance_constraints=[ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1)])
+    problem = MPCProblem(embedding, 3, stage, n_reference=2, chance_constraints=[ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1)])
     calls = []
     prior = embedding.prior_
     original = type(prior).symbolic

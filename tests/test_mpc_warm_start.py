@@ -29,9 +29,9 @@ def embedding():
 
 def _problem(emb, soft_chance=True):
     """Soft state constraint, rate limits, a hard chance constraint (and a soft one)."""
-    chances = [ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, steps="all")]
+    chances = [ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, steps="all")]
     if soft_chance:
-        chances.append(ChanceConstraint(disk([0.0, 0.0], 0.3), 0.1, steps="all", soft=True, penalty=1e2, name="soft_chance"))
+        chances.append(ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, steps="all", soft=True, penalty=1e2, name="soft_chance"))
     return MPCProblem(
         emb, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE, reference=GOAL,
         state_constraints=[StateConstraint(lambda x: x[1] - 0.35, soft=True, penalty=1e3)], chance_constraints=chances,

@@ -85,7 +85,7 @@ def test_reference_window_for_horizon_controllers():
 def pike_controller():
     data = uc.sample_data(150, rng=2)
     emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
-    return pk.ActionSetController(emb, uc.action_set((5, 11)), COST)
+    return pk.ActionSetController(emb, actions=uc.action_set((5, 11)), cost=COST)
 
 
 def test_seeded_closed_loops_are_reproducible(pike_controller):
@@ -106,7 +106,7 @@ def test_randomised_lp_policy_reproducible_with_its_rng(pike_controller):
     chance = pk.chance_constraint(lambda Y: Y[:, 1] > 0.3, 0.2)
     runs = []
     for _ in range(2):
-        ctrl = pk.ActionSetController(emb, pike_controller.actions, COST, constraints=[chance], rng=1)
+        ctrl = pk.ActionSetController(emb, actions=pike_controller.actions, cost=COST, constraints=[chance], rng=1)
         runs.append(pk.simulate(uc.true_model(), ctrl, uc.X0, 10, reference=uc.target(10), disturbance=uc.disturbance, rng=0))
     np.testing.assert_array_equal(runs[0].states, runs[1].states)
 
@@ -161,7 +161,7 @@ def test_controllers_satisfy_the_protocol(pike_controller):
     from pikempc.control import Controller
 
     cont = pk.ContinuousController(pike_controller, box=uc.INPUT_BOX, solver="sqpmethod")
-    greedy = pk.greedy_controller(uc.prior_model(), pike_controller.actions, COST)
+    greedy = pk.greedy_controller(uc.prior_model(), actions=pike_controller.actions, cost=COST)
     for ctrl in (pike_controller, cont, greedy, Proportional()):
         assert isinstance(ctrl, Controller)
         assert ctrl.reference_horizon is None

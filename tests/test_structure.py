@@ -183,18 +183,18 @@ def test_embedding_solve_is_not_called_outside_embedding(monkeypatch):
     x0, reference = np.array([-0.8, 0.05, np.pi / 2]), np.array([0.8, 0.0])
 
     def action_set_controller():
-        ctrl = pk.ActionSetController(emb, uc.action_set((3, 5)), cost, constraints=[pk.chance_constraint(inside, 0.3)])
+        ctrl = pk.ActionSetController(emb, actions=uc.action_set((3, 5)), cost=cost, constraints=[pk.chance_constraint(inside, 0.3)])
         ctrl.step(x0, 0, reference)
 
     def continuous_controller():
-        warm = pk.ActionSetController(emb, uc.action_set((3, 5)), cost)
+        warm = pk.ActionSetController(emb, actions=uc.action_set((3, 5)), cost=cost)
         pk.ContinuousController(warm, box=uc.INPUT_BOX).step(x0, 0, reference)
 
     def mpc_controller():
         def stage(x, u, r):
             return ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
 
-        chance = pk.ChanceConstraint(pk.disk(center, radius), 0.05, sharpness=20.0)
+        chance = pk.ChanceConstraint(pk.disk(center, radius), delta=0.05, sharpness=20.0)
         problem = pk.MPCProblem(
             emb, 3, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=reference[None]
         )

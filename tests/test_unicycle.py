@@ -92,9 +92,9 @@ def test_paper_claims_on_one_seed():
     dd = pk.KernelEmbedding(kernel=pk.GaussianKernel(0.75), regularization="loo").fit(data.X, data.U, data.Y)
     errors = {}
     for name, ctrl in {
-        "pike": pk.ActionSetController(pike, A, cost),
-        "dd": pk.ActionSetController(dd, A, cost),
-        "oracle": pk.greedy_controller(uc.mean_model(), A, cost),
+        "pike": pk.ActionSetController(pike, actions=A, cost=cost),
+        "dd": pk.ActionSetController(dd, actions=A, cost=cost),
+        "oracle": pk.greedy_controller(uc.mean_model(), actions=A, cost=cost),
     }.items():
         res = pk.simulate(uc.true_model(), ctrl, uc.X0, 60, reference=ref, disturbance=uc.disturbance, rng=1)
         errors[name] = uc.tracking_error(res.states, ref)
@@ -104,7 +104,7 @@ def test_paper_claims_on_one_seed():
 
 def test_tracking_error_of_a_simulation_result_is_the_sum_of_its_per_step_errors():
     plant = uc.true_model()
-    greedy = pk.greedy_controller(uc.prior_model(), uc.action_set((3, 5)), pk.TrackingCost([0, 1]))
+    greedy = pk.greedy_controller(uc.prior_model(), actions=uc.action_set((3, 5)), cost=pk.TrackingCost([0, 1]))
     ref = uc.target(6)
     res = pk.simulate(plant, greedy, uc.X0, 6, reference=ref, disturbance=uc.disturbance, rng=0)
     independent = sum(float(np.sum((res.states[k + 1, :2] - ref[k]) ** 2)) for k in range(6))

@@ -79,6 +79,7 @@ class ActionSetController(ControllerBase):
     def __init__(
         self,
         source: KernelEmbedding | DiscreteModel,
+        *,
         actions: Any,
         cost: Any,
         constraints: Sequence[ExpectationConstraint | ChanceConstraint] = (),
@@ -94,7 +95,7 @@ class ActionSetController(ControllerBase):
         check_kwargs_empty(kwargs, "ActionSetController()")
         if mixed not in MIXED_RULES:
             raise ValidationError(f"mixed: expected one of {list(MIXED_RULES)}, got {mixed!r}")
-        self.values: ActionValues = make_action_values(source, actions, cost, n_reference, box, jit)
+        self.values: ActionValues = make_action_values(source, actions=actions, cost=cost, n_reference=n_reference, box=box, jit=jit)
         self.source = source
         #: The input box the actions were checked against (given, or the ActionSet's own), or None.
         self.source_box = box if box is not None else (actions.box if isinstance(actions, ActionSet) else None)
@@ -181,7 +182,7 @@ class ActionSetController(ControllerBase):
 
 
 def greedy_controller(
-    model: DiscreteModel, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, **kwargs: Any
+    model: DiscreteModel, *, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, **kwargs: Any
 ) -> ActionSetController:
     """The one-step greedy controller on a model alone: ``argmin_j c(f(x, a_j); z)``.
 
@@ -190,4 +191,4 @@ def greedy_controller(
     """
     if not isinstance(model, DiscreteModel):
         raise TypeError(f"model: expected a pikempc DiscreteModel, got {type(model).__name__}")
-    return ActionSetController(model, actions, cost, n_reference=n_reference, box=box, **kwargs)
+    return ActionSetController(model, actions=actions, cost=cost, n_reference=n_reference, box=box, **kwargs)

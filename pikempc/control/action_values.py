@@ -229,7 +229,7 @@ class QuadraticActionValues(EmbeddedActionValues):
 
 
 def make_action_values(
-    source: Any, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, jit: bool = False
+    source: Any, *, actions: Any, cost: Any, n_reference: int | None = None, box: InputBox | None = None, jit: bool = False
 ) -> ActionValues:
     """The right :class:`ActionValues` for ``source``: an embedding or a DiscreteModel (model-only)."""
     if isinstance(source, KernelEmbedding):

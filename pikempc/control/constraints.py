@@ -41,7 +41,7 @@ embedded probability of the **exact** indicator at the applied input (an estimat
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import Any
 
 import casadi as ca
@@ -82,6 +82,7 @@ class ExpectationConstraint:
     """
 
     function: Callable[[np.ndarray, np.ndarray], Any]
+    _: KW_ONLY
     upper: float
     name: str = "constraint"
     uses_reference: bool = True
@@ -103,7 +104,7 @@ def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name
     """``P(y in A | x, u) = E[1{y in A}] <= delta`` from a vectorised ``indicator(Y) -> bool (n,)``.
 
     The embedded probability is an estimate: it can leave [0, 1] slightly. For the MPC give the
-    set by a signed distance instead: ``ChanceConstraint(signed_distance, delta)``.
+    set by a signed distance instead: ``ChanceConstraint(signed_distance, delta=delta)``.
     """
     delta = as_probability(delta, "delta")
     if not callable(indicator):
@@ -147,7 +148,8 @@ class ChanceConstraint:
     """
 
     signed_distance: Callable[[Any], Any] | None = None
-    delta: float = None  # type: ignore[assignment]  (required; checked below)
+    _: KW_ONLY
+    delta: float
     sharpness: float = 20.0
     steps: str = "all"
     soft: bool = False
@@ -197,7 +199,7 @@ class ChanceConstraint:
         if self.signed_distance is None:
             raise ValidationError(
                 f"{self.name}: this chance constraint is given by a numeric indicator; the MPC needs a signed distance "
-                "d(y) (positive inside the set) for its smoothed indicator: ChanceConstraint(signed_distance, delta)"
+                "d(y) (positive inside the set) for its smoothed indicator: ChanceConstraint(signed_distance, delta=delta)"
             )
         fn = column_function(self.signed_distance, n_states, f"{self.name}_distance")
         if fn.numel_out(0) != 1:

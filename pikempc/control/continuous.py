@@ -65,6 +65,7 @@ class ContinuousController(ControllerBase):
     def __init__(
         self,
         warm_start: ActionSetController,
+        *,
         box: InputBox | None = None,
         cost: Any = None,
         solver: str = "ipopt",

@@ -273,7 +273,9 @@ class _ActionStarts:
     def __init__(self, problem: MPCProblem, actions: Any) -> None:
         self.problem = pb = problem
         self.transcription: Transcription | None = None
-        values = make_action_values(pb.model, actions, pb.stage_cost.state_part, pb.n_reference, pb.input_box)
+        values = make_action_values(
+            pb.model, actions=actions, cost=pb.stage_cost.state_part, n_reference=pb.n_reference, box=pb.input_box
+        )
         self.seeder = ActionSeeder(values, pb.stage_cost.input_part)
         self.actions = values.actions
 
