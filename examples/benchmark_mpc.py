@@ -32,7 +32,7 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, solver: str = "ip
     t0 = time.perf_counter()
     emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
     fit_time = time.perf_counter() - t0
-    problem = pk.MPCProblem(emb, H, stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
+    problem = pk.MPCProblem(emb, horizon=H, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
     t0 = time.perf_counter()
     controller = pk.MPCController(problem, solver=solver, actions=uc.action_set())
     build_time = time.perf_counter() - t0

@@ -45,7 +45,7 @@ def controllers(emb: pk.KernelEmbedding) -> dict[tuple[str, int], tuple[object, 
     out[("action_set", 1)] = (pk.ActionSetController(emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1])), time.perf_counter() - start)
     for H in HORIZONS:
         start = time.perf_counter()
-        problem = pk.MPCProblem(emb, H, stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
+        problem = pk.MPCProblem(emb, horizon=H, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
         # H = 1 is the one-step continuous-u controller: started from the best action at every
         # step (as pikempc.ContinuousController); longer horizons warm-start from the shifted plan.
         ctrl = pk.MPCController(problem, actions=uc.action_set(), warm_start=H > 1)
@@ -94,7 +94,7 @@ def main() -> None:
     # (no data) and with the true model at its mean disturbance (an oracle)
     comparisons = []
     for name, model in (("prior", uc.prior_model()), ("oracle", uc.mean_model())):
-        problem = pk.MPCProblem(model, 10, stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
+        problem = pk.MPCProblem(model, horizon=10, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
         ctrl = pk.MPCController(problem, actions=uc.action_set())
         E, times = [], []
         for seed in seeds:

@@ -59,7 +59,7 @@ def build(emb: pk.KernelEmbedding, horizon: int, seed: int) -> dict[str, object]
         emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=[pk.chance_constraint(inside, DELTA)], mixed="sample", rng=seed
     )
     chance = pk.ChanceConstraint(pk.disk(CENTER, RADIUS), delta=DELTA, sharpness=SHARPNESS, steps="all")
-    problem = pk.MPCProblem(emb, horizon, stage_cost, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
+    problem = pk.MPCProblem(emb, horizon=horizon, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     mpc = pk.MPCController(problem, actions=uc.action_set())
     return {"action_set_lp": lp, "mpc": mpc}
 

@@ -24,11 +24,11 @@ def model():
 @pytest.mark.parametrize("horizon", [0, -3, 2.5, True, "5"])
 def test_horizon_below_one_or_not_an_integer(model, horizon):
     with pytest.raises(pk.ValidationError, match=r"horizon: expected an integer H >= 1"):
-        MPCProblem(model, horizon, stage, n_reference=2)
+        MPCProblem(model, horizon=horizon, stage_cost=stage, n_reference=2)
 
 
 def test_reference_of_wrong_length_or_width(model):
-    ctrl = MPCController(MPCProblem(model, 4, stage, n_reference=2, input_box=uc.INPUT_BOX))
+    ctrl = MPCController(MPCProblem(model, horizon=4, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX))
     with pytest.raises(pk.ShapeError, match=r"reference: expected the next H=4 reference rows, an array of shape \(4, 2\), got shape \(3, 2\)"):
         ctrl.step(uc.X0, 0, np.zeros((3, 2)))
     with pytest.raises(pk.ShapeError, match=r"shape \(4, 2\), got shape \(4, 3\)"):
@@ -36,20 +36,20 @@ def test_reference_of_wrong_length_or_width(model):
     with pytest.raises(pk.ShapeError, match=r"the problem stores no reference"):
         ctrl.step(uc.X0, 0)
     with pytest.raises(pk.ShapeError, match=r"reference: expected an array of shape \(n_rows, 2\)"):
-        MPCProblem(model, 4, stage, n_reference=2, reference=np.zeros((10, 3)))
+        MPCProblem(model, horizon=4, stage_cost=stage, n_reference=2, reference=np.zeros((10, 3)))
     with pytest.raises(ValueError, match=r"reference"):
         ctrl.step(uc.X0, 0, np.full((4, 2), np.nan))
 
 
 def test_inconsistent_bounds(model):
     with pytest.raises(pk.ValidationError, match=r"low\[0\]=1.0 > high\[0\]=0.5"):
-        MPCProblem(model, 3, stage, n_reference=2, input_box=([1.0, -1.0], [0.5, 1.0]))
+        MPCProblem(model, horizon=3, stage_cost=stage, n_reference=2, input_box=([1.0, -1.0], [0.5, 1.0]))
     with pytest.raises(pk.ValidationError, match=r"expected low <= high, got low\[1\]=2.0 > high\[1\]=1.0"):
         state_box([0.0, 2.0, 0.0], [1.0, 1.0, 1.0])
     with pytest.raises(pk.ShapeError, match=r"input_box: expected a box of 2 inputs"):
-        MPCProblem(model, 3, stage, n_reference=2, input_box=([0.0], [1.0]))
+        MPCProblem(model, horizon=3, stage_cost=stage, n_reference=2, input_box=([0.0], [1.0]))
     with pytest.raises(pk.ValidationError, match=r"input_rate: expected positive limits"):
-        MPCProblem(model, 3, stage, n_reference=2, input_rate=[0.1, -1.0])
+        MPCProblem(model, horizon=3, stage_cost=stage, n_reference=2, input_rate=[0.1, -1.0])
 
 
 @pytest.mark.parametrize("delta", [-0.1, 1.5, np.nan, "x"])
@@ -72,15 +72,15 @@ def test_eps_outside_open_unit_interval(eps):
 
 def test_other_arguments(model):
     with pytest.raises(TypeError, match=r"MPCProblem\(\) got unexpected keyword argument\(s\): horizn"):
-        MPCProblem(model, 3, stage, n_reference=2, horizn=4)
+        MPCProblem(model, horizon=3, stage_cost=stage, n_reference=2, horizn=4)
     with pytest.raises(TypeError, match=r"model: expected a fitted KernelEmbedding or a DiscreteModel, got str"):
-        MPCProblem("car", 3, stage, n_reference=2)
+        MPCProblem("car", horizon=3, stage_cost=stage, n_reference=2)
     with pytest.raises(TypeError, match=r"stage_cost: expected a callable l\(x, u, r\)"):
-        MPCProblem(model, 3, 1.0, n_reference=2)
+        MPCProblem(model, horizon=3, stage_cost=1.0, n_reference=2)
     with pytest.raises(pk.ShapeError, match=r"stage_cost: expected a scalar CasADi expression, got shape \(2, 1\)"):
-        MPCProblem(model, 3, lambda x, u, r: x[:2] - r, n_reference=2)
+        MPCProblem(model, horizon=3, stage_cost=lambda x, u, r: x[:2] - r, n_reference=2)
     with pytest.raises(pk.ShapeError, match=r"n_reference: expected 2 \(the TrackingCost's\), got 3"):
-        MPCProblem(model, 3, TrackingCost([0, 1]), n_reference=3)
+        MPCProblem(model, horizon=3, stage_cost=TrackingCost([0, 1]), n_reference=3)
     with pytest.raises(pk.ValidationError, match=r"sharpness"):
         ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, sharpness=0.0)
     with pytest.raises(pk.ValidationError, match=r"steps: expected one of"):
@@ -88,16 +88,16 @@ def test_other_arguments(model):
     with pytest.raises(pk.ValidationError, match=r"penalty: expected a positive"):
         StateConstraint(lambda x: x[0], soft=True, penalty=-1.0)
     with pytest.raises(pk.ValidationError, match=r"solver: expected one of \['ipopt', 'sqpmethod'\], got 'snopt'"):
-        MPCController(MPCProblem(model, 2, stage, n_reference=2), solver="snopt")
+        MPCController(MPCProblem(model, horizon=2, stage_cost=stage, n_reference=2), solver="snopt")
     with pytest.raises(pk.ValidationError, match=r"u_init: expected an input inside"):
-        MPCController(MPCProblem(model, 2, stage, n_reference=2, input_box=uc.INPUT_BOX), u_init=[5.0, 0.0])
+        MPCController(MPCProblem(model, horizon=2, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX), u_init=[5.0, 0.0])
 
 
 def test_non_separable_cost_with_an_embedding():
     data = uc.sample_data(30, rng=0)
     emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75)).fit(data.X, data.U, data.Y)
     with pytest.raises(pk.ValidationError, match=r"additively separable"):
-        MPCProblem(emb, 3, lambda x, u, r: ca.sumsqr(x[:2] * u[0] - r), n_reference=2)
+        MPCProblem(emb, horizon=3, stage_cost=lambda x, u, r: ca.sumsqr(x[:2] * u[0] - r), n_reference=2)
     unfitted = pk.KernelEmbedding(prior=uc.prior_model())
     with pytest.raises(pk.NotFittedError):
-        MPCProblem(unfitted, 3, stage, n_reference=2)
+        MPCProblem(unfitted, horizon=3, stage_cost=stage, n_reference=2)

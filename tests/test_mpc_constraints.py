@@ -22,7 +22,7 @@ def test_hard_constraints_hold_on_the_closed_loop():
     """True model, no noise: the x2 <= 0.2 bound, the input box and the rate limit hold exactly."""
     model = uc.true_model()
     problem = MPCProblem(
-        model, 5, stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE,
+        model, horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE,
         state_constraints=[state_box(None, [np.inf, 0.2, np.inf])],
     )
     res = simulate(model, MPCController(problem), uc.X0, 25, reference=uc.target(25))
@@ -37,8 +37,8 @@ def test_soft_state_constraint_trades_violation_for_penalty():
     model = uc.true_model()
     bound = lambda x: x[1] - 0.2  # noqa: E731
     kw = dict(n_reference=2, input_box=uc.INPUT_BOX)
-    strict = MPCController(MPCProblem(model, 5, stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e4)], **kw))
-    loose = MPCController(MPCProblem(model, 5, stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e-2)], **kw))
+    strict = MPCController(MPCProblem(model, horizon=5, stage_cost=stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e4)], **kw))
+    loose = MPCController(MPCProblem(model, horizon=5, stage_cost=stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e-2)], **kw))
     ref = uc.target(5)
     a, b = strict.step(uc.X0, 0, ref), loose.step(uc.X0, 0, ref)
     assert np.max(a.info.predicted_states[:, 1]) <= 0.2 + 1e-3 and a.info.max_slack < 1e-3
@@ -57,7 +57,7 @@ def test_chance_constraint_holds_in_embedded_probability(obstacle_setup):
     delta = 0.05
     goal = np.array([[0.8, 0.0]])
     chance = ChanceConstraint(disk(center, radius), delta=delta, sharpness=20.0)
-    problem = MPCProblem(emb, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=goal)
+    problem = MPCProblem(emb, horizon=6, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=goal)
     x0 = np.array([-0.8, 0.05, np.pi / 2])
     res = simulate(uc.true_model(), MPCController(problem), x0, 25, reference=np.repeat(goal, 25, axis=0), disturbance=uc.disturbance, rng=4)
     ok = [i for i in res.infos if i.status == "optimal"]
@@ -80,7 +80,7 @@ def test_chance_constraint_holds_in_embedded_probability(obstacle_setup):
 def test_chance_constraint_on_a_model_is_deterministic():
     model = uc.true_model()
     chance = ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, sharpness=30.0)
-    problem = MPCProblem(model, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
+    problem = MPCProblem(model, horizon=6, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     res = simulate(model, MPCController(problem), np.array([-0.8, 0.0, np.pi / 2]), 20, reference=np.tile([0.8, 0.0], (20, 1)))
     d = np.linalg.norm(res.states[:, :2], axis=1)
     # s(y) <= 0.1 means a margin of log(9)/30 = 0.073 outside the disk
@@ -96,7 +96,7 @@ def test_chance_constraint_on_the_true_model_never_enters_the_set(delta):
     """
     model = uc.true_model()
     chance = ChanceConstraint(disk([0.0, 0.0], 0.3), delta=delta, sharpness=20.0)
-    problem = MPCProblem(model, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
+    problem = MPCProblem(model, horizon=6, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     res = simulate(model, MPCController(problem), np.array([-0.8, 0.0, np.pi / 2]), 25, reference=np.tile([0.8, 0.0], (25, 1)))
     assert all(s == "optimal" for s in res.status)
     d = np.linalg.norm(res.states[:, :2], axis=1)
@@ -112,8 +112,8 @@ def test_soft_chance_constraint_stays_solvable_where_the_hard_one_is_infeasible(
     kw = dict(n_reference=2, input_box=uc.INPUT_BOX)
     hard = ChanceConstraint(disk([0.0, 0.0], 0.5), delta=0.05, steps="first")
     soft = ChanceConstraint(disk([0.0, 0.0], 0.5), delta=0.05, steps="first", soft=True, penalty=10.0)
-    a = MPCController(MPCProblem(model, 3, stage, chance_constraints=[hard], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
-    b = MPCController(MPCProblem(model, 3, stage, chance_constraints=[soft], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
+    a = MPCController(MPCProblem(model, horizon=3, stage_cost=stage, chance_constraints=[hard], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
+    b = MPCController(MPCProblem(model, horizon=3, stage_cost=stage, chance_constraints=[soft], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
     assert a.info.status == "solver_failed" and a.info.fallback
     assert b.info.status == "optimal" and not b.info.fallback
     assert b.info.max_slack == pytest.approx(b.info.smoothed_probability[0] - 0.05, abs=1e-6)
@@ -123,7 +123,9 @@ def test_soft_chance_constraint_stays_solvable_where_the_hard_one_is_infeasible(
 def test_callable_reference_and_terminal_cost_with_an_embedding(obstacle_setup):
     emb = obstacle_setup[0]
     ref = lambda k: np.array([0.1 * k - 1.0, 0.0])  # noqa: E731
-    problem = MPCProblem(emb, 4, stage, terminal_cost=lambda x, r: 10 * ca.sumsqr(x[:2] - r), n_reference=2, input_box=uc.INPUT_BOX, reference=ref)
+    problem = MPCProblem(
+        emb, horizon=4, stage_cost=stage, terminal_cost=lambda x, r: 10 * ca.sumsqr(x[:2] - r), n_reference=2, input_box=uc.INPUT_BOX, reference=ref
+    )
     np.testing.assert_allclose(problem.reference_window(2), [[-0.8, 0.0], [-0.7, 0.0], [-0.6, 0.0], [-0.5, 0.0]])
     ctrl = MPCController(problem)
     step = ctrl.step(uc.X0, 2)

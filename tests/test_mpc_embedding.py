@@ -41,7 +41,7 @@ def test_prediction_features_and_mean_match_core(standardize):
 def test_first_step_cost_is_the_embedded_cost(embedding):
     """The NLP's first-step cost equals the core EmbeddedCost (plus the input part) at any plan."""
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 0.01 * ca.sumsqr(u)  # noqa: E731
-    ctrl = MPCController(MPCProblem(embedding, 3, stage, n_reference=2, input_box=uc.INPUT_BOX))
+    ctrl = MPCController(MPCProblem(embedding, horizon=3, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX))
     tr = ctrl.transcription
     ec = embedding.embedded_cost(lambda y, r: ca.sumsqr(y[:2] - r), n_params=2)
     rng = np.random.default_rng(1)
@@ -57,7 +57,10 @@ def test_horizon_one_matches_continuous_controller(embedding):
     cost = TrackingCost([0, 1])
     continuous = ContinuousController(ActionSetController(embedding, actions=uc.action_set(), cost=cost), box=uc.INPUT_BOX)
     mpc = MPCController(
-        MPCProblem(embedding, 1, cost, input_box=uc.INPUT_BOX), warm_start=False, actions=uc.action_set(), solver_options={"ipopt.tol": 1e-8}
+        MPCProblem(embedding, horizon=1, stage_cost=cost, input_box=uc.INPUT_BOX),
+        warm_start=False,
+        actions=uc.action_set(),
+        solver_options={"ipopt.tol": 1e-8},
     )
     kw = dict(x0=uc.X0, n_steps=15, reference=uc.target(15), disturbance=uc.disturbance)
     a = simulate(uc.true_model(), continuous, rng=5, **kw)
@@ -71,7 +74,7 @@ def test_warm_start_reduces_iterations(embedding):
     """The shifted primal start alone (warm and cold controllers with the same IPOPT options):
     measured 359 against 412 iterations over the 20 steps (-13 %); asserted loosely."""
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
-    problem = MPCProblem(embedding, 5, stage, n_reference=2, input_box=uc.INPUT_BOX)
+    problem = MPCProblem(embedding, horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX)
     kw = dict(x0=uc.X0, n_steps=20, reference=uc.target(20), disturbance=uc.disturbance, rng=2)
     warm = simulate(uc.true_model(), MPCController(problem, warm_start=True, warm_solver_options={}), **kw)
     cold = simulate(uc.true_model(), MPCController(problem, warm_start=False), **kw)
@@ -99,7 +102,7 @@ class _Spy:
 def test_warm_start_options_apply_only_to_warm_solves(embedding):
     """WARM_START_IPOPT (mu_init = 1e-6, warm_start_init_point) only where previous duals exist."""
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
-    problem = MPCProblem(embedding, 5, stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(20))
+    problem = MPCProblem(embedding, horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(20))
     warm, cold = MPCController(problem), MPCController(problem, warm_start=False)
     # the first step of a run is a cold solve: the same options, so the same iterations and input
     a, b = warm.step(uc.X0, 0), cold.step(uc.X0, 0)
@@ -121,7 +124,7 @@ def test_warm_start_options_apply_only_to_warm_solves(embedding):
 
 
 def test_plan_is_consistent_with_the_mean_prediction(embedding):
-    ctrl = MPCController(MPCProblem(embedding, 4, TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)))
+    ctrl = MPCController(MPCProblem(embedding, horizon=4, stage_cost=TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)))
     assert isinstance(ctrl, Controller) and ctrl.reference_horizon == 4
     step = ctrl.step(uc.X0, 0)
     roll = embedding.rollout(uc.X0, inputs=step.info.predicted_inputs)[0]
@@ -137,7 +140,9 @@ def test_the_first_step_prior_is_built_once(embedding, monkeypatch):
     from pikempc.mpc import ChanceConstraint, Transcription, disk
 
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u)  # noqa: E731
-    problem = MPCProblem(embedding, 3, stage, n_reference=2, chance_constraints=[ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1)])
+    problem = MPCProblem(
+        embedding, horizon=3, stage_cost=stage, n_reference=2, chance_constraints=[ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1)]
+    )
     calls = []
     prior = embedding.prior_
     original = type(prior).symbolic

@@ -16,7 +16,7 @@ def stage(x, u, r):
 
 
 def problem():
-    return MPCProblem(uc.true_model(), 5, stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(30))
+    return MPCProblem(uc.true_model(), horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(30))
 
 
 class _FailingSolver:
@@ -78,7 +78,9 @@ def test_fallback_recomputes_the_slacks_of_the_plan_it_uses():
     than the solver's plan; max_slack and the cost are those of the fallback plan."""
     penalty = 1e-2
     soft = StateConstraint(lambda x: x[1] - 0.2, soft=True, penalty=penalty)
-    pb = MPCProblem(uc.true_model(), 5, stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(30), state_constraints=[soft])
+    pb = MPCProblem(
+        uc.true_model(), horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(30), state_constraints=[soft]
+    )
     ctrl = MPCController(pb)
     model = uc.true_model()
     first = ctrl.step(uc.X0, 0)
@@ -100,7 +102,9 @@ def test_non_finite_first_step_weights_are_a_reported_failure():
     """The stage cost is infinite on the samples for r[2] = 0: the step falls back instead of raising."""
     data = uc.sample_data(60, rng=1)
     emb = pk.KernelEmbedding(kernel=pk.GaussianKernel(0.75)).fit(data.X, data.U, data.Y)  # data-driven: c(Y) only
-    pb = MPCProblem(emb, 3, lambda x, u, r: ca.sumsqr(x[:2] - r[:2]) / r[2] + 1e-3 * ca.sumsqr(u), n_reference=3, input_box=uc.INPUT_BOX)
+    pb = MPCProblem(
+        emb, horizon=3, stage_cost=lambda x, u, r: ca.sumsqr(x[:2] - r[:2]) / r[2] + 1e-3 * ca.sumsqr(u), n_reference=3, input_box=uc.INPUT_BOX
+    )
     ctrl = MPCController(pb)
     first = ctrl.step(uc.X0, 0, np.tile([1.0, 0.5, 1.0], (3, 1)))
     assert first.info.status == "optimal"

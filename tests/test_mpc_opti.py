@@ -53,8 +53,8 @@ def controller():
     model = uc.true_model()
     problem = MPCProblem(
         model,
-        H,
-        stage,
+        horizon=H,
+        stage_cost=stage,
         terminal_cost=terminal,
         n_reference=2,
         input_box=uc.INPUT_BOX,
@@ -96,7 +96,7 @@ def test_receding_steps_match_opti_with_rate_limit(controller):
 
 def test_sqpmethod_matches_ipopt():
     model = uc.true_model()
-    problem = MPCProblem(model, 3, stage, n_reference=2, input_box=uc.INPUT_BOX)
+    problem = MPCProblem(model, horizon=3, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX)
     ref = uc.target(3) + 0.05
     a = MPCController(problem, solver_options={"ipopt.tol": 1e-10}).step(uc.X0, 0, ref)
     b = MPCController(problem, solver="sqpmethod", solver_options={"tol_du": 1e-10, "tol_pr": 1e-10}).step(uc.X0, 0, ref)

@@ -33,7 +33,7 @@ def _problem(emb, soft_chance=True):
     if soft_chance:
         chances.append(ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, steps="all", soft=True, penalty=1e2, name="soft_chance"))
     return MPCProblem(
-        emb, 6, stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE, reference=GOAL,
+        emb, horizon=6, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE, reference=GOAL,
         state_constraints=[StateConstraint(lambda x: x[1] - 0.35, soft=True, penalty=1e3)], chance_constraints=chances,
     )
 

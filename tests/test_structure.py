@@ -196,7 +196,7 @@ def test_embedding_solve_is_not_called_outside_embedding(monkeypatch):
 
         chance = pk.ChanceConstraint(pk.disk(center, radius), delta=0.05, sharpness=20.0)
         problem = pk.MPCProblem(
-            emb, 3, stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=reference[None]
+            emb, horizon=3, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance], reference=reference[None]
         )
         pk.MPCController(problem).step(x0, 0)
 

@@ -7,7 +7,7 @@ constraints are :class:`~pikempc.ChanceConstraint` (:mod:`pikempc.control.constr
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import Any
 
 import casadi as ca
@@ -39,6 +39,7 @@ class StateConstraint:
     """
 
     function: Callable[[Any], Any]
+    _: KW_ONLY
     soft: bool = False
     penalty: float = 1e3
     name: str = "state"
@@ -91,7 +92,7 @@ def state_box(
             raise ValidationError("state_box: every bound is infinite, nothing to constrain")
         return ca.vertcat(*rows)
 
-    return StateConstraint(h, soft, penalty, name)
+    return StateConstraint(h, soft=soft, penalty=penalty, name=name)
 
 
 def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)) -> Callable[[Any], Any]:

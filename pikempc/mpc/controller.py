@@ -73,6 +73,7 @@ class MPCController(ControllerBase):
     def __init__(
         self,
         problem: MPCProblem,
+        *,
         solver: str = "ipopt",
         solver_options: dict[str, Any] | None = None,
         warm_start: bool = True,

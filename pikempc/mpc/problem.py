@@ -82,6 +82,7 @@ class MPCProblem:
     def __init__(
         self,
         model: KernelEmbedding | DiscreteModel,
+        *,
         horizon: int,
         stage_cost: Callable[..., Any] | TrackingCost,
         terminal_cost: Callable[..., Any] | None = None,
