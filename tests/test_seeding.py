@@ -14,7 +14,7 @@ from pikempc.control.seeding import ActionSeeder
 def test_seeder_ranks_finite_actions_with_the_exact_input_part():
     model = uc.mean_model()
     actions = uc.action_set((3, 4))
-    values = make_action_values(model, actions, pk.TrackingCost([0, 1]))
+    values = make_action_values(model, actions=actions, cost=pk.TrackingCost([0, 1]))
     u, r = ca.SX.sym("u", 2), ca.SX.sym("reference", 2)
     input_part = ca.Function("l_u", [u, r], [0.5 * ca.sumsqr(u)])
     seeder = ActionSeeder(values, input_part)
