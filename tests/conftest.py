@@ -30,6 +30,13 @@ def linear_flow(A, dt):
     return expm(A * dt)
 
 
+def sine_data(m=20, seed=0):
+    """``m`` points uniform in [-1, 1]^2 and ``sin`` of them with 1 % noise: a small regression set."""
+    g = np.random.default_rng(seed)
+    X = g.uniform(-1, 1, (m, 2))
+    return X, np.sin(X) + 0.01 * g.normal(size=X.shape)
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

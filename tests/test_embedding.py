@@ -8,7 +8,7 @@ import pytest
 from scipy.stats import norm
 
 import pikempc as pk
-from conftest import krr_coef, product_rbf, rbf
+from conftest import krr_coef, product_rbf, rbf, sine_data
 
 SX, SU, LAM = 0.4, 0.8, 1e-4
 
@@ -300,3 +300,21 @@ def test_pike_mean_is_krr_property(seed, M, ell, lam):
     alpha = krr_coef(product_rbf(X, U, X, U, ell, ell), Y - prior(X, U), lam)
     expected = prior(Xq, Uq) + product_rbf(Xq, Uq, X, U, ell, ell) @ alpha
     np.testing.assert_allclose(emb.predict(Xq, Uq), expected, rtol=1e-7, atol=1e-8)
+
+
+def test_a_prior_raising_any_error_is_reported_with_context():
+    X, Y = sine_data()
+
+    def broken(Xa, Ua):
+        return {"a": 1}["b"]
+
+    with pytest.raises(pk.ValidationError, match=r"prior: calling it on X of shape \(20, 2\) .* failed: 'b'"):
+        pk.KernelEmbedding(prior=broken).fit(X, None, Y)
+
+
+def test_a_casadi_function_prior_of_the_wrong_size_gives_a_shape_error():
+    x = ca.SX.sym("x", 3)
+    prior = ca.Function("prior", [x], [2 * x])
+    X, Y = sine_data()
+    with pytest.raises(pk.ShapeError, match=r"X: expected 3 columns \(the prior's states\), got 2"):
+        pk.KernelEmbedding(prior=prior).fit(X, None, Y)

@@ -522,3 +522,29 @@ def test_check_kernel_reports_failures(kernel, message):
 def test_check_kernel_rejects_a_non_kernel():
     with pytest.raises(TypeError, match="kernel: expected a pikempc Kernel, got function"):
         check_kernel(lambda a, b: a @ b.T, 2)
+
+
+def test_numeric_and_symbolic_kernels_agree_far_from_the_origin():
+    k = pk.GaussianKernel(1e-3)
+    a = np.array([[1e5, -3e4]])
+    b = a + np.array([[1e-3, 0.5e-3]])
+    exact = np.exp(-0.5 * (1.0 + 0.25))
+    z = ca.SX.sym("z", 2)
+    symbolic = float(ca.Function("k", [z], [k.symbolic(a, z)])(b.T))
+    assert k(a, b)[0, 0] == pytest.approx(exact, rel=1e-6)
+    assert symbolic == pytest.approx(exact, rel=1e-6)
+    gram = k(np.vstack([a, b]))
+    assert gram[0, 1] == pytest.approx(exact, rel=1e-6)
+
+
+def test_direct_and_matrix_product_cross_grams_agree(monkeypatch):
+    import pikempc.blocks.kernels as kernels
+
+    k = pk.GaussianKernel([0.3, 0.7, 1.1])
+    g = np.random.default_rng(2)
+    a, b = g.uniform(-1, 1, (3, 3)), g.uniform(-1, 1, (50, 3))
+    direct = k(a, b)  # small: explicit differences
+    monkeypatch.setattr(kernels, "_DIRECT_LIMIT", 0)
+    np.testing.assert_allclose(k(a, b), direct, rtol=1e-12, atol=1e-15)
+    diff = (a[:, None, :] - b[None, :, :]) / np.array([0.3, 0.7, 1.1])
+    np.testing.assert_allclose(direct, np.exp(-0.5 * np.sum(diff**2, axis=2)), rtol=1e-14)

@@ -174,3 +174,28 @@ def test_sample_transitions_per_sample_parameters():
     data = pk.sample_transitions(step, np.zeros((20, 1)), parameters=lambda g, M: g.exponential(0.1, (M, 1)), rng=0)
     expected = np.random.default_rng(0).exponential(0.1, (20, 1))
     np.testing.assert_allclose(data.Y, expected)
+
+
+def test_noise_std_must_be_finite_and_one_per_state():
+    model = pk.DiscreteModel.from_function(lambda x, u, p: 0.5 * x, states=2)
+    X = np.zeros((4, 2))
+    with pytest.raises(pk.ValidationError, match="noise_std: expected non-negative values, got nan"):
+        pk.sample_transitions(model, X, noise_std=float("nan"), rng=0)
+    with pytest.raises(pk.ShapeError, match=r"noise_std: expected a scalar or 2 values \(one per state\), got shape \(3,\)"):
+        pk.sample_transitions(model, X, noise_std=[0.1, 0.1, 0.1], rng=0)
+    per_state = pk.sample_transitions(model, np.zeros((2000, 2)), noise_std=[0.0, 0.1], rng=0)
+    assert per_state.Y[:, 0].std() == 0.0 and 0.09 < per_state.Y[:, 1].std() < 0.11
+
+
+def test_a_discrete_model_from_an_unnamed_function_gets_the_named_signature():
+    x, u, p = ca.SX.sym("a", 2), ca.SX.sym("b", 1), ca.SX.sym("c", 0)
+    model = pk.DiscreteModel(ca.Function("f", [x, u, p], [2 * x + u]), signature=pk.Signature(2, inputs=1), name="double")
+    assert model.function.name_in() == ["x", "u", "p"] and model.function.name_out() == ["x_next"]
+    np.testing.assert_allclose(model(np.ones((2, 2)), [[1.0], [2.0]]), [[3.0, 3.0], [4.0, 4.0]])
+
+
+def test_with_parameters_keeps_the_function_and_changes_only_defaults():
+    m = pk.ContinuousModel(lambda t, x, u, p: -p["k"] * x, states=1, parameters={"k": 1.0})
+    m2 = m.with_parameters(k=3.0)
+    assert m2.function is m.function and m2.parameters == {"k": 3.0} and m.parameters == {"k": 1.0}
+    assert type(m2) is pk.ContinuousModel and m2.name == m.name

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from conftest import krr_coef, product_rbf, rbf
+from conftest import krr_coef, product_rbf, rbf, sine_data
 
 LAMS = np.logspace(-8, 0, 9)
 ELLS = [0.15, 0.3, 0.6, 1.2]
@@ -119,3 +119,47 @@ def test_loo_errors_with_more_outputs_than_samples_equal_explicit_loop():
     lams = [1e-4, 1e-2, 1.0]
     expected = [explicit_loo(gram, T, lam) for lam in lams]
     np.testing.assert_allclose(pk.loo_errors(gram, T, lams), expected, rtol=1e-8)
+
+
+def test_loo_rejects_a_zero_lambda_instead_of_selecting_a_nan_score():
+    X, Y = sine_data()
+    gram = pk.GaussianKernel(0.5).gram(X)
+    with pytest.raises(pk.ValidationError, match="regularizations: expected positive finite values"):
+        pk.loo_errors(gram, Y, [0.0, 1e-3])
+    with pytest.raises(pk.ValidationError, match="regularizations: expected positive finite values"):
+        pk.select_by_loo(lambda _: gram, Y, [None], [0.0, 1e-3])
+
+
+def test_loo_accepts_one_dimensional_targets_as_one_output():
+    X, Y = sine_data()
+    gram = pk.GaussianKernel(0.5).gram(X)
+    np.testing.assert_allclose(pk.loo_errors(gram, Y[:, 0], [1e-2]), pk.loo_errors(gram, Y[:, :1], [1e-2]))
+
+
+def test_loo_with_one_sample_is_an_error_not_a_silent_lambda():
+    with pytest.raises(pk.ValidationError, match="leave-one-out needs at least 2 samples, got 1"):
+        pk.KernelEmbedding(regularization="loo").fit(np.zeros((1, 2)), None, np.zeros((1, 2)))
+    # with no samples at all the embedding is the prior, whatever lambda
+    prior = lambda X, U: 2 * X  # noqa: E731
+    emb = pk.KernelEmbedding(prior=prior, regularization="loo").fit(np.zeros((0, 2)), None, np.zeros((0, 2)))
+    np.testing.assert_array_equal(emb.predict([[1.0, 2.0]]), [[2.0, 4.0]])
+
+
+def test_length_scale_search_does_not_silently_drop_a_separate_input_kernel():
+    X, Y = sine_data()
+    U = np.random.default_rng(1).uniform(-1, 1, (20, 1))
+    emb = pk.KernelEmbedding(
+        kernel=pk.GaussianKernel(1.0), input_kernel=pk.GaussianKernel(5.0), regularization="loo", length_scale_grid=[0.3, 1.0]
+    )
+    with pytest.raises(pk.ValidationError, match="separate input_kernel or per-dimension length scales"):
+        emb.fit(X, U, Y)
+    with pytest.raises(pk.ValidationError, match="per-dimension length scales"):
+        pk.KernelEmbedding(kernel=pk.GaussianKernel([1.0, 2.0]), regularization="loo", length_scale_grid=[0.3]).fit(X, None, Y)
+
+
+def test_selection_without_a_length_scale_grid_reports_no_length_scale():
+    X, Y = sine_data()
+    emb = pk.KernelEmbedding(kernel=pk.GaussianKernel(0.4), regularization="loo").fit(X, None, Y)
+    assert emb.selection_.length_scale is None
+    assert emb.regularization_ in emb.selection_.regularizations
+    assert np.all(np.isfinite(emb.selection_.scores))
