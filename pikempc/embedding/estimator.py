@@ -61,7 +61,11 @@ class KernelEmbedding:
     Attributes
     ----------
     n_samples_ : int
-    coef_ : ndarray of shape (n_samples, n_outputs)
+    n_features_ : int
+        Length of the feature vector ``K(x, u)`` (``n_samples_`` for this exact embedding).
+    representation_ : Representation
+        The feature space (features, symbolic features, solves); consumers size by ``n_features_``.
+    coef_ : ndarray of shape (n_features, n_outputs)
         ``W (Y - F~)``, so that the mean prediction is ``f~(x, u) + K(x, u)^T coef_``.
     regularization_ : float
         The lambda in use (selected, if ``"loo"``).
@@ -146,7 +150,6 @@ class KernelEmbedding:
         self.representation_ = (
             ExactRepresentation(self.kernel_, self.Z_, self.feature_scale_, self.regularization_) if M else EmptyRepresentation()
         )
-        self.cholesky_ = getattr(self.representation_, "cholesky", (np.zeros((0, 0)), True))
         self.coef_ = self.representation_.solve(targets)
         return self
 
