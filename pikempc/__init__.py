@@ -34,13 +34,14 @@ from .base import (
     NonFiniteError,
     NotFittedError,
     PikempcError,
+    SelectionAtGridEdgeWarning,
     ShapeError,
     SingularGramError,
     SolverError,
     ValidationError,
 )
 from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel, Signature
-from .embedding import EmbeddedCost, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
+from .embedding import EmbeddedCost, HyperparameterSelection, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import Cost, DiscreteModel, NumericCost, TrackingCost, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ChanceConstraint, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate, tracking_errors
@@ -57,6 +58,7 @@ __all__ = [
     "NotFittedError",
     "SingularGramError",
     "SolverError",
+    "SelectionAtGridEdgeWarning",
     # blocks
     "Kernel",
     "GaussianKernel",
@@ -80,6 +82,7 @@ __all__ = [
     "symbolic_features",
     "symbolic_mean",
     "LeaveOneOutResult",
+    "HyperparameterSelection",
     "loo_errors",
     "select_by_loo",
     # control

@@ -1,4 +1,4 @@
-"""Exception hierarchy: every pikempc error is a :class:`PikempcError` and a built-in."""
+"""Exception hierarchy: every pikempc error is a :class:`PikempcError` and a built-in; and pikempc's warnings."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ __all__ = [
     "NotFittedError",
     "SingularGramError",
     "SolverError",
+    "SelectionAtGridEdgeWarning",
 ]
 
 
@@ -39,3 +40,14 @@ class SingularGramError(PikempcError, RuntimeError):
 
 class SolverError(PikempcError, RuntimeError):
     """A numerical solver could not be built or called."""
+
+
+class SelectionAtGridEdgeWarning(UserWarning):
+    """A hyperparameter selected by ``regularization="loo"`` sits on an edge of its widest grid.
+
+    The automatic grids widen when the optimum sits on an edge (a few times, see
+    :mod:`pikempc.embedding.search`); this warning names each hyperparameter still on an edge and
+    its value. The selection is then a bound, not an optimum: e.g. a length scale at the top edge
+    means the leave-one-out error still falls as the kernel widens (targets almost constant over
+    the data), a lambda at the top edge that the data barely correct the prior.
+    """

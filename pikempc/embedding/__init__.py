@@ -2,6 +2,6 @@
 
 from .embedded_cost import EmbeddedCost
 from .estimator import KernelEmbedding, symbolic_features, symbolic_mean
-from .selection import LeaveOneOutResult, loo_errors, select_by_loo
+from .selection import HyperparameterSelection, LeaveOneOutResult, loo_errors, select_by_loo
 
-__all__ = ["KernelEmbedding", "EmbeddedCost", "symbolic_features", "symbolic_mean", "LeaveOneOutResult", "loo_errors", "select_by_loo"]
+__all__ = ["KernelEmbedding", "EmbeddedCost", "symbolic_features", "symbolic_mean", "LeaveOneOutResult", "HyperparameterSelection", "loo_errors", "select_by_loo"]

@@ -9,17 +9,17 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import NotFittedError, ShapeError, ValidationError
-from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, check_positive, input_sequence
+from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, input_sequence
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
 from ..tools.costs import Cost, NumericCost, as_cost
 from .embedded_cost import EmbeddedCost
 from .prior import as_prior
 from .representation import EmptyRepresentation, ExactRepresentation
-from .selection import LeaveOneOutResult
+from .search import SUBSAMPLE
+from .selection import HyperparameterSelection, LeaveOneOutResult
+from .tuning import describe_selection, resolve_length_scales, select_hyperparameters
 
 __all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
-
-DEFAULT_REGULARIZATION_GRID = np.logspace(-10, 0, 21)
 
 
 class KernelEmbedding:
@@ -46,17 +46,29 @@ class KernelEmbedding:
     input_kernel : Kernel, optional
         Kernel l on the control inputs; defaults to ``kernel`` with its length scale.
     regularization : float or "loo", default 1e-3
-        lambda >= 0, or ``"loo"`` to select it (and the length scale) by leave-one-out
-        (needs at least 2 samples; with none, lambda plays no role).
+        lambda >= 0, or ``"loo"`` to select it (and the length scales, see ``length_scales``)
+        by leave-one-out (needs at least 2 samples; with none, lambda plays no role).
     standardize : bool, default False
         Divide every state and input dimension by its standard deviation over the sample
         before applying the kernels (for dimensions of very different magnitudes).
     regularization_grid : sequence of float, optional
-        lambda values searched when ``regularization="loo"``; default ``logspace(-10, 0, 21)``.
+        lambda values searched when ``regularization="loo"``, as given. Default: start on
+        ``logspace(-10, 0, 21)`` and widen by two decades while the optimum sits on an edge.
     length_scale_grid : sequence of float, optional
-        Length scales searched when ``regularization="loo"``: the value replaces the scalar
-        ``length_scale`` hyperparameter of both kernels (any kernel that declares one, e.g.
-        Gaussian). Default: keep the given kernels.
+        Length scales searched when ``regularization="loo"``, as given: one value shared by both
+        kernels (every pair with lambda scored, ``length_scales="shared"``), or the grid of each
+        length scale (``"separate"``, ``"per_dimension"``). Default: grids derived from the data.
+    length_scales : {None, "fixed", "shared", "separate", "per_dimension"}, default None
+        Which ``length_scale`` hyperparameters of the kernels ``"loo"`` selects: none, one for
+        both kernels, one for the state kernel and one for the input kernel, or one per
+        dimension (coordinate-wise, about ``(n_states + n_inputs) / 2`` times the cost of
+        ``"separate"``). None: ``"shared"`` with a ``length_scale_grid``, else ``"separate"``
+        when neither ``kernel`` nor ``input_kernel`` is given, else ``"fixed"`` (given kernels
+        are used as given). The algorithm, its grids and its cost: :mod:`pikempc.embedding.search`;
+        a value still on an edge of its widened grid warns (:class:`~pikempc.SelectionAtGridEdgeWarning`).
+    selection_subsample : int or None, default 1000
+        The automatic search selects the length scales on at most this many random samples, then
+        lambda on all samples (Nystroem approximation); None: all samples throughout.
 
     Attributes
     ----------
@@ -72,7 +84,10 @@ class KernelEmbedding:
     kernel_ : Kernel
         The joint kernel on ``[x, u] / feature_scale_``.
     feature_scale_ : ndarray of shape (n_states + n_inputs,)
-    selection_ : LeaveOneOutResult or None
+    selection_ : HyperparameterSelection, LeaveOneOutResult or None
+        The leave-one-out selection: a :class:`~pikempc.HyperparameterSelection` from the
+        automatic length-scale search, a :class:`~pikempc.LeaveOneOutResult` from the exhaustive
+        one (``length_scales="fixed"``, or a ``length_scale_grid`` shared by both kernels).
     """
 
     def __init__(
@@ -85,6 +100,8 @@ class KernelEmbedding:
         standardize: bool = False,
         regularization_grid: Sequence[float] | None = None,
         length_scale_grid: Sequence[float] | None = None,
+        length_scales: str | None = None,
+        selection_subsample: int | None = SUBSAMPLE,
     ) -> None:
         self.prior = prior
         self.kernel = kernel
@@ -93,10 +110,15 @@ class KernelEmbedding:
         self.standardize = standardize
         self.regularization_grid = regularization_grid
         self.length_scale_grid = length_scale_grid
+        self.length_scales = length_scales
+        self.selection_subsample = selection_subsample
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
-        return f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r})"
+        text = f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r}"
+        if getattr(self, "selection_", None) is not None:
+            text += ", selected: " + describe_selection(self.regularization_, self.kernel_)
+        return text + ")"
 
     # ------------------------------------------------------------------------------ fit
     def fit(self, X: Any, U: Any = None, Y: Any = None, **kwargs: Any) -> "KernelEmbedding":
@@ -135,13 +157,12 @@ class KernelEmbedding:
         self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
         joint = self._joint(self._base_kernels())
-        self.selection_: LeaveOneOutResult | None = None
+        self.selection_: HyperparameterSelection | LeaveOneOutResult | None = None
+        mode = self._length_scale_mode(lam)
         if lam == "loo" and M == 1:
             raise ValidationError("regularization='loo': leave-one-out needs at least 2 samples, got 1; give lambda explicitly")
         if lam == "loo" and M > 1:
-            self.selection_ = self._select(joint, targets)
-            if self.length_scale_grid is not None:
-                joint = self._with_length_scale(joint, self.selection_.length_scale)
+            self.selection_, joint = self._select(joint, targets, mode)
             lam = self.selection_.regularization
         elif lam == "loo":
             lam = 1.0  # no samples: lambda plays no role, the embedding is the prior
@@ -181,13 +202,17 @@ class KernelEmbedding:
             )
         return joint.with_hyperparameters(length_scale=ell)
 
-    def _select(self, joint: Kernel, targets: np.ndarray) -> LeaveOneOutResult:
-        lams = DEFAULT_REGULARIZATION_GRID if self.regularization_grid is None else self.regularization_grid
-        lams = check_positive(lams, "regularization_grid").ravel()
-        if self.length_scale_grid is None:
-            return ExactRepresentation.leave_one_out(lambda _: joint, self.Z_, targets, [None], lams)
-        ells = check_positive(self.length_scale_grid, "length_scale_grid").ravel()
-        return ExactRepresentation.leave_one_out(lambda ell: self._with_length_scale(joint, ell), self.Z_, targets, ells, lams)
+    def _length_scale_mode(self, lam: float | str) -> str:
+        """The resolved ``length_scales`` option, validated against the others (:func:`.tuning.resolve_length_scales`)."""
+        given = self.kernel is not None or self.input_kernel is not None
+        return resolve_length_scales(self.length_scales, self.length_scale_grid, given, self.regularization if lam != "loo" else "loo")
+
+    def _select(self, joint: Kernel, targets: np.ndarray, mode: str) -> tuple[HyperparameterSelection | LeaveOneOutResult, Kernel]:
+        """The leave-one-out selection and the joint kernel with the selected length scales."""
+        return select_hyperparameters(
+            joint, self.Z_, targets, mode=mode, regularization_grid=self.regularization_grid,
+            length_scale_grid=self.length_scale_grid, subsample=self.selection_subsample, shared=self._with_length_scale,
+        )
 
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
         """The joint kernel on ``[x, u]``: the state kernel alone, or its product with the input kernel.
@@ -365,5 +390,3 @@ def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
 def _feature_scale(Z: np.ndarray) -> np.ndarray:
     scale = Z.std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
     return np.where(scale > 0, scale, 1.0)
-
-
