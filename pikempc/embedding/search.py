@@ -10,16 +10,22 @@ The algorithm (constants of this module, in capitals):
 
 1. **Data-derived grids.** For each length scale, the pairwise distances of the (scaled) columns
    it acts on, over ``DISTANCE_SAMPLES`` random samples, give a geometric grid of
-   ``GRID_POINTS`` values from their 5 % quantile to 4 times their 95 % quantile. lambda starts on
+   ``GRID_POINTS`` values from their 5 % quantile to 4 times their 95 % quantile (clipped to the
+   hyperparameter's declared bounds). lambda starts on
    ``logspace(-10, 0, 21)`` (times the mean Gram diagonal, 1 for Gaussian kernels); its bottom is
-   a floor, not an edge to widen: below it the scores drown in the eigendecomposition's rounding
-   and the Cholesky factor of the fit may fail.
+   a floor, not an edge to widen or warn about: below it the scores drown in the
+   eigendecomposition's rounding and the Cholesky factor of the fit may fail, and a lambda there
+   only says that the leave-one-out error prefers (near) interpolation (e.g. almost noise-free
+   data).
 2. **Coarse stage** on ``COARSE_SAMPLES`` random samples: coordinate-wise line searches over the
    grids (each coordinate in turn, the others held, until a whole pass changes nothing). When
    the best value of a coordinate sits on an edge of its grid, that grid widens by two steps
    beyond the edge, at most ``MAX_WIDENINGS`` times per side (and within the hyperparameter's
    declared bounds); lambda's grid widens upwards by two decades, at most ``MAX_LAMBDA_WIDENINGS``
    times.
+   A walk moves only while the score falls by more than ``TOLERANCE`` (0.1 %) per step: on a
+   plateau (e.g. residuals that are constant over the data, where every wide kernel scores the
+   same to 1e-5) it stops where the plateau begins instead of walking to the widest grid.
 3. **Fine stage** on ``subsample`` random samples (a superset of the coarse ones; all samples
    when there are fewer): a compass search from the coarse optimum with the grid step halved,
    then halved again, inside the widened grids.
@@ -56,6 +62,7 @@ SUBSAMPLE = 1000
 MAX_WIDENINGS = 3
 REFINEMENTS = 2
 MAX_PASSES = 6
+TOLERANCE = 1e-3  # a move must lower the score by this fraction
 DEFAULT_REGULARIZATION_GRID = np.logspace(-10, 0, 21)
 LAMBDA_STEPS_PER_WIDENING = 4  # two decades at the grid's half-decade step
 MAX_LAMBDA_WIDENINGS = 3
@@ -74,7 +81,10 @@ class _Lambdas:
             self.values, self.start, self.widen = np.asarray(grid, dtype=np.float64), (0, len(grid) - 1), False
 
     def best(self, scores: np.ndarray) -> tuple[int, bool]:
-        """Index of the lowest score in the (widened) range, and whether it is on an edge of all candidates."""
+        """Index of the lowest score in the (widened) range, and whether it is on an edge of all candidates.
+
+        The bottom of the automatic grid is a floor, not an edge (see the module).
+        """
         lo, hi = self.start
         finite = np.where(np.isfinite(scores), scores, np.inf)
         while True:
@@ -82,7 +92,7 @@ class _Lambdas:
             if self.widen and k == hi and hi < len(scores) - 1:
                 hi = min(len(scores) - 1, hi + LAMBDA_STEPS_PER_WIDENING)
             else:
-                return k, len(scores) > 2 and k in (0, len(scores) - 1)
+                return k, len(scores) > 2 and (k == len(scores) - 1 or (k == 0 and not self.widen))
 
     def grid(self, scores: np.ndarray) -> np.ndarray:
         """The widened grid whose minimum :meth:`best` returned (for reporting)."""
@@ -105,6 +115,7 @@ class _Axis:
         d = pdist(Z[:, list(coordinate.columns)])
         d = d[d > 0]
         low, high = (np.quantile(d, 0.05), 4.0 * np.quantile(d, 0.95)) if d.size else (1.0, 1.0)
+        low, high = np.clip([low, high], *coordinate.bounds)
         self.log0 = np.log(low)
         self.step = np.log(high / low) / (GRID_POINTS - 1) if high > low else 0.0
         self.lo, self.hi = 0, GRID_POINTS - 1 if self.step > 0 else 0
@@ -169,7 +180,7 @@ def _walk(scorer: _Scorer, position: list[float], current: float, i: int, step: 
                 break
             trial = position[:i] + [k] + position[i + 1 :]
             score = scorer.score(tuple(trial))
-            if not score < current:
+            if not score < current * (1.0 - TOLERANCE):
                 break
             position, current, moved = trial, score, True
         if moved:
