@@ -202,9 +202,9 @@ def test_automatic_selection_agrees_with_an_explicit_leave_one_out_loop():
     # ... lambda is the explicit argmin over the searched grid at the selected length scales ...
     explicit = [refit_loo(prior, X, U, Y, ell_x, ell_u, g) for g in sel.regularizations]
     assert lam == sel.regularizations[int(np.argmin(explicit))]
-    # ... and no quarter grid step of either length scale lowers the explicit error by more than 0.1 %
+    # ... and no half grid step (the fine stage's) of either length scale lowers the explicit error by more than 0.1 %
     for name, grid in sel.grids.items():
-        ratio = (grid[1] / grid[0]) ** 0.25
+        ratio = (grid[1] / grid[0]) ** 0.5
         for factor in (ratio, 1 / ratio):
             ells = (ell_x * factor, ell_u) if name.startswith("first") else (ell_x, ell_u * factor)
             best = min(refit_loo(prior, X, U, Y, *ells, g) for g in sel.regularizations)

@@ -27,8 +27,9 @@ The algorithm (constants of this module, in capitals):
    plateau (e.g. residuals that are constant over the data, where every wide kernel scores the
    same to 1e-5) it stops where the plateau begins instead of walking to the widest grid.
 3. **Fine stage** on ``subsample`` random samples (a superset of the coarse ones; all samples
-   when there are fewer): a compass search from the coarse optimum with the grid step halved,
-   then halved again, inside the widened grids.
+   when there are fewer): the same walks from the coarse optimum with half the grid step
+   (``REFINEMENTS = 2`` adds a quarter step: on the unicycle data at M = 500 it doubles the time
+   and lowers the leave-one-out score by at most 1 %).
 4. **lambda on all samples** when there are more than ``subsample``: the leave-one-out profile of
    the Nystroem approximation of the full Gram matrix on the fine-stage samples as landmarks,
    ``O(M m^2)`` instead of ``O(M^3)`` (:func:`nystroem_profile`).
@@ -60,7 +61,7 @@ GRID_POINTS = 5
 COARSE_SAMPLES = 300
 SUBSAMPLE = 1000
 MAX_WIDENINGS = 3
-REFINEMENTS = 2
+REFINEMENTS = 1  # fine-stage steps: half a grid step (2: then a quarter)
 MAX_PASSES = 6
 TOLERANCE = 1e-3  # a move must lower the score by this fraction
 DEFAULT_REGULARIZATION_GRID = np.logspace(-10, 0, 21)
@@ -210,7 +211,7 @@ def _descend(scorer: _Scorer, position: list[float], step: float) -> list[float]
 
 
 def _fine(scorer: _Scorer, position: list[float]) -> list[float]:
-    """Coordinate-wise walks from ``position`` with half, then quarter grid steps (automatic grids only)."""
+    """Coordinate-wise walks from ``position`` with half (then quarter) grid steps (automatic grids only)."""
     for step in (0.5, 0.25)[:REFINEMENTS]:
         position = _descend(scorer, position, step)
     return position
