@@ -51,7 +51,7 @@ from scipy.spatial.distance import pdist
 
 from ..base.errors import SingularGramError
 from ..blocks.kernels import Kernel
-from .selection import Coordinate, HyperparameterSelection, loo_profile
+from .selection import Coordinate, HyperparameterSelection, loo_profile, output_chunks
 
 __all__ = ["search_hyperparameters", "nystroem_profile"]
 
@@ -249,9 +249,12 @@ def nystroem_profile(kernel: Kernel, Z: np.ndarray, landmarks: np.ndarray, targe
     h = s[:, None] / (s[:, None] + regularizations[None, :])  # (r, n_lambdas)
     leverage = 1.0 - (U * U) @ h
     M, n_out = targets.shape
-    fitted = U @ (h[:, :, None] * (U.T @ targets)[:, None, :]).reshape(len(s), -1)
-    residuals = targets[:, None, :] - fitted.reshape(M, len(regularizations), n_out)
-    squared = np.sum(residuals**2, axis=2)
+    projected = U.T @ targets
+    squared = np.zeros_like(leverage)
+    for cols in output_chunks(M * len(regularizations), n_out):
+        fitted = U @ (h[:, :, None] * projected[:, None, cols]).reshape(len(s), -1)
+        residuals = targets[:, None, cols] - fitted.reshape(M, len(regularizations), -1)
+        squared += np.sum(residuals**2, axis=2)
     return np.sum(squared / leverage**2, axis=0) / targets.size
 
 

@@ -203,8 +203,10 @@ def loo_profile(eigenvalues: np.ndarray, eigenvectors: np.ndarray, targets: np.n
     leverage = (q * q) @ shrink  # diagonals of I - H, (M, n_lambdas)
     n_out = targets.shape[1]
     if n_out <= targets.shape[0]:
-        residuals = q @ (shrink[:, :, None] * qt[:, None, :]).reshape(q.shape[0], -1)
-        squared = np.sum(residuals.reshape(q.shape[0], len(lams), n_out) ** 2, axis=2)
+        squared = np.zeros_like(leverage)
+        for cols in output_chunks(q.shape[0] * len(lams), n_out):
+            residuals = q @ (shrink[:, :, None] * qt[:, None, cols]).reshape(q.shape[0], -1)
+            squared += np.sum(residuals.reshape(q.shape[0], len(lams), -1) ** 2, axis=2)
     else:
         # Many outputs (e.g. whole trajectories): work with the (M, M) Gram of the rotated targets
         # instead of the (M, n_outputs) residuals, so that each lambda costs O(M^3), not O(M^2 n_outputs).
@@ -214,6 +216,12 @@ def loo_profile(eigenvalues: np.ndarray, eigenvectors: np.ndarray, targets: np.n
             rotated = q * shrink[:, k]  # Q diag(shrink): the residuals are rotated @ qt
             squared[:, k] = np.einsum("ij,ij->i", rotated @ target_gram, rotated)
     return np.sum(squared / leverage**2, axis=0) / targets.size
+
+
+def output_chunks(rows: int, n_outputs: int, budget: int = 1 << 24) -> list[slice]:
+    """Slices of the outputs such that a (rows, chunk) array holds at most about ``budget`` entries."""
+    size = max(1, budget // max(rows, 1))
+    return [slice(start, min(start + size, n_outputs)) for start in range(0, n_outputs, size)]
 
 
 def select_by_loo(
