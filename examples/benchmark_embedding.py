@@ -78,13 +78,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="sizes 200 and 500, 2 repeats")
     parser.add_argument("--out", type=Path, default=None, help="directory for benchmark_embedding.json")
-    parser.add_argument("--selection-sizes", type=int, nargs="*", default=None, help="M of the selection section (default 500 5000; --quick: 80 160)")
+    parser.add_argument("--selection-sizes", type=int, nargs="*", default=None, help="M of the selection section (default 500 5000; --quick: 60 120)")
     _blas.add_argument(parser)
     args = parser.parse_args(argv)
     if args.sizes is None:
         args.sizes = [200, 500] if args.quick else [500, 1000, 2000, 5000]
     if args.selection_sizes is None:
-        args.selection_sizes = [80, 160] if args.quick else [500, 5000]
+        args.selection_sizes = [60, 120] if args.quick else [500, 5000]
     if args.quick:
         args.repeats = min(args.repeats, 2)
     load = os.getloadavg()

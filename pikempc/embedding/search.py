@@ -34,6 +34,10 @@ The algorithm (constants of this module, in capitals):
    the Nystroem approximation of the full Gram matrix on the fine-stage samples as landmarks,
    ``O(M m^2)`` instead of ``O(M^3)`` (:func:`nystroem_profile`).
 
+The eigendecompositions use LAPACK's divide and conquer (``driver="evd"``): 10-25 % faster
+than scipy's default here single-threaded, and much less slowed down by OpenBLAS threads
+competing with other processes.
+
 A value still on an edge of its widest grid is reported in ``at_edge`` (the estimator warns with
 :class:`~pikempc.SelectionAtGridEdgeWarning`). User grids are searched as given: no widening, no
 refinement, no warning. The subsamples are drawn with ``numpy.random.default_rng(0)``, so a
@@ -161,7 +165,7 @@ class _Scorer:
 
     def profile(self, position: tuple[float, ...]) -> np.ndarray:
         if position not in self.cache:
-            s, q = scipy.linalg.eigh(self.kernel_at(position).gram(self.Z), check_finite=False)
+            s, q = scipy.linalg.eigh(self.kernel_at(position).gram(self.Z), check_finite=False, driver="evd")
             self.cache[position] = loo_profile(s, q, self.targets, self.lambdas.values)
         return self.cache[position]
 
@@ -240,10 +244,10 @@ def nystroem_profile(kernel: Kernel, Z: np.ndarray, landmarks: np.ndarray, targe
     ndarray of shape (n_lambdas,)
         Mean squared leave-one-out errors (the same normalisation as :func:`~pikempc.loo_errors`).
     """
-    e, V = scipy.linalg.eigh(kernel.gram(Z[landmarks]), check_finite=False)
+    e, V = scipy.linalg.eigh(kernel.gram(Z[landmarks]), check_finite=False, driver="evd")
     keep = e > 1e-10 * max(float(e[-1]), 0.0)
     B = kernel.evaluate(Z, Z[landmarks]) @ (V[:, keep] / np.sqrt(e[keep]))
-    s, W = scipy.linalg.eigh(B.T @ B, check_finite=False)
+    s, W = scipy.linalg.eigh(B.T @ B, check_finite=False, driver="evd")
     keep = s > 1e-10 * max(float(s[-1]), 0.0)
     s, U = s[keep], B @ (W[:, keep] / np.sqrt(s[keep]))
     h = s[:, None] / (s[:, None] + regularizations[None, :])  # (r, n_lambdas)
