@@ -34,6 +34,14 @@ The algorithm (constants of this module, in capitals):
    the Nystroem approximation of the full Gram matrix on the fine-stage samples as landmarks,
    ``O(M m^2)`` instead of ``O(M^3)`` (:func:`nystroem_profile`).
 
+Accuracy (unicycle data of PAPER.md 5.3, ``standardize=True``, PIKE and data-driven, measured
+with single-threaded BLAS): at M = 500 the search scores within 0.2 % of the exhaustive search
+over every pair of its final grids (0.2 s against 0.9-1.2 s); at M = 2000 (3 seeds) the subsample
+and Nystroem steps select the same values as the same search on all samples in 4 of 6 cases,
+with an exact leave-one-out error on all samples equal or up to 0.5 % lower; at
+M = 5000 (PIKE: the same values; data-driven: 0.3 % higher, lambda one decade apart) in 2-3 s
+against 85-186 s. The Nystroem score is within 1 % of the exact one in these cases.
+
 The eigendecompositions use LAPACK's divide and conquer (``driver="evd"``): 10-25 % faster
 than scipy's default here single-threaded, and much less slowed down by OpenBLAS threads
 competing with other processes.

@@ -116,7 +116,7 @@ def length_scale_coordinates(kernel: Kernel, n_columns: int, per_dimension: bool
 
 @dataclass(frozen=True, kw_only=True)
 class HyperparameterSelection:
-    """Outcome of :func:`search_hyperparameters`.
+    """Outcome of the automatic search (:func:`pikempc.embedding.search.search_hyperparameters`).
 
     Attributes
     ----------
@@ -126,7 +126,8 @@ class HyperparameterSelection:
         Selected value of each searched length scale, by hyperparameter name (an array of shape
         (d,) for a per-dimension one); ``kernel.with_hyperparameters(**hyperparameters)`` applies them.
     score : float
-        Mean squared leave-one-out error at the selection, on the samples that selected lambda.
+        Mean squared leave-one-out error at the selection: exact on all samples when they are at
+        most ``n_search_samples``, else of the Nystroem approximation on all of them.
     at_edge : tuple of str
         The hyperparameters (``"regularization"``, or a :attr:`Coordinate.label`) whose selected
         value sits on an edge of its widest grid.
@@ -163,7 +164,8 @@ class HyperparameterSelection:
 
     @property
     def input_length_scale(self) -> Any:
-        """The selected length scale of the input kernel (None if not searched or autonomous)."""
+        """The selected length scale of the input kernel (None if not searched, autonomous, or shared:
+        a shared one is :attr:`state_length_scale`, named ``"length_scale"``)."""
         return self._factor("second__")
 
 

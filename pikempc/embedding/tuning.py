@@ -83,6 +83,7 @@ def select_hyperparameters(
     """
     lams = None if regularization_grid is None else check_positive(regularization_grid, "regularization_grid").ravel()
     ells = None if length_scale_grid is None else check_positive(length_scale_grid, "length_scale_grid").ravel()
+    subsample = None if subsample is None else as_int(subsample, "selection_subsample", minimum=2)
     if mode == "fixed" or (mode == "shared" and ells is not None):
         # the exhaustive search, as before the automatic one: no widening, no warning
         lams = DEFAULT_REGULARIZATION_GRID if lams is None else lams
@@ -98,7 +99,6 @@ def select_hyperparameters(
         coordinates = length_scale_coordinates(joint, Z.shape[1], per_dimension=mode == "per_dimension")
     if not coordinates:
         raise TypeError(f"length_scales={mode!r}: searching length scales needs a kernel that declares a length_scale hyperparameter, got {joint!r}")
-    subsample = None if subsample is None else as_int(subsample, "selection_subsample", minimum=2)
     result = search_hyperparameters(
         joint, Z, targets, coordinates=coordinates, length_scale_grid=ells, regularization_grid=lams, subsample=subsample
     )
