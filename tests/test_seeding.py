@@ -30,11 +30,11 @@ def test_seeder_excludes_non_finite_actions():
     class Values:
         actions = np.zeros((4, 1))
 
-        def values(self, x, reference):
+        def values(self, x, reference, weights=None):
             return np.array([np.nan, 3.0, np.inf, 1.0])
 
     best, J = ActionSeeder(Values()).best(np.zeros(1), np.zeros(0), n=4)
     np.testing.assert_array_equal(best, [3, 1])
-    assert ActionSeeder(type("V", (), {"actions": np.zeros((1, 1)), "values": lambda s, x, r: np.array([np.nan])})()).best(
+    assert ActionSeeder(type("V", (), {"actions": np.zeros((1, 1)), "values": lambda s, x, r, w=None: np.array([np.nan])})()).best(
         np.zeros(1), np.zeros(0)
     )[0].size == 0

@@ -70,8 +70,10 @@ class ActionValues:
     def n_actions(self) -> int:
         return int(self.actions.shape[0])
 
-    def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:  # pragma: no cover
+    def values(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:  # pragma: no cover
         """Expected value of the cost for every action, array of shape (P,).
+
+        ``weights`` reuses the step's feature weights of an embedding (ignored by a model).
 
         Entries may be NaN or inf where the model (or prior) is undefined at ``x``: the
         controllers check them (see :class:`~pikempc.control.ActionSetController`).
@@ -130,7 +132,7 @@ class ModelActionValues(ActionValues):
         """``f(x, a_j)`` for every action, array of shape (P, n_states)."""
         return to_numpy(self._at_actions(x))
 
-    def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    def values(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         if self._cost_at_actions is not None:
             return to_numpy(self._cost_at_actions(x, reference)).ravel()
         return self.cost.values(self.next_states(x), reference, finite=False)
@@ -212,8 +214,8 @@ class EmbeddedActionValues(ActionValues):
         """``c(f~(x, a_j); z)`` for every action, shape (P,), or 0.0 without a prior."""
         return self._costs.prior_part(x, reference)
 
-    def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        return self._costs.values(x, reference)
+    def values(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        return self._costs.values(x, reference, weights)
 
 
 class QuadraticActionValues(EmbeddedActionValues):

@@ -33,11 +33,7 @@ class ActionSeeder:
 
     def costs(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         """First-step expected cost of every action, shape (P,); ``weights`` reuses the step's feature weights."""
-        values = self.values
-        if weights is not None:
-            J = values.embedded_part(x, weights) + values.prior_part(x, reference)
-        else:
-            J = values.values(x, reference)
+        J = self.values.values(x, reference, weights)
         if self._input_part is not None:
             J = J + self._input_part(self.actions, reference[None, :]).ravel()
         return J

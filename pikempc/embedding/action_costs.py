@@ -80,7 +80,7 @@ class ActionCosts:
         self.embedded, self.basis = embedded, basis
         cost, emb = embedded.cost, basis.embedding
         self._prior_cost: ca.Function | None = None
-        if cost.quadratic is not None and emb.prior_ is not None and emb.prior_.has_symbolic:
+        if embedded.form == "paper" and cost.quadratic is not None and emb.prior_ is not None and emb.prior_.has_symbolic:
             self._prior_cost = step_at_actions(
                 emb.prior_.symbolic, emb.n_states_, basis.actions, owner=basis.prior_owner, jit=basis.jit, cost=cost
             )
@@ -94,7 +94,7 @@ class ActionCosts:
         return self.embedded.weights_at(reference)
 
     def embedded_part(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """``R(x)^T weights``, shape (P,)."""
+        """``R(x)^T weights``, shape (P,) (the paper form's data term)."""
         return self.basis.features.contract(x, weights)
 
     def prior_part(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray | float:
@@ -104,6 +104,14 @@ class ActionCosts:
         prior_y = self.basis.prior_next_states(x)
         return 0.0 if prior_y is None else self.embedded.cost.values(prior_y, reference, finite=False)
 
-    def values(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Expected cost of every action, shape (P,) (NaN or inf where the prior is undefined)."""
-        return self.embedded_part(x, self.weights(reference)) + self.prior_part(x, reference)
+    def values(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """Expected cost of every action, shape (P,) (NaN or inf where the prior is undefined).
+
+        ``weights`` reuses this step's :meth:`weights` (paper form) when the caller has them.
+        """
+        if self.embedded.form == "residual":
+            features = self.basis.features
+            prior = self.basis.prior_next_states(x)
+            return self.embedded.residual_values(prior, reference, lambda B: features.contract(x, B), lambda: features.matrix(x), finite=False)
+        w = self.weights(reference) if weights is None else weights
+        return self.embedded_part(x, w) + self.prior_part(x, reference)

@@ -1,12 +1,20 @@
 r"""The embedded expectation of a cost: the one place that turns a cost into expected values.
 
 For a fitted embedding with representation ``K(x, u)`` (:mod:`.representation`), samples
-``y_i``, prior predictions ``f~_i = f~(x_i, u_i)`` and a cost ``c(y; reference)``,
+``y_i``, prior predictions ``f~_i = f~(x_i, u_i)``, residuals ``r_i = y_i - f~_i`` and a cost
+``c(y; reference)``, the two forms (``KernelEmbedding(form=...)``, PAPER.md sections 3 and 6) are
 
-.. math:: \mathbb E[c(y) \mid x, u] \approx a(\mathrm{ref})^\top K(x, u) + c(\tilde f(x, u); \mathrm{ref}),
-          \qquad a = W\,(\mathbf c - \tilde{\mathbf c})
+.. math:: \text{paper:}\quad \mathbb E[c(y) \mid x, u] \approx a(\mathrm{ref})^\top K(x, u) + c(\tilde f(x, u); \mathrm{ref}),
+          \qquad a = W\,(\mathbf c - \tilde{\mathbf c}),
 
-(PAPER.md section 3; without a prior both prior terms vanish). :class:`EmbeddedCost` offers the
+.. math:: \text{residual:}\quad \mathbb E[c(y) \mid x, u] \approx c(\tilde f) + \sum_i \beta_i(x, u)
+          \bigl[c(\tilde f + r_i) - c(\tilde f)\bigr], \qquad \beta = W K(x, u),\ \tilde f = \tilde f(x, u)
+
+(without a prior both are the data-driven embedding ``a^T K`` with ``a = W c``). For a quadratic
+cost ``|s(y) - z|^2_D`` the residual form is ``|s(f~) - z|^2_D + 2 m^T D (s(f~) - z) + v`` with
+``[m, v] = K^T W [S(R), |S(R)|^2_D]`` (a basis solved once: the corrected mean's cost plus the
+embedded residual spread); for other costs it needs ``beta`` itself, O(n_features^2) per query.
+:class:`EmbeddedCost` offers the
 feature weights ``a`` (solved, through the affine-in-the-reference basis for a quadratic cost, or
 once for a cost without reference), numeric values at ``(X, U)``, the CasADi expression in
 ``(x, u, reference, weights)``, and the factored evaluator over a finite action set
@@ -16,6 +24,7 @@ chance constraints share.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -31,6 +40,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["EmbeddedCost"]
 
+_NO_WEIGHTS = np.zeros(0)
+_NO_WEIGHTS.setflags(write=False)
+
 
 class EmbeddedCost:
     r"""``J(x, u; reference) = a(reference)^T K(x, u) + c(f~(x, u); reference)`` for one cost.
@@ -42,18 +54,25 @@ class EmbeddedCost:
     ----------
     cost : Cost
     n_reference : int
+    form : str
+        ``"paper"`` or ``"residual"`` (the embedding's ``form_``).
     n_weights : int
-        The number of feature weights (the embedding's ``n_features``).
+        The number of per-reference feature weights the expression takes: the embedding's
+        ``n_features`` in the paper form, 0 in the residual form (its weights depend on the
+        query's prior prediction and are built into the expression).
     """
 
     def __init__(self, embedding: "KernelEmbedding", *, cost: Cost) -> None:
         embedding.check_fitted()
         self.embedding, self.cost = embedding, cost
         self.n_reference = cost.n_reference
-        self.n_weights = embedding.representation_.n_features
+        self.form = embedding.form_
+        self.n_weights = embedding.representation_.n_features if self.form == "paper" else 0
         cost.check_on(embedding.Y_)
         self._fixed: np.ndarray | None = None
         self._basis: np.ndarray | None = None
+        self._spread_basis: np.ndarray | None = None
+        self._inverse: np.ndarray | None = None
         self._function: ca.Function | None = None
 
     def __repr__(self) -> str:
@@ -75,6 +94,8 @@ class EmbeddedCost:
 
     def weights_at(self, reference: np.ndarray) -> np.ndarray:
         """:meth:`weights` for an already validated reference (hot path of the controllers)."""
+        if self.form == "residual":
+            return _NO_WEIGHTS
         if self.n_reference == 0:
             if self._fixed is None:
                 self._fixed = self._solve(reference)
@@ -113,14 +134,58 @@ class EmbeddedCost:
             self._basis = emb.representation_.solve(np.hstack([q[:, None], s, ones]))
         return self._basis
 
+    # ----------------------------------------------------------------- residual form
+    def _residual_basis(self) -> np.ndarray:
+        """``W [S(R), |S(R)|^2_D]`` (n_features, n_reference + 1) of a quadratic cost, solved once."""
+        if self._spread_basis is None:
+            emb, form = self.embedding, self.cost.quadratic
+            S = emb.Y_[:, form.indices] - emb.prior_Y_[:, form.indices]
+            self._spread_basis = emb.representation_.solve(np.hstack([S, ((S * S) @ form.weights)[:, None]]))
+        return self._spread_basis
+
+    def residual_values(
+        self,
+        prior: np.ndarray,
+        reference: np.ndarray,
+        project: Callable[[np.ndarray], np.ndarray],
+        features: Callable[[], np.ndarray],
+        finite: bool = True,
+    ) -> np.ndarray:
+        """The residual form at n queries: shape (n,).
+
+        ``prior`` are their prior predictions (n, n_outputs); ``project(B)`` gives ``K^T B`` for
+        their features (n, k) (the quadratic path needs only that); ``features()`` their feature
+        rows (n, n_features) (the general path needs ``beta = W K``).
+        """
+        form = self.cost.quadratic
+        if form is not None:
+            s = prior[:, form.indices] - reference
+            value = (s * s) @ form.weights
+            if not self.embedding.representation_.n_features:
+                return value
+            m = project(self._residual_basis())  # (n, k + 1): K^T W [S(R), |S(R)|^2_D]
+            return value + 2.0 * np.einsum("ij,ij->i", m[:, :-1] * form.weights, s) + m[:, -1]
+        emb = self.embedding
+        base = self.cost.values(prior, reference, finite=finite)
+        if not emb.representation_.n_features:
+            return base
+        R = emb.Y_ - emb.prior_Y_
+        n, M = prior.shape[0], R.shape[0]
+        shifted = self.cost.values((prior[:, None, :] + R[None, :, :]).reshape(n * M, -1), reference, finite=finite).reshape(n, M)
+        beta = emb.representation_.sample_weights(features())
+        return base + np.einsum("ij,ij->i", beta, shifted - base[:, None])
+
     # ----------------------------------------------------------------- values
     def __call__(self, X: Any, U: Any = None, reference: Any = None) -> np.ndarray:
         """Numeric ``J`` for every row of X (and U), array of shape (n,)."""
         emb = self.embedding
         X, U = emb._inputs(X, U)
         r = self._reference(reference)
-        value = emb.representation_.features(np.hstack([X, U])) @ self.weights_at(r)
+        features = emb.representation_.features(np.hstack([X, U]))
         prior = emb._prior(X, U)
+        if self.form == "residual":
+            return self.residual_values(prior, r, lambda B: features @ B, lambda: features)
+        value = features @ self.weights_at(r)
         return value if prior is None else value + self.cost.values(prior, r)
 
     # ----------------------------------------------------------------- symbolic
@@ -131,10 +196,33 @@ class EmbeddedCost:
         so that an NLP needing them for several expressions builds each once.
         """
         features, prior = self.embedding.symbolic_terms(x, u) if terms is None else terms
+        if self.form == "residual":
+            return self._residual_expression(features, prior, reference)
         value = ca.dot(weights, features) if self.n_weights else 0
         if prior is not None:
             value = value + self.cost.symbolic(prior, reference)
         return value
+
+    def _residual_expression(self, features: Any, prior: Any, reference: Any) -> Any:
+        emb, form = self.embedding, self.cost.quadratic
+        M = emb.representation_.n_features
+        if form is not None:
+            s = prior[[int(i) for i in form.indices]] - reference
+            value = ca.sum1(ca.DM(form.weights) * s**2)
+            if not M:
+                return value
+            m = ca.mtimes(ca.DM(self._residual_basis()).T, features)  # (k + 1, 1)
+            k = form.indices.shape[0]
+            return value + 2.0 * ca.dot(ca.DM(form.weights) * m[:k], s) + m[k]
+        base = self.cost.symbolic(prior, reference)
+        if not M:
+            return base
+        if self._inverse is None:  # W itself: a non-quadratic cost needs beta = W K symbolically
+            self._inverse = emb.representation_.solve(np.eye(M))
+        beta = ca.mtimes(ca.DM(self._inverse), features)
+        R = emb.Y_ - emb.prior_Y_
+        shifted = self.cost.function(emb.n_outputs_).map(M)(ca.repmat(prior, 1, M) + ca.DM(R.T), ca.repmat(reference, 1, M))
+        return base + ca.dot(beta, shifted.T - base)
 
     @property
     def function(self) -> ca.Function:

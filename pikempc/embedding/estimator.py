@@ -21,6 +21,9 @@ __all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
 
 DEFAULT_REGULARIZATION_GRID = np.logspace(-10, 0, 21)
 
+#: How a cost is embedded (see ``KernelEmbedding(form=...)``).
+FORMS = ("paper", "residual")
+
 
 class KernelEmbedding:
     r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
@@ -57,6 +60,13 @@ class KernelEmbedding:
         Length scales searched when ``regularization="loo"``: the value replaces the scalar
         ``length_scale`` hyperparameter of both kernels (any kernel that declares one, e.g.
         Gaussian). Default: keep the given kernels.
+    form : {"paper", "residual"}, default "paper"
+        How a cost is embedded (PAPER.md section 6). ``"paper"``: the regression of the cost
+        differences at the samples, ``(c(Y) - c(F~))^T W K + c(f~)``. ``"residual"``: the
+        residual distribution applied at the query's own prior prediction,
+        ``c(f~) + sum_i beta_i [c(f~ + r_i) - c(f~)]`` with ``r_i = y_i - f~_i`` and
+        ``beta = W K``. Both give the same mean prediction; without a prior both are the
+        data-driven embedding.
 
     Attributes
     ----------
@@ -65,6 +75,8 @@ class KernelEmbedding:
         Length of the feature vector ``K(x, u)`` (``n_samples_`` for this exact embedding).
     representation_ : Representation
         The feature space (features, symbolic features, solves); consumers size by ``n_features_``.
+    form_ : str
+        The form in use: ``form``, or ``"paper"`` without a prior (where both forms coincide).
     coef_ : ndarray of shape (n_features, n_outputs)
         ``W (Y - F~)``, so that the mean prediction is ``f~(x, u) + K(x, u)^T coef_``.
     regularization_ : float
@@ -85,6 +97,7 @@ class KernelEmbedding:
         standardize: bool = False,
         regularization_grid: Sequence[float] | None = None,
         length_scale_grid: Sequence[float] | None = None,
+        form: str = "paper",
     ) -> None:
         self.prior = prior
         self.kernel = kernel
@@ -93,10 +106,11 @@ class KernelEmbedding:
         self.standardize = standardize
         self.regularization_grid = regularization_grid
         self.length_scale_grid = length_scale_grid
+        self.form = form
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
-        return f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r})"
+        return f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r}, form={self.form!r})"
 
     # ------------------------------------------------------------------------------ fit
     def fit(self, X: Any, U: Any = None, Y: Any = None, **kwargs: Any) -> "KernelEmbedding":
@@ -119,6 +133,8 @@ class KernelEmbedding:
             raise TypeError("KernelEmbedding.fit() missing the targets Y: call fit(X, U, Y) or fit(X, Y=Y)")
         prior = as_prior(self.prior)
         lam = self._check_regularization()
+        if self.form not in FORMS:
+            raise ValidationError(f"form: expected one of {list(FORMS)}, got {self.form!r}")
         X = as_samples(X, "X")
         M = X.shape[0]
         U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
@@ -131,6 +147,7 @@ class KernelEmbedding:
         self.n_states_, self.n_inputs_, self.n_outputs_ = X.shape[1], U.shape[1], Y.shape[1]
         self.n_samples_ = M
         self.prior_ = prior
+        self.form_ = self.form if prior is not None else "paper"
         self.X_, self.U_, self.Y_, self.prior_Y_ = X, U, Y, (prior_Y if prior is not None else None)
         self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_

@@ -68,12 +68,24 @@ class ActionFeatures:
         #: ``L(U, A)``, shape (n_features, P).
         self.input_gram = input_gram
 
+    def _state_column(self, x: np.ndarray) -> np.ndarray:
+        return self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
+
     def contract(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """``R(x)^T weights`` for a state (n_states,) and feature weights (n_features,): shape (P,)."""
+        """``R(x)^T weights`` for a state (n_states,) and feature weights (n_features,) or (n_features, k):
+        shape (P,) or (P, k)."""
         if self._state_kernel is None:
-            return np.zeros(self.input_gram.shape[1])
-        k = self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
-        return (weights * k) @ self.input_gram
+            return np.zeros((self.input_gram.shape[1],) + weights.shape[1:])
+        k = self._state_column(x)
+        if weights.ndim == 1:
+            return (weights * k) @ self.input_gram
+        return self.input_gram.T @ (k[:, None] * weights)
+
+    def matrix(self, x: np.ndarray) -> np.ndarray:
+        """``R(x)^T``: the feature rows of the P actions at state ``x``, shape (P, n_features)."""
+        if self._state_kernel is None:
+            return np.zeros((self.input_gram.shape[1], 0))
+        return (self._state_column(x)[:, None] * self.input_gram).T
 
 
 class ExactRepresentation(Representation):
