@@ -3,7 +3,8 @@
 Prints, each as the median over repetitions:
 
 1. one action-set control step at M = 500, P = 210 (PIKE, quadratic fast path), also with
-   the JIT-compiled prior (1b) and as the LP with two chance constraints (1c);
+   the JIT-compiled prior (1b), as the LP with two chance constraints (1c), and in the
+   residual form (1d, against the paper form in the same runs; 1e the residual LP);
 2. a whole 60-step closed-loop run at M = 500 including the fit (fixed lambda) and the
    controller's precomputation, for PIKE and for the data-driven embedding;
 3. the same for the data-driven embedding at M = 5000, with the Gram / Cholesky breakdown;
@@ -125,6 +126,24 @@ def main(args: argparse.Namespace) -> dict:
     )
     out["lp_step_M500_P210_two_chance_constraints"] = {"median_ms": _ms(steps)}
     print(f"[1c] LP step with two chance constraints, M=500, P=210: median {np.median(steps) * 1e3:.3f} ms")
+
+    # 1d. the residual form (PAPER.md section 6) against the paper form, runs interleaved (same machine state)
+    residual_emb = pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(0.75), regularization=LAMBDA, form="residual").fit(data.X[:500], data.U[:500], data.Y[:500])
+    residual = pk.ActionSetController(residual_emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]))
+    paired: dict[str, list] = {"paper": [], "residual": []}
+    for r in range(reps):
+        for name, c in (("paper", ctrl), ("residual", residual)):
+            paired[name].append(pk.simulate(uc.true_model(), c, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times)
+    paper_ms, residual_ms = (_ms(np.concatenate(paired[k])) for k in ("paper", "residual"))
+    out["action_set_step_M500_P210_residual_form"] = {"median_ms": residual_ms, "paper_form_median_ms": paper_ms, "ratio_to_paper_form": residual_ms / paper_ms}
+    print(f"[1d] residual-form action-set step: median {residual_ms:.3f} ms, paper form {paper_ms:.3f} ms in the same runs "
+          f"(ratio {residual_ms / paper_ms:.2f}, target <= 1.2)")
+    lp_residual = pk.ActionSetController(residual_emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=chance, rng=0)
+    steps = np.concatenate(
+        [pk.simulate(uc.true_model(), lp_residual, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
+    )
+    out["lp_step_M500_P210_two_chance_constraints_residual_form"] = {"median_ms": _ms(steps)}
+    print(f"[1e] residual-form LP step with two chance constraints (indicators: O(M^2 P) per step): median {np.median(steps) * 1e3:.3f} ms")
 
     # 2. whole 60-step run including the fit
     for name, p in (("PIKE", prior), ("data-driven", None)):

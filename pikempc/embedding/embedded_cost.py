@@ -160,11 +160,10 @@ class EmbeddedCost:
         form = self.cost.quadratic
         if form is not None:
             s = prior[:, form.indices] - reference
-            value = (s * s) @ form.weights
             if not self.embedding.representation_.n_features:
-                return value
+                return (s * s) @ form.weights
             m = project(self._residual_basis())  # (n, k + 1): K^T W [S(R), |S(R)|^2_D]
-            return value + 2.0 * np.einsum("ij,ij->i", m[:, :-1] * form.weights, s) + m[:, -1]
+            return (s * (s + 2.0 * m[:, :-1])) @ form.weights + m[:, -1]
         emb = self.embedding
         base = self.cost.values(prior, reference, finite=finite)
         if not emb.representation_.n_features:
