@@ -149,3 +149,14 @@ def test_controllers_run_in_the_residual_form(data):
 def test_unknown_form_is_a_clear_error(data):
     with pytest.raises(pk.ValidationError, match=r"form: expected one of \['paper', 'residual'\], got 'mean'"):
         _fit(data, "mean")
+
+
+def test_costs_quadratic_in_y_are_detected_symbolically():
+    tracking = pk.TrackingCost([0, 2], weights=[1.0, 4.0])
+    written = pk.Cost(lambda y, reference: (y[0] - reference[0]) ** 2 + 4.0 * (y[2] - reference[1]) ** 2, n_reference=2)
+    np.testing.assert_allclose(written.hessian(3), tracking.hessian(3), atol=1e-14)
+    Y, r = np.random.default_rng(0).normal(size=(5, 3)), np.array([0.3, -0.2])
+    np.testing.assert_allclose(written.gradient_values(Y, r), tracking.gradient_values(Y, r), rtol=1e-14)
+    assert pk.Cost(lambda y, reference: ca.cos(y[0]), n_reference=0).hessian(2) is None
+    assert pk.Cost(lambda y, reference: reference[0] * y[0] ** 2, n_reference=1).hessian(1) is None  # depends on the reference
+    assert pk.NumericCost(lambda Y, r: Y[:, 0] ** 2).hessian(1) is None

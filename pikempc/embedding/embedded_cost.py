@@ -10,10 +10,11 @@ For a fitted embedding with representation ``K(x, u)`` (:mod:`.representation`),
 .. math:: \text{residual:}\quad \mathbb E[c(y) \mid x, u] \approx c(\tilde f) + \sum_i \beta_i(x, u)
           \bigl[c(\tilde f + r_i) - c(\tilde f)\bigr], \qquad \beta = W K(x, u),\ \tilde f = \tilde f(x, u)
 
-(without a prior both are the data-driven embedding ``a^T K`` with ``a = W c``). For a quadratic
-cost ``|s(y) - z|^2_D`` the residual form is ``|s(f~) - z|^2_D + 2 m^T D (s(f~) - z) + v`` with
-``[m, v] = K^T W [S(R), |S(R)|^2_D]`` (a basis solved once: the corrected mean's cost plus the
-embedded residual spread); for other costs it needs ``beta`` itself, O(n_features^2) per query.
+(without a prior both are the data-driven embedding ``a^T K`` with ``a = W c``). For a cost
+quadratic in y (constant Hessian H, detected symbolically; e.g. any tracking cost) the residual
+form is exactly ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m = coef^T K`` and the
+embedded spread ``v = K^T W q``, ``q_i = r_i^T H r_i / 2`` (a basis solved once, O(n_features)
+per query); for other costs it needs ``beta`` itself, O(n_features^2) per query.
 :class:`EmbeddedCost` offers the
 feature weights ``a`` (solved, through the affine-in-the-reference basis for a quadratic cost, or
 once for a cost without reference), numeric values at ``(X, U)``, the CasADi expression in
@@ -135,12 +136,17 @@ class EmbeddedCost:
         return self._basis
 
     # ----------------------------------------------------------------- residual form
-    def _residual_basis(self) -> np.ndarray:
-        """``W [S(R), |S(R)|^2_D]`` (n_features, n_reference + 1) of a quadratic cost, solved once."""
+    def _residual_basis(self) -> np.ndarray | None:
+        """``[coef, W q]`` (n_features, n_outputs + 1) for a cost quadratic in y, with ``q_i = r_i^T H r_i / 2``
+        (H its constant Hessian): solved once; None for any other cost."""
         if self._spread_basis is None:
-            emb, form = self.embedding, self.cost.quadratic
-            S = emb.Y_[:, form.indices] - emb.prior_Y_[:, form.indices]
-            self._spread_basis = emb.representation_.solve(np.hstack([S, ((S * S) @ form.weights)[:, None]]))
+            emb = self.embedding
+            H = self.cost.hessian(emb.n_outputs_)
+            if H is None:
+                return None
+            R = emb.Y_ - emb.prior_Y_
+            spread = 0.5 * np.einsum("ij,jk,ik->i", R, H, R)
+            self._spread_basis = np.hstack([emb.coef_, emb.representation_.solve(spread)[:, None]])
         return self._spread_basis
 
     def residual_values(
@@ -154,20 +160,19 @@ class EmbeddedCost:
         """The residual form at n queries: shape (n,).
 
         ``prior`` are their prior predictions (n, n_outputs); ``project(B)`` gives ``K^T B`` for
-        their features (n, k) (the quadratic path needs only that); ``features()`` their feature
-        rows (n, n_features) (the general path needs ``beta = W K``).
+        their features (n, k) (a cost quadratic in y needs only that: exactly
+        ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m`` and the embedded spread
+        ``v``); ``features()`` gives their feature rows (n, n_features) (any other cost needs
+        ``beta = W K``, O(n_features^2) per query).
         """
-        form = self.cost.quadratic
-        if form is not None:
-            s = prior[:, form.indices] - reference
-            if not self.embedding.representation_.n_features:
-                return (s * s) @ form.weights
-            m = project(self._residual_basis())  # (n, k + 1): K^T W [S(R), |S(R)|^2_D]
-            return (s * (s + 2.0 * m[:, :-1])) @ form.weights + m[:, -1]
         emb = self.embedding
         base = self.cost.values(prior, reference, finite=finite)
         if not emb.representation_.n_features:
             return base
+        basis = self._residual_basis()
+        if basis is not None:
+            m = project(basis)  # (n, n_outputs + 1): K^T [coef, W q]
+            return base + np.einsum("ij,ij->i", self.cost.gradient_values(prior, reference), m[:, :-1]) + m[:, -1]
         R = emb.Y_ - emb.prior_Y_
         n, M = prior.shape[0], R.shape[0]
         shifted = self.cost.values((prior[:, None, :] + R[None, :, :]).reshape(n * M, -1), reference, finite=finite).reshape(n, M)
@@ -203,20 +208,16 @@ class EmbeddedCost:
         return value
 
     def _residual_expression(self, features: Any, prior: Any, reference: Any) -> Any:
-        emb, form = self.embedding, self.cost.quadratic
+        emb = self.embedding
         M = emb.representation_.n_features
-        if form is not None:
-            s = prior[[int(i) for i in form.indices]] - reference
-            value = ca.sum1(ca.DM(form.weights) * s**2)
-            if not M:
-                return value
-            m = ca.mtimes(ca.DM(self._residual_basis()).T, features)  # (k + 1, 1)
-            k = form.indices.shape[0]
-            return value + 2.0 * ca.dot(ca.DM(form.weights) * m[:k], s) + m[k]
         base = self.cost.symbolic(prior, reference)
         if not M:
             return base
-        if self._inverse is None:  # W itself: a non-quadratic cost needs beta = W K symbolically
+        basis = self._residual_basis()
+        if basis is not None:
+            m = ca.mtimes(ca.DM(basis).T, features)  # (n_outputs + 1, 1)
+            return base + ca.dot(self.cost.gradient(prior, reference), m[: emb.n_outputs_]) + m[emb.n_outputs_]
+        if self._inverse is None:  # W itself: a cost not quadratic in y needs beta = W K symbolically
             self._inverse = emb.representation_.solve(np.eye(M))
         beta = ca.mtimes(ca.DM(self._inverse), features)
         R = emb.Y_ - emb.prior_Y_

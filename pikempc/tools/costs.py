@@ -63,6 +63,7 @@ class Cost:
         self.name = str(name)
         self._functions: dict[int, ca.Function] = {}
         self._batch: dict[int, BatchFunction] = {}
+        self._derivatives: dict[int, tuple[ca.Function, np.ndarray | None]] = {}
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, n_reference={self.n_reference})"
@@ -113,6 +114,35 @@ class Cost:
             raise NonFiniteError(f"{self.name}: expected finite values, got non-finite values (NaN or inf)")
         return values
 
+    def _derivative(self, n_outputs: int) -> tuple[ca.Function, np.ndarray | None]:
+        """The gradient Function ``(y, reference) -> dc/dy`` and the Hessian in y if it is constant."""
+        if n_outputs not in self._derivatives:
+            f = self.function(n_outputs)
+            y, reference = ca.SX.sym("y", n_outputs), ca.SX.sym("reference", self.n_reference)
+            value = f(y, reference)
+            gradient = ca.gradient(value, y)
+            hessian = ca.jacobian(gradient, y)
+            constant = not ca.depends_on(hessian, ca.vertcat(y, reference))
+            H = np.asarray(ca.DM(ca.evalf(hessian)).full()) if constant else None
+            grad_fn = ca.Function(f"{self.name}_gradient", [y, reference], [gradient], ["y", "reference"], ["dc_dy"])
+            self._derivatives[n_outputs] = (grad_fn, H)
+        return self._derivatives[n_outputs]
+
+    def hessian(self, n_outputs: int) -> np.ndarray | None:
+        """The Hessian ``d^2 c / dy^2`` (n_outputs, n_outputs) when it is constant (c quadratic in y), else None."""
+        return self._derivative(n_outputs)[1]
+
+    def gradient(self, y: Any, reference: Any) -> Any:
+        """``dc/dy`` on CasADi columns (or numeric vectors) ``y`` and ``reference``: a column."""
+        return self._derivative(int(y.shape[0]))[0](y, reference)
+
+    def gradient_values(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """``dc/dy`` at every row of ``Y`` (n, n_outputs): shape (n, n_outputs)."""
+        key = -Y.shape[1] - 1  # the gradient's batch form, next to the value's
+        if key not in self._batch:
+            self._batch[key] = BatchFunction(self._derivative(Y.shape[1])[0])
+        return self._batch[key](Y, np.asarray(reference, dtype=np.float64).reshape(1, -1))
+
     def check_outputs(self, n_outputs: int) -> None:
         """Raise a clear error unless the cost applies to next states of ``n_outputs`` entries."""
         self.function(n_outputs)
@@ -146,6 +176,9 @@ class NumericCost(Cost):
 
     def values(self, Y: np.ndarray, reference: np.ndarray, finite: bool = True) -> np.ndarray:
         return evaluate_cost(self.expression, Y, reference, self.name, finite)
+
+    def hessian(self, n_outputs: int) -> np.ndarray | None:
+        return None
 
     def check_outputs(self, n_outputs: int) -> None:
         self.values(np.zeros((2, n_outputs)), np.zeros(self.n_reference))
@@ -200,6 +233,16 @@ class TrackingCost(Cost):
     def values(self, Y: np.ndarray, reference: np.ndarray, finite: bool = True) -> np.ndarray:
         diff = Y[:, self.indices] - np.asarray(reference, dtype=np.float64)
         return (diff * diff) @ self.weights
+
+    def hessian(self, n_outputs: int) -> np.ndarray:
+        H = np.zeros((n_outputs, n_outputs))
+        H[self.indices, self.indices] = 2.0 * self.weights
+        return H
+
+    def gradient_values(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(Y)
+        out[:, self.indices] = 2.0 * self.weights * (Y[:, self.indices] - np.asarray(reference, dtype=np.float64))
+        return out
 
     def __call__(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Numeric cost of every row of ``Y`` (n, n_outputs) against ``reference`` (n_reference,): shape (n,)."""
