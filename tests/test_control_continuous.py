@@ -16,7 +16,7 @@ COST = pk.TrackingCost([0, 1])
 @pytest.fixture(scope="module")
 def warm():
     data = uc.sample_data(200, rng=11)
-    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3, form="paper").fit(data.X, data.U, data.Y)
     return pk.ActionSetController(emb, actions=uc.action_set((5, 11)), cost=COST)
 
 

@@ -26,7 +26,7 @@ def data():
 
 @pytest.fixture(scope="module")
 def pike(data):
-    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(ELL), regularization=LAM).fit(data.X, data.U, data.Y)
+    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(ELL), regularization=LAM, form="paper").fit(data.X, data.U, data.Y)
 
 
 def _dense_weights(data, values):

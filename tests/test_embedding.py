@@ -145,7 +145,7 @@ def test_expectation_of_identity_equals_predict(system):
 
 def test_expectation_matches_formula_for_nonlinear_cost(system):
     _, prior, X, U, Y, Xq, Uq = system
-    emb = make(prior).fit(X, U, Y)
+    emb = make(prior, form="paper").fit(X, U, Y)
     cost = lambda Yv: np.abs(Yv[:, 0] - 0.2) + (Yv[:, 1] > 0)  # noqa: E731
     c, ct = cost(Y), cost(prior(X, U))
     G = product_rbf(X, U, X, U, SX, SU)

@@ -53,7 +53,17 @@ def test_first_step_cost_is_the_embedded_cost(embedding):
         assert float(tr.first_cost(tr.pack(U, X), p)) == pytest.approx(expected, rel=1e-10, abs=1e-12)
 
 
-def test_horizon_one_matches_continuous_controller(embedding):
+@pytest.fixture(scope="module")
+def paper_embedding():
+    data = uc.sample_data(200, rng=3)
+    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3, form="paper").fit(data.X, data.U, data.Y)
+
+
+def test_horizon_one_matches_continuous_controller(paper_embedding):
+    """The same one-step problem through two transcriptions. (In the residual form the two can settle in
+    different near-tied local minima of the turn rate after a few steps, so the closed loops are compared
+    in the paper form; the first-step costs of both forms are compared in test_first_step_cost_is_the_embedded_cost.)"""
+    embedding = paper_embedding
     cost = TrackingCost([0, 1])
     continuous = ContinuousController(ActionSetController(embedding, actions=uc.action_set(), cost=cost), box=uc.INPUT_BOX)
     mpc = MPCController(

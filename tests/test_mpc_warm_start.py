@@ -24,7 +24,8 @@ def stage(x, u, r):
 @pytest.fixture(scope="module")
 def embedding():
     data = uc.sample_data(300, rng=11)
-    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+    # the paper form: the iteration counts of the docstrings were measured with it
+    return pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3, form="paper").fit(data.X, data.U, data.Y)
 
 
 def _problem(emb, soft_chance=True):

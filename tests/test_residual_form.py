@@ -43,7 +43,13 @@ def test_residual_form_is_the_formula(data):
         beta = np.linalg.solve(G + LAM * np.eye(len(R)), product_rbf(data.X, data.U, x[None], u[None], ELL, ELL)[:, 0])
         expected = c(f[None], r)[0] + beta @ (c(f + R, r) - c(f[None], r)[0])
         assert embedded(x[None], u[None], r)[0] == pytest.approx(expected, rel=1e-8, abs=1e-10)
-        assert float(embedded.function(x, u, r, np.zeros(0))) == pytest.approx(expected, rel=1e-8, abs=1e-10)
+        # the CasADi form of a cost not quadratic in y: the second-order expansion in the residuals
+        grad = np.concatenate([2 * (f[:2] - r), [-np.sin(f[2])]])
+        hess = np.diag([2.0, 2.0, -np.cos(f[2])])
+        m, S = beta @ R, np.einsum("i,ij,ik->jk", beta, R, R)
+        second_order = c(f[None], r)[0] + grad @ m + 0.5 * np.sum(hess * S)
+        assert float(embedded.function(x, u, r, np.zeros(0))) == pytest.approx(second_order, rel=1e-8, abs=1e-10)
+        assert second_order == pytest.approx(expected, rel=1e-3, abs=1e-5)
 
 
 def test_residual_equals_paper_form_for_linear_costs(data):
@@ -160,3 +166,12 @@ def test_costs_quadratic_in_y_are_detected_symbolically():
     assert pk.Cost(lambda y, reference: ca.cos(y[0]), n_reference=0).hessian(2) is None
     assert pk.Cost(lambda y, reference: reference[0] * y[0] ** 2, n_reference=1).hessian(1) is None  # depends on the reference
     assert pk.NumericCost(lambda Y, r: Y[:, 0] ** 2).hessian(1) is None
+
+
+def test_continuous_controller_checks_a_given_casadi_cost_in_the_residual_form(data):
+    emb = _fit(data, "residual")
+    numeric = pk.ActionSetController(emb, actions=uc.action_set((3, 5)), cost=lambda Y, z: np.sum((Y[:, :2] - z) ** 2, axis=1), n_reference=2)
+    ok = pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, r: ca.sumsqr(y[:2] - r))
+    assert ok.embedded_cost.form == "residual"
+    with pytest.raises(pk.ValidationError, match="embedded values differ"):
+        pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, r: (y[0] - 3 * r[0]) ** 2 + (y[1] - 3 * r[1]) ** 2)

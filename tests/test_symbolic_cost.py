@@ -29,7 +29,7 @@ def fitted():
 
 def emb_for(prior, X, U, Y, standardize=False):
     return pk.KernelEmbedding(
-        prior=prior, kernel=pk.GaussianKernel(0.7), input_kernel=pk.GaussianKernel(1.1), regularization=1e-3, standardize=standardize
+        prior=prior, kernel=pk.GaussianKernel(0.7), input_kernel=pk.GaussianKernel(1.1), regularization=1e-3, standardize=standardize, form="paper"
     ).fit(X, U, Y)
 
 

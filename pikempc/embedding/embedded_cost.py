@@ -14,7 +14,10 @@ For a fitted embedding with representation ``K(x, u)`` (:mod:`.representation`),
 quadratic in y (constant Hessian H, detected symbolically; e.g. any tracking cost) the residual
 form is exactly ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m = coef^T K`` and the
 embedded spread ``v = K^T W q``, ``q_i = r_i^T H r_i / 2`` (a basis solved once, O(n_features)
-per query); for other costs it needs ``beta`` itself, O(n_features^2) per query.
+per query). For other costs the numeric values are exact (they need ``beta`` itself,
+O(n_features^2) per query), and the CasADi expression is the second-order expansion in the
+residuals, ``c(f~) + dc/dy . m + tr(d^2c/dy^2 S) / 2`` with the embedded second moment
+``S = K^T W [r_i r_i^T]`` (exact for quadratic costs; the NLPs stay O(n_features n_outputs^2)).
 :class:`EmbeddedCost` offers the
 feature weights ``a`` (solved, through the affine-in-the-reference basis for a quadratic cost, or
 once for a cost without reference), numeric values at ``(X, U)``, the CasADi expression in
@@ -73,7 +76,7 @@ class EmbeddedCost:
         self._fixed: np.ndarray | None = None
         self._basis: np.ndarray | None = None
         self._spread_basis: np.ndarray | None = None
-        self._inverse: np.ndarray | None = None
+        self._moments: np.ndarray | None = None
         self._function: ca.Function | None = None
 
     def __repr__(self) -> str:
@@ -207,22 +210,31 @@ class EmbeddedCost:
             value = value + self.cost.symbolic(prior, reference)
         return value
 
+    def _moment_basis(self) -> np.ndarray:
+        """``[coef, W vec(r r^T)]`` (n_features, n_outputs + n_outputs^2): the embedded residual mean and
+        second moment (for the symbolic residual form of a cost that is not quadratic in y), solved once."""
+        if self._moments is None:
+            emb = self.embedding
+            R = emb.Y_ - emb.prior_Y_
+            outer = np.einsum("ij,ik->ijk", R, R).reshape(R.shape[0], -1)
+            self._moments = np.hstack([emb.coef_, emb.representation_.solve(outer)])
+        return self._moments
+
     def _residual_expression(self, features: Any, prior: Any, reference: Any) -> Any:
         emb = self.embedding
-        M = emb.representation_.n_features
+        n, M = emb.n_outputs_, emb.representation_.n_features
         base = self.cost.symbolic(prior, reference)
         if not M:
             return base
         basis = self._residual_basis()
-        if basis is not None:
+        if basis is not None:  # exact: c(f~) + dc/dy . m + v
             m = ca.mtimes(ca.DM(basis).T, features)  # (n_outputs + 1, 1)
-            return base + ca.dot(self.cost.gradient(prior, reference), m[: emb.n_outputs_]) + m[emb.n_outputs_]
-        if self._inverse is None:  # W itself: a cost not quadratic in y needs beta = W K symbolically
-            self._inverse = emb.representation_.solve(np.eye(M))
-        beta = ca.mtimes(ca.DM(self._inverse), features)
-        R = emb.Y_ - emb.prior_Y_
-        shifted = self.cost.function(emb.n_outputs_).map(M)(ca.repmat(prior, 1, M) + ca.DM(R.T), ca.repmat(reference, 1, M))
-        return base + ca.dot(beta, shifted.T - base)
+            return base + ca.dot(self.cost.gradient(prior, reference), m[:n]) + m[n]
+        # any other cost: the second-order expansion in the residuals (exact up to third order),
+        # O(n_features n_outputs^2) per evaluation instead of the O(n_features^2) of beta itself
+        m = ca.mtimes(ca.DM(self._moment_basis()).T, features)  # (n + n^2, 1)
+        second = ca.reshape(m[n:], n, n)
+        return base + ca.dot(self.cost.gradient(prior, reference), m[:n]) + 0.5 * ca.sum1(ca.sum2(self.cost.hessian_expression(prior, reference) * second))
 
     @property
     def function(self) -> ca.Function:
@@ -247,12 +259,17 @@ class EmbeddedCost:
         references = [np.zeros(self.n_reference)] + [gen.standard_normal(self.n_reference) for _ in range(2)]
         Y = self.embedding.Y_
         rows = np.unique(np.linspace(0, Y.shape[0] - 1, min(n_rows, Y.shape[0])).astype(int)) if Y.shape[0] else np.zeros(0, int)
+        emb = self.embedding
         for z in references:
-            mine, theirs = self.weights_at(z), other.weights_at(z)
+            if self.form == "paper":
+                mine, theirs, what = self.weights_at(z), other.weights_at(z), "sample weights"
+            else:  # the residual form has no per-reference weights: compare embedded values at the samples
+                X, U = emb.X_[rows], emb.U_[rows]
+                mine, theirs, what = self(X, U, z if self.n_reference else None), other(X, U, z if self.n_reference else None), "embedded values"
             scale = max(1.0, float(np.max(np.abs(theirs), initial=0.0)))
             if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * scale):
                 raise ValidationError(
-                    f"cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ "
+                    f"cost: expected the CasADi form of the warm start's cost, got one whose {what} differ "
                     f"(at reference {np.round(z, 4).tolist()})"
                 )
             if rows.size:

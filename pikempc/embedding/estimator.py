@@ -60,7 +60,7 @@ class KernelEmbedding:
         Length scales searched when ``regularization="loo"``: the value replaces the scalar
         ``length_scale`` hyperparameter of both kernels (any kernel that declares one, e.g.
         Gaussian). Default: keep the given kernels.
-    form : {"paper", "residual"}, default "paper"
+    form : {"residual", "paper"}, default "residual"
         How a cost is embedded (PAPER.md section 6). ``"paper"``: the regression of the cost
         differences at the samples, ``(c(Y) - c(F~))^T W K + c(f~)``. ``"residual"``: the
         residual distribution applied at the query's own prior prediction,
@@ -97,7 +97,7 @@ class KernelEmbedding:
         standardize: bool = False,
         regularization_grid: Sequence[float] | None = None,
         length_scale_grid: Sequence[float] | None = None,
-        form: str = "paper",
+        form: str = "residual",
     ) -> None:
         self.prior = prior
         self.kernel = kernel

@@ -63,7 +63,7 @@ class Cost:
         self.name = str(name)
         self._functions: dict[int, ca.Function] = {}
         self._batch: dict[int, BatchFunction] = {}
-        self._derivatives: dict[int, tuple[ca.Function, np.ndarray | None]] = {}
+        self._derivatives: dict[int, tuple[ca.Function, np.ndarray | None, ca.Function]] = {}
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, n_reference={self.n_reference})"
@@ -114,8 +114,9 @@ class Cost:
             raise NonFiniteError(f"{self.name}: expected finite values, got non-finite values (NaN or inf)")
         return values
 
-    def _derivative(self, n_outputs: int) -> tuple[ca.Function, np.ndarray | None]:
-        """The gradient Function ``(y, reference) -> dc/dy`` and the Hessian in y if it is constant."""
+    def _derivative(self, n_outputs: int) -> tuple[ca.Function, np.ndarray | None, ca.Function]:
+        """The gradient Function ``(y, reference) -> dc/dy``, the Hessian in y if it is constant, and
+        the Hessian Function ``(y, reference) -> d^2c/dy^2``."""
         if n_outputs not in self._derivatives:
             f = self.function(n_outputs)
             y, reference = ca.SX.sym("y", n_outputs), ca.SX.sym("reference", self.n_reference)
@@ -125,7 +126,8 @@ class Cost:
             constant = not ca.depends_on(hessian, ca.vertcat(y, reference))
             H = np.asarray(ca.DM(ca.evalf(hessian)).full()) if constant else None
             grad_fn = ca.Function(f"{self.name}_gradient", [y, reference], [gradient], ["y", "reference"], ["dc_dy"])
-            self._derivatives[n_outputs] = (grad_fn, H)
+            hess_fn = ca.Function(f"{self.name}_hessian", [y, reference], [hessian], ["y", "reference"], ["d2c_dy2"])
+            self._derivatives[n_outputs] = (grad_fn, H, hess_fn)
         return self._derivatives[n_outputs]
 
     def hessian(self, n_outputs: int) -> np.ndarray | None:
@@ -135,6 +137,10 @@ class Cost:
     def gradient(self, y: Any, reference: Any) -> Any:
         """``dc/dy`` on CasADi columns (or numeric vectors) ``y`` and ``reference``: a column."""
         return self._derivative(int(y.shape[0]))[0](y, reference)
+
+    def hessian_expression(self, y: Any, reference: Any) -> Any:
+        """``d^2c/dy^2`` on CasADi columns (or numeric vectors): (n_outputs, n_outputs)."""
+        return self._derivative(int(y.shape[0]))[2](y, reference)
 
     def gradient_values(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """``dc/dy`` at every row of ``Y`` (n, n_outputs): shape (n, n_outputs)."""
