@@ -49,10 +49,12 @@ _NO_WEIGHTS.setflags(write=False)
 
 
 class EmbeddedCost:
-    r"""``J(x, u; reference) = a(reference)^T K(x, u) + c(f~(x, u); reference)`` for one cost.
+    r"""The embedded expectation ``J(x, u; reference)`` of one cost, in the embedding's form (module notes).
 
-    Built by :meth:`KernelEmbedding.embed` (do not construct directly). ``J`` is exact for given
-    weights; derivatives in the reference through :attr:`function` hold the weights fixed.
+    Built by :meth:`KernelEmbedding.embed` (do not construct directly). In the paper form
+    ``J = a(reference)^T K(x, u) + c(f~(x, u); reference)``, exact for given weights; derivatives in
+    the reference through :attr:`function` hold the weights fixed. In the residual form the
+    expression takes no weights (``n_weights == 0``).
 
     Attributes
     ----------
