@@ -6,6 +6,11 @@ a parameter of the discrete model, sampled per step: each component exponential 
 mean 0.1). The prior is the same discretised model with ``w = 0``: it does not know the
 disturbance.
 
+``current`` (m/s, default 0) adds a uniform current to ``x1'`` of the true plant
+(``x1' = u1 sin x3 + current + w1``), a term the prior does not know: ``true_model(current=-0.5)``,
+``mean_model(current=-0.5)`` and ``sample_data(M, rng, current=-0.5)`` are the plant, oracle and
+data of ``examples/unicycle_current.py``. With the default every model is the PAPER.md 5.3 one.
+
 Examples
 --------
 >>> from models import unicycle
@@ -30,6 +35,7 @@ __all__ = [
     "INPUT_BOX",
     "X0",
     "N_STEPS",
+    "CURRENT",
     "continuous_model",
     "true_model",
     "prior_model",
@@ -52,20 +58,35 @@ STATE_HIGH = np.array([1.2, 1.2, np.pi])
 INPUT_BOX = pk.InputBox([0.2, -10.1], [1.5, 10.1])
 X0 = np.array([-1.0, 0.0, np.pi / 2])
 N_STEPS = 60
+#: The head current of ``examples/unicycle_current.py`` (m/s, along x1), unknown to the prior.
+CURRENT = -0.5
 
 
-def _rhs(t, x, u, p):
-    return ca.vertcat(u[0] * ca.sin(x[2]) + p["w1"], u[0] * ca.cos(x[2]) + p["w2"], u[1] + p["w3"])
+def _rhs(current: float):
+    def rhs(t, x, u, p):
+        return ca.vertcat(u[0] * ca.sin(x[2]) + current + p["w1"], u[0] * ca.cos(x[2]) + p["w2"], u[1] + p["w3"])
+
+    return rhs
 
 
-def continuous_model() -> pk.ContinuousModel:
-    """The vehicle as a continuous-time model with disturbance parameters ``w1, w2, w3`` (default 0)."""
-    return pk.ContinuousModel(_rhs, states=["x1", "x2", "x3"], inputs=["v", "omega"], parameters={"w1": 0.0, "w2": 0.0, "w3": 0.0})
+def continuous_model(current: float = 0.0) -> pk.ContinuousModel:
+    """The vehicle as a continuous-time model with disturbance parameters ``w1, w2, w3`` (default 0).
+
+    ``current`` is a constant added to ``x1'`` (a uniform current along x1, m/s); it is part of
+    the dynamics, not a parameter of the step, so the parameters stay ``(w1, w2, w3)``.
+    """
+    current = float(current)
+    if not np.isfinite(current):
+        raise pk.ValidationError(f"current: expected a finite speed (m/s), got {current!r}")
+    return pk.ContinuousModel(_rhs(current), states=["x1", "x2", "x3"], inputs=["v", "omega"], parameters={"w1": 0.0, "w2": 0.0, "w3": 0.0})
 
 
-def true_model(method: str = "rk4") -> pk.DiscreteModel:
-    """The discretised vehicle; the disturbance enters as parameters ``(w1, w2, w3)`` per step."""
-    return pk.discretize(continuous_model(), DT, method=method)
+def true_model(method: str = "rk4", *, current: float = 0.0) -> pk.DiscreteModel:
+    """The discretised vehicle; the disturbance enters as parameters ``(w1, w2, w3)`` per step.
+
+    ``current`` (default 0, the PAPER.md 5.3 plant) adds a uniform current to ``x1'``.
+    """
+    return pk.discretize(continuous_model(current), DT, method=method)
 
 
 def prior_model(method: str = "rk4") -> pk.DiscreteModel:
@@ -73,15 +94,15 @@ def prior_model(method: str = "rk4") -> pk.DiscreteModel:
     return true_model(method).with_parameters(w1=0.0, w2=0.0, w3=0.0)
 
 
-def mean_model(method: str = "rk4") -> pk.DiscreteModel:
-    """The true model at its mean disturbance ``w = (0.1, 0.1, 0.1)`` (the oracle's model).
+def mean_model(method: str = "rk4", *, current: float = 0.0) -> pk.DiscreteModel:
+    """The true model (with its ``current``) at its mean disturbance ``w = (0.1, 0.1, 0.1)`` (the oracle's model).
 
     Exact for the mean of ``x1, x2`` in ``w1, w2`` (they enter linearly); ``w3`` enters through
     ``sin``/``cos``, where plugging in the mean differs from the true mean next state by
     O(Var(w3) dt^2) = O(1e-4).
     """
     m = DISTURBANCE_SCALE
-    return true_model(method).with_parameters(w1=m, w2=m, w3=m)
+    return true_model(method, current=current).with_parameters(w1=m, w2=m, w3=m)
 
 
 def disturbance(rng: np.random.Generator) -> np.ndarray:
@@ -94,12 +115,28 @@ def sample_disturbances(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.exponential(DISTURBANCE_SCALE, size=(int(n), 3))
 
 
-def sample_data(M: int, rng: int | np.random.Generator | None = None) -> pk.TransitionData:
-    """``M`` noisy transitions: states uniform in the data region, inputs uniform in the box, one disturbed step each."""
+def sample_data(
+    M: int,
+    rng: int | np.random.Generator | None = None,
+    *,
+    current: float = 0.0,
+    low: np.ndarray | None = None,
+    high: np.ndarray | None = None,
+) -> pk.TransitionData:
+    """``M`` noisy transitions: states uniform in the data region, inputs uniform in the box, one disturbed step each.
+
+    ``current`` is the true plant's (see :func:`true_model`); ``low`` and ``high`` (shape (3,))
+    replace the data region ``[STATE_LOW, STATE_HIGH]``. With the defaults the draws are the
+    PAPER.md 5.3 ones (same stream for the same ``rng``).
+    """
     gen = np.random.default_rng(rng)
-    X = pk.uniform_box(STATE_LOW, STATE_HIGH, M, gen)
+    low = STATE_LOW if low is None else np.asarray(low, dtype=np.float64)
+    high = STATE_HIGH if high is None else np.asarray(high, dtype=np.float64)
+    if low.shape != (3,) or high.shape != (3,) or not np.all(high > low):
+        raise pk.ValidationError(f"low, high: expected two arrays of shape (3,) with high > low, got {low.tolist()} and {high.tolist()}")
+    X = pk.uniform_box(low, high, M, gen)
     U = INPUT_BOX.sample(M, gen)
-    return pk.sample_transitions(true_model(), X, U, parameters=sample_disturbances, rng=gen)
+    return pk.sample_transitions(true_model(current=current), X, U, parameters=sample_disturbances, rng=gen)
 
 
 def action_set(counts: tuple[int, int] = (10, 21)) -> pk.ActionSet:
