@@ -1,0 +1,290 @@
+"""The vehicle of PAPER.md 5.3 in a uniform head current the prior does not know: where the prior's error matters.
+
+Everything as PAPER.md 5.3 (dynamics, Exp(scale 0.1) disturbance held over each 0.1 s step,
+data region [-1.2, 1.2]^2 x [-pi, pi], input box, M = 500, the 210-action grid, the one-step
+cost E||(y1, y2) - z_t||^2, N = 60) except:
+
+* the true plant adds a uniform current of -0.5 m/s to x1' (``uc.true_model(current=-0.5)``);
+  the prior (``uc.prior_model()``) knows neither the current nor the disturbance;
+* the target is the 5.3 triangle path slowed so that it stays in the data region,
+  ``z_t = (s_t, tri(s_t))``, ``s_t = -1 + 0.035 (t + 1)``;
+* ``x0 = (-1, 0.5, 3 pi / 4)``.
+
+Runs (``method``, ``form``, M, sigma), all from the same x0 under the same disturbance sequence
+per seed (common random numbers), each seed with a new data sample:
+  pike (residual and paper form, 500, 0.75), prior (greedy on the prior), oracle (greedy on the
+  true model with its current at the mean disturbance), data_driven (500 with sigma 0.75 and 3;
+  5000 with sigma 3), pike_continuous (ContinuousController, IPOPT) and pike_mpc (H = 10 MPC,
+  IPOPT; stage cost of examples/unicycle_mpc.py), both forms each.
+
+lambda is selected by leave-one-out on each embedding's mean regression targets (Y for the
+data-driven embedding, Y - F~ for PIKE; ``regularization="loo"``), for M > 1000 on the first
+1000 samples and then refitted on all M with the selected value. ``fit_time_s`` covers the
+selection, the fit and the controller's precomputation (everything before the first step).
+
+``--quick``: two seeds, the M = 5000 run on the first seed only.
+
+Usage::
+
+    MPLBACKEND=Agg python3 examples/unicycle_current.py --out DIR [--quick] [--seed N] [--seeds K]
+
+Writes ``DIR/unicycle_current.json`` and ``DIR/unicycle_current.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
+
+
+def _parse(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
+    parser.add_argument("--quick", action="store_true", help="two seeds, the M=5000 run on the first only")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
+    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
+    _blas.add_argument(parser)
+    return parser.parse_args(argv)
+
+
+ARGS = _parse() if __name__ == "__main__" else None
+if ARGS is not None:
+    _blas.configure(ARGS.blas_threads)
+os.environ.setdefault("MPLBACKEND", "Agg")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import json  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import casadi as ca  # noqa: E402
+import numpy as np  # noqa: E402
+
+import pikempc as pk  # noqa: E402
+from models import unicycle as uc  # noqa: E402
+
+CURRENT = uc.CURRENT
+X0 = np.array([-1.0, 0.5, 3.0 * np.pi / 4.0])
+N_STEPS = uc.N_STEPS
+SPEED = 0.035  # of the target along x1 per step (5.3: 0.1)
+HORIZON = 10
+LOO_SUBSET = 1000
+PRIOR = uc.prior_model()
+ORACLE_MODEL = uc.mean_model(current=CURRENT)
+PLANT = uc.true_model(current=CURRENT)
+
+
+def target(n_rows: int) -> np.ndarray:
+    """``z_t = (s_t, tri(s_t))`` with ``s_t = -1 + 0.035 (t + 1)``, t = 0..n_rows-1, shape (n_rows, 2)."""
+    s = -1.0 + SPEED * (np.arange(int(n_rows)) + 1.0)
+    return np.column_stack([s, uc.tri(s)])
+
+
+def stage_cost(x, u, r):
+    """The MPC's stage cost (as examples/unicycle_mpc.py): tracking of (x1, x2) plus a small input penalty."""
+    return ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    method: str
+    M: int = 0
+    sigma: float | None = None
+    form: str | None = None
+
+    @property
+    def label(self) -> str:
+        names = {"pike": "PIKE", "pike_continuous": "PIKE continuous-u", "pike_mpc": f"PIKE MPC H={HORIZON}", "prior": "prior only", "oracle": "oracle", "data_driven": "data-driven"}
+        text = names[self.method]
+        if self.method.startswith("pike"):
+            text += f" ({self.form})"
+        if self.method == "data_driven":
+            text += f" M={self.M} $\\sigma$={self.sigma:g}"
+        return text
+
+
+RUNS = (
+    RunSpec("pike", 500, 0.75, "residual"),
+    RunSpec("pike", 500, 0.75, "paper"),
+    RunSpec("prior"),
+    RunSpec("oracle"),
+    RunSpec("data_driven", 500, 0.75, "residual"),
+    RunSpec("data_driven", 500, 3.0, "residual"),
+    RunSpec("data_driven", 5000, 3.0, "residual"),
+    RunSpec("pike_continuous", 500, 0.75, "residual"),
+    RunSpec("pike_continuous", 500, 0.75, "paper"),
+    RunSpec("pike_mpc", 500, 0.75, "residual"),
+    RunSpec("pike_mpc", 500, 0.75, "paper"),
+)
+
+
+def embedding(spec: RunSpec, regularization: float | str) -> pk.KernelEmbedding:
+    prior = PRIOR if spec.method.startswith("pike") else None
+    try:
+        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=spec.form)
+    except TypeError:  # TEMP until form lands: the constructor does not take form= yet (both forms run the paper form)
+        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization)
+
+
+def fit(spec: RunSpec, data: pk.TransitionData) -> pk.KernelEmbedding:
+    """The run's embedding, lambda by leave-one-out (on the first LOO_SUBSET samples when M is larger)."""
+    X, U, Y = data.X[: spec.M], data.U[: spec.M], data.Y[: spec.M]
+    n = min(spec.M, LOO_SUBSET)
+    emb = embedding(spec, "loo").fit(X[:n], U[:n], Y[:n])
+    if n < spec.M:
+        emb = embedding(spec, emb.regularization_).fit(X, U, Y)
+    return emb
+
+
+def build_controller(spec: RunSpec, data: pk.TransitionData) -> tuple[pk.control.Controller, pk.KernelEmbedding | None]:
+    cost, actions = pk.TrackingCost([0, 1]), uc.action_set()
+    if spec.method in ("prior", "oracle"):
+        return pk.greedy_controller(PRIOR if spec.method == "prior" else ORACLE_MODEL, actions=actions, cost=cost), None
+    emb = fit(spec, data)
+    if spec.method == "pike_mpc":
+        problem = pk.MPCProblem(emb, horizon=HORIZON, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
+        return pk.MPCController(problem, actions=actions), emb
+    ctrl = pk.ActionSetController(emb, actions=actions, cost=cost)
+    if spec.method == "pike_continuous":
+        ctrl = pk.ContinuousController(ctrl, box=uc.INPUT_BOX)
+    return ctrl, emb
+
+
+def _hyperparameters(emb: pk.KernelEmbedding | None) -> dict | None:
+    if emb is None:
+        return None
+    out = {"regularization": float(emb.regularization_)}
+    for h in emb.kernel_.hyperparameters:
+        out[h.name] = np.asarray(h.value, dtype=np.float64).tolist()
+    return out
+
+
+def run(args: argparse.Namespace) -> dict:
+    os.makedirs(args.out, exist_ok=True)
+    n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
+    ref = target(N_STEPS + HORIZON - 1)  # the MPC looks H - 1 rows past the last step
+    records: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "fit", "control", "steps", "hyper", "fallback", "status", "seed")} for spec in RUNS}
+    first: dict[str, pk.SimulationResult] = {}
+    first_data = None
+    t_all = time.perf_counter()
+    for s in range(n_seeds):
+        data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, s, 0]), current=CURRENT)
+        first_data = data if first_data is None else first_data
+        for spec in RUNS:
+            if args.quick and spec.M > LOO_SUBSET and s > 0:
+                continue
+            start = time.perf_counter()
+            ctrl, emb = build_controller(spec, data)
+            fit_time = time.perf_counter() - start
+            res = pk.simulate(PLANT, ctrl, X0, N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
+            E = float(res.tracking_errors().sum())
+            rec = records[spec]
+            rec["E"].append(E)
+            rec["fit"].append(fit_time)
+            rec["control"].append(res.control_time)
+            rec["steps"].append(res.step_times)
+            rec["hyper"].append(_hyperparameters(emb))
+            rec["fallback"].append(int(res.fallback.sum()))
+            rec["status"].extend(res.status)
+            rec["seed"].append(s)
+            if s == 0:
+                first[spec.label] = res
+            lam = "" if emb is None else f", lambda={emb.regularization_:.1e}"
+            print(f"[seed {s + 1}/{n_seeds}] {spec.label:<34} E={E:9.4f}  fit={fit_time * 1e3:8.1f} ms  steps={res.control_time * 1e3:8.1f} ms{lam}", flush=True)
+    runs_json = [summarise(spec, records[spec]) for spec in RUNS]
+    criterion = success_criterion(runs_json)
+    out = {
+        "experiment": "PAPER.md 5.3 vehicle in a uniform current of -0.5 m/s along x1 (unknown to the prior), slowed target inside the data region",
+        "seeds": n_seeds,
+        "base_seed": args.seed,
+        "quick": bool(args.quick),
+        "n_steps": N_STEPS,
+        "n_actions": len(uc.action_set()),
+        "x0": X0.tolist(),
+        "current": CURRENT,
+        "target": "z_t = (s_t, tri(s_t)), s_t = -1 + 0.035 (t + 1), t = 0..N-1",
+        "tracking_error_definition": "E = sum_{t=0}^{N-1} ||(x1, x2)_{t+1} - z_t||^2",
+        "regularization_convention": "W = (G + lambda I)^-1, lambda unscaled, selected by leave-one-out on the mean regression targets",
+        "loo_subset": LOO_SUBSET,
+        "form_note": "form is the KernelEmbedding form; without a prior (data_driven) both forms are the data-driven embedding; null: no embedding",
+        "runs": runs_json,
+        "success_criterion": criterion,
+        "wall_time_s": time.perf_counter() - t_all,
+    }
+    with open(os.path.join(args.out, "unicycle_current.json"), "w") as fh:
+        json.dump(out, fh, indent=2)
+    figure(first, {spec.label: records[spec]["E"] for spec in RUNS}, first_data, os.path.join(args.out, "unicycle_current.png"))
+    print_table(runs_json, criterion)
+    return out
+
+
+def summarise(spec: RunSpec, rec: dict[str, list]) -> dict:
+    E = np.array(rec["E"])
+    steps = np.concatenate(rec["steps"])
+    return {
+        "method": spec.method,
+        "form": spec.form,
+        "label": spec.label.replace("$\\sigma$", "sigma"),
+        "M": spec.M,
+        "sigma": spec.sigma,
+        "horizon": HORIZON if spec.method == "pike_mpc" else 1,
+        "seeds": rec["seed"],
+        "tracking_error": {"median": float(np.median(E)), "min": float(E.min()), "max": float(E.max()), "per_seed": E.tolist()},
+        "hyperparameters": rec["hyper"],
+        "regularization": [None if h is None else h["regularization"] for h in rec["hyper"]],
+        "loo_samples": min(spec.M, LOO_SUBSET),
+        "fit_time_s": float(np.median(rec["fit"])),
+        "control_time_s": float(np.median(rec["control"])),
+        "total_time_s": float(np.median(np.array(rec["fit"]) + np.array(rec["control"]))),
+        "step_time_s": {"median": float(np.median(steps)), "max": float(steps.max())},
+        "fallback_steps": int(np.sum(rec["fallback"])),
+        "statuses": sorted(set(rec["status"])),
+    }
+
+
+def success_criterion(runs: list[dict], factor: float = 3.0) -> dict:
+    """Issue 9: PIKE (residual, action set) beats the prior and every data-driven run by >= 3x on every seed."""
+    pike = next(r for r in runs if r["method"] == "pike" and r["form"] == "residual")
+    by_seed = dict(zip(pike["seeds"], pike["tracking_error"]["per_seed"]))
+    checks = []
+    for r in runs:
+        if r["method"] not in ("prior", "data_driven"):
+            continue
+        ratios = [E / by_seed[s] for s, E in zip(r["seeds"], r["tracking_error"]["per_seed"])]
+        checks.append({"against": r["label"], "min_ratio": float(min(ratios)), "ratios": ratios, "holds": bool(min(ratios) >= factor)})
+    return {"statement": f"PIKE (residual, action set) E at least {factor:g}x lower than the prior's and every data-driven run's, on every seed", "factor": factor, "holds": all(c["holds"] for c in checks), "checks": checks}
+
+
+def figure(results: dict, errors: dict, data: pk.TransitionData, path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from pikempc.plotting import plot_tracking_comparison
+
+    fig = plot_tracking_comparison(
+        results, target(N_STEPS), errors, data=data.X[:500], region=(uc.STATE_LOW[0], uc.STATE_HIGH[0], uc.STATE_LOW[1], uc.STATE_HIGH[1]),
+        title=f"Unicycle in a {CURRENT:g} m/s current along x1 (unknown to the prior); sampled states: M = 500",
+    )
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def print_table(runs: list[dict], criterion: dict) -> None:
+    print(f"\n{'run':<36} {'M':>5} {'E median':>9} {'E min':>9} {'E max':>9} {'fit ms':>8} {'ctrl ms':>8} {'step ms':>8}  lambda")
+    for r in runs:
+        E = r["tracking_error"]
+        lam = ", ".join(f"{v:.0e}" for v in r["regularization"] if v is not None) or "-"
+        print(
+            f"{r['label']:<36} {r['M']:>5} {E['median']:9.4f} {E['min']:9.4f} {E['max']:9.4f} {r['fit_time_s'] * 1e3:8.1f} "
+            f"{r['control_time_s'] * 1e3:8.1f} {r['step_time_s']['median'] * 1e3:8.3f}  {lam}"
+        )
+    print(f"\nsuccess criterion ({criterion['statement']}): {'holds' if criterion['holds'] else 'does NOT hold'}")
+    for c in criterion["checks"]:
+        print(f"  vs {c['against']:<34} min ratio {c['min_ratio']:8.2f}")
+
+
+if __name__ == "__main__":
+    run(ARGS)
