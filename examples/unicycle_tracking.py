@@ -3,9 +3,15 @@
 Every run tracks the same target from the same x0 over N = 60 steps under the same sampled
 disturbance sequence per seed (common random numbers); each seed draws a new data sample.
 
-Runs (``method``, M, sigma):
-  pike (500, 0.75), data_driven (500 and 5000, sigma 0.75 and 3), prior (no data),
-  oracle (true model at its mean disturbance, no data), pike_continuous (500, 0.75, IPOPT).
+Runs (``method``, M, sigma), in ``runs``:
+  pike (500, 0.75, the default form: residual), pike_paper_form (500, 0.75, the paper's form,
+  PAPER.md section 6), data_driven (500 and 5000, sigma 0.75 and 3), prior (no data),
+  oracle (true model at its mean disturbance, no data), pike_continuous (500, 0.75, IPOPT,
+  residual form).
+
+A variant whose data region covers the target path (x1 in [-1.2, 5.2], x2 in [-1.2, 1.2], x3 in
+[-pi, pi]; its own data sample per seed), in ``wide_data_region.runs``: pike and pike_paper_form
+(500, 0.75) and data_driven (5000, sigma 3), same target, x0 and disturbance sequences.
 
 lambda is selected by leave-one-out on each embedding's mean regression targets (Y for the
 data-driven embedding, Y - F~ for PIKE); for M > 1000 the selection uses the first 1000
@@ -13,7 +19,7 @@ samples (the O(M^3) eigendecomposition of a 5000 x 5000 Gram matrix costs minute
 2-core machines). ``fit_time_s`` is the fit with the selected lambda plus the controller's
 precomputation (everything before the first step); the selection is timed separately.
 
-``--quick``: two seeds, and the M = 5000 runs on the first seed only.
+``--quick``: two seeds, and the M = 5000 runs (both regions) on the first seed only.
 
 Usage::
 
@@ -57,9 +63,16 @@ import pikempc as pk  # noqa: E402
 from models import unicycle as uc  # noqa: E402
 
 LOO_SUBSET = 1000
+#: The form of the embedded cost of the "pike" runs (PAPER.md section 6); "pike_paper_form" runs the paper's.
+FORM = "residual"
+#: The data region of the variant that covers the target path (x1 up to 4.9).
+WIDE_LOW = np.array([-1.2, -1.2, -np.pi])
+WIDE_HIGH = np.array([5.2, 1.2, np.pi])
 PRIOR, MEAN_MODEL = uc.prior_model(), uc.mean_model()  # one instance each: their batched steps are built once
 #: Steps whose target lies inside the data region |z_1|, |z_2| <= 1.2 (t = 0..22).
 INSIDE = np.all(np.abs(uc.target(uc.N_STEPS)) <= uc.STATE_HIGH[:2] + 1e-9, axis=1)
+#: The same for the wide data region (every step).
+INSIDE_WIDE = np.all((uc.target(uc.N_STEPS) >= WIDE_LOW[:2] - 1e-9) & (uc.target(uc.N_STEPS) <= WIDE_HIGH[:2] + 1e-9), axis=1)
 
 
 @dataclass(frozen=True)
@@ -67,13 +80,22 @@ class RunSpec:
     method: str
     M: int
     sigma: float | None = None
+    wide: bool = False  # the data region that covers the target path
 
     @property
     def label(self) -> str:
-        names = {"pike": "PIKE", "data_driven": "data-driven", "prior": "prior only", "oracle": "oracle", "pike_continuous": "PIKE continuous-u"}
+        names = {"pike": "PIKE", "pike_paper_form": "PIKE paper form", "data_driven": "data-driven", "prior": "prior only", "oracle": "oracle", "pike_continuous": "PIKE continuous-u"}
         extra = f" M={self.M}" if self.M else ""
         extra += f" $\\sigma$={self.sigma:g}" if self.method == "data_driven" else ""
+        extra += " (wide data region)" if self.wide else ""
         return names[self.method] + extra
+
+    @property
+    def form(self) -> str | None:
+        """The embedding's form (None: no embedding)."""
+        if not self.M:
+            return None
+        return "paper" if self.method == "pike_paper_form" else FORM
 
 
 RUNS = (
@@ -85,16 +107,28 @@ RUNS = (
     RunSpec("prior", 0),
     RunSpec("oracle", 0),
     RunSpec("pike_continuous", 500, 0.75),
+    RunSpec("pike_paper_form", 500, 0.75),
 )
+WIDE_RUNS = (
+    RunSpec("pike", 500, 0.75, wide=True),
+    RunSpec("pike_paper_form", 500, 0.75, wide=True),
+    RunSpec("data_driven", 5000, 3.0, wide=True),
+)
+
+
+def embedding(spec: RunSpec, regularization: float | str) -> pk.KernelEmbedding:
+    prior = PRIOR if spec.method.startswith("pike") else None
+    try:
+        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=spec.form)
+    except TypeError:  # TEMP until form lands: the constructor does not take form= yet (both forms run the paper form)
+        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization)
 
 
 def select_lambda(spec: RunSpec, data: pk.TransitionData) -> tuple[float, float]:
     """lambda by leave-one-out (on at most LOO_SUBSET samples) and the seconds it took."""
     n = min(spec.M, LOO_SUBSET)
-    prior = PRIOR if spec.method.startswith("pike") else None
     start = time.perf_counter()
-    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization="loo")
-    emb.fit(data.X[:n], data.U[:n], data.Y[:n])
+    emb = embedding(spec, "loo").fit(data.X[:n], data.U[:n], data.Y[:n])
     return emb.regularization_, time.perf_counter() - start
 
 
@@ -106,13 +140,17 @@ def build_controller(spec: RunSpec, data: pk.TransitionData, lam: float | None) 
         model = PRIOR if spec.method == "prior" else MEAN_MODEL
         ctrl = pk.greedy_controller(model, actions=actions, cost=cost)
         return ctrl, time.perf_counter() - start
-    prior = PRIOR if spec.method.startswith("pike") else None
     X, U, Y = data.X[: spec.M], data.U[: spec.M], data.Y[: spec.M]
-    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(spec.sigma), regularization=lam).fit(X, U, Y)
+    emb = embedding(spec, lam).fit(X, U, Y)
     ctrl = pk.ActionSetController(emb, actions=actions, cost=cost)
     if spec.method == "pike_continuous":
         ctrl = pk.ContinuousController(ctrl, box=uc.INPUT_BOX)
     return ctrl, time.perf_counter() - start
+
+
+def _inside(spec: RunSpec) -> np.ndarray:
+    """Steps whose target lies inside the run's data region."""
+    return INSIDE_WIDE if spec.wide else INSIDE
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -120,31 +158,35 @@ def run(args: argparse.Namespace) -> dict:
     n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
     ref = uc.target(uc.N_STEPS)
     plant = uc.true_model()
-    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "E_in", "E_out", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in RUNS}
+    all_runs = RUNS + WIDE_RUNS
+    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "E_in", "E_out", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in all_runs}
     first_seed: dict[str, pk.SimulationResult] = {}
     first_data = None
     t_all = time.perf_counter()
     for s in range(n_seeds):
         data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, s, 0]))
+        wide = uc.sample_data(max(r.M for r in WIDE_RUNS), rng=np.random.default_rng([args.seed, s, 2]), low=WIDE_LOW, high=WIDE_HIGH)
         first_data = data if first_data is None else first_data
-        lams: dict[tuple[str, int, float | None], tuple[float, float]] = {}
-        for spec in RUNS:
+        lams: dict[tuple[str, int, float | None, bool], tuple[float, float]] = {}
+        for spec in all_runs:
             if args.quick and spec.M > 1000 and s > 0:
                 continue
-            key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma)
+            sample = wide if spec.wide else data
+            key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma, spec.wide)
             lam, loo_time = (None, 0.0)
             if spec.M:
                 if key not in lams:
-                    lams[key] = select_lambda(spec, data)
+                    lams[key] = select_lambda(spec, sample)
                 lam, loo_time = lams[key]
-            ctrl, fit_time = build_controller(spec, data, lam)
+            ctrl, fit_time = build_controller(spec, sample, lam)
             res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
             per_step = res.tracking_errors()
             E = float(per_step.sum())
+            inside = _inside(spec)
             rec = per_run[spec]
             rec["E"].append(E)
-            rec["E_in"].append(float(per_step[INSIDE].sum()))
-            rec["E_out"].append(float(per_step[~INSIDE].sum()))
+            rec["E_in"].append(float(per_step[inside].sum()))
+            rec["E_out"].append(float(per_step[~inside].sum()))
             rec["fit"].append(fit_time)
             rec["loo"].append(loo_time)
             rec["lam"].append(lam)
@@ -152,7 +194,7 @@ def run(args: argparse.Namespace) -> dict:
             rec["control"].append(res.control_time)
             rec["fallback"].append(int(res.fallback.sum()))
             rec["status"].extend(res.status)
-            if s == 0:
+            if s == 0 and not spec.wide:
                 first_seed[spec.label] = res
             lam_text = "" if lam is None else f", lambda={lam:.1e} (LOO {loo_time:.2f} s)"
             print(
@@ -160,32 +202,8 @@ def run(args: argparse.Namespace) -> dict:
                 f"steps={res.control_time * 1e3:8.1f} ms (median {np.median(res.step_times) * 1e3:.3f} ms){lam_text}",
                 flush=True,
             )
-    runs_json = []
-    for spec in RUNS:
-        rec = per_run[spec]
-        steps = np.concatenate(rec["steps"])
-        E = np.array(rec["E"])
-        statuses = sorted(set(rec["status"]))
-        runs_json.append(
-            {
-                "method": spec.method,
-                "label": spec.label.replace("$\\sigma$", "sigma"),
-                "M": spec.M,
-                "sigma": spec.sigma,
-                "tracking_error": {"median": float(np.median(E)), "min": float(E.min()), "max": float(E.max()), "per_seed": E.tolist()},
-                "tracking_error_inside_data_region": {"median": float(np.median(rec["E_in"])), "steps": int(INSIDE.sum())},
-                "tracking_error_outside_data_region": {"median": float(np.median(rec["E_out"])), "steps": int((~INSIDE).sum())},
-                "fit_time_s": float(np.median(rec["fit"])),
-                "control_time_s": float(np.median(rec["control"])),
-                "total_time_s": float(np.median(np.array(rec["fit"]) + np.array(rec["control"]))),
-                "step_time_s": {"median": float(np.median(steps)), "max": float(steps.max())},
-                "regularization": rec["lam"],
-                "loo_time_s": float(np.median(rec["loo"])),
-                "loo_samples": min(spec.M, LOO_SUBSET) if spec.M else 0,
-                "fallback_steps": int(np.sum(rec["fallback"])),
-                "statuses": statuses,
-            }
-        )
+    runs_json = [summarise(spec, per_run[spec]) for spec in RUNS]
+    wide_json = [summarise(spec, per_run[spec]) for spec in WIDE_RUNS]
     out = {
         "experiment": "PAPER.md 5.3 nonholonomic vehicle tracking",
         "seeds": n_seeds,
@@ -195,14 +213,48 @@ def run(args: argparse.Namespace) -> dict:
         "x0": uc.X0.tolist(),
         "tracking_error_definition": "E = sum_{t=0}^{N-1} ||(x1, x2)_{t+1} - z_t||^2",
         "regularization_convention": "W = (G + lambda I)^-1, lambda unscaled, selected by leave-one-out",
+        "form": {"pike": FORM, "pike_continuous": FORM, "pike_paper_form": "paper", "note": "PAPER.md section 6; without a prior both forms are the data-driven embedding"},
+        "data_region": {"low": uc.STATE_LOW.tolist(), "high": uc.STATE_HIGH.tolist()},
         "runs": runs_json,
+        "wide_data_region": {
+            "description": "the same task with a data region that covers the target path (own data sample per seed)",
+            "data_region": {"low": WIDE_LOW.tolist(), "high": WIDE_HIGH.tolist()},
+            "runs": wide_json,
+        },
         "wall_time_s": time.perf_counter() - t_all,
     }
     with open(os.path.join(args.out, "unicycle_tracking.json"), "w") as fh:
         json.dump(out, fh, indent=2)
     figure(first_seed, ref, first_data, os.path.join(args.out, "unicycle_tracking.png"))
     print_table(runs_json)
+    print(f"\nwide data region x1 in [{WIDE_LOW[0]:g}, {WIDE_HIGH[0]:g}]:")
+    print_table(wide_json)
     return out
+
+
+def summarise(spec: RunSpec, rec: dict[str, list]) -> dict:
+    steps = np.concatenate(rec["steps"])
+    E = np.array(rec["E"])
+    inside = _inside(spec)
+    return {
+        "method": spec.method,
+        "form": spec.form,
+        "label": spec.label.replace("$\\sigma$", "sigma"),
+        "M": spec.M,
+        "sigma": spec.sigma,
+        "tracking_error": {"median": float(np.median(E)), "min": float(E.min()), "max": float(E.max()), "per_seed": E.tolist()},
+        "tracking_error_inside_data_region": {"median": float(np.median(rec["E_in"])), "steps": int(inside.sum())},
+        "tracking_error_outside_data_region": {"median": float(np.median(rec["E_out"])), "steps": int((~inside).sum())},
+        "fit_time_s": float(np.median(rec["fit"])),
+        "control_time_s": float(np.median(rec["control"])),
+        "total_time_s": float(np.median(np.array(rec["fit"]) + np.array(rec["control"]))),
+        "step_time_s": {"median": float(np.median(steps)), "max": float(steps.max())},
+        "regularization": rec["lam"],
+        "loo_time_s": float(np.median(rec["loo"])),
+        "loo_samples": min(spec.M, LOO_SUBSET) if spec.M else 0,
+        "fallback_steps": int(np.sum(rec["fallback"])),
+        "statuses": sorted(set(rec["status"])),
+    }
 
 
 def figure(results: dict, ref: np.ndarray, data: pk.TransitionData, path: str) -> None:
@@ -220,12 +272,12 @@ def figure(results: dict, ref: np.ndarray, data: pk.TransitionData, path: str) -
 
 
 def print_table(runs: list[dict]) -> None:
-    print(f"\n{'run':<30} {'M':>5} {'E median':>9} {'E min':>8} {'E max':>8} {'E in':>8} {'E out':>8} {'fit ms':>8} {'ctrl ms':>8} {'step ms':>8} {'max ms':>8}  lambda")
+    print(f"\n{'run':<46} {'M':>5} {'E median':>9} {'E min':>8} {'E max':>8} {'E in':>8} {'E out':>8} {'fit ms':>8} {'ctrl ms':>8} {'step ms':>8} {'max ms':>8}  lambda")
     for r in runs:
         E = r["tracking_error"]
         lam = ", ".join(f"{v:.0e}" for v in r["regularization"] if v is not None) or "-"
         print(
-            f"{r['label']:<30} {r['M']:>5} {E['median']:9.3f} {E['min']:8.3f} {E['max']:8.3f} "
+            f"{r['label']:<46} {r['M']:>5} {E['median']:9.3f} {E['min']:8.3f} {E['max']:8.3f} "
             f"{r['tracking_error_inside_data_region']['median']:8.3f} {r['tracking_error_outside_data_region']['median']:8.3f} {r['fit_time_s'] * 1e3:8.1f} "
             f"{r['control_time_s'] * 1e3:8.1f} {r['step_time_s']['median'] * 1e3:8.3f} {r['step_time_s']['max'] * 1e3:8.3f}  {lam}"
         )
