@@ -19,6 +19,15 @@ probability of its mixed policy (``G gamma``, what the LP constrains). When the 
 infeasible (no action meets ``delta``) issue 3's documented fallback applies: the action of least
 violation.
 
+Both forms of the embedded cost (PAPER.md section 6) run: ``runs`` holds the first seed in the
+default form (residual), ``runs_paper_form`` the paper form, ``all_seeds`` every run (each with
+its ``form``). **Calibration**: at every visited state, under the input applied there, the
+embedded probability of the exact indicator is compared with the Monte Carlo truth of the true
+plant (``N_MC = 2000`` disturbance draws per state; standard error at most 0.011), per run
+(``calibration``: mean absolute and max error, the pairs) and over all seeds per form and
+method (``calibration_summary``); ``lp_entered_disk`` says per form whether the one-step LP's
+trajectory entered the disk on each seed.
+
 Writes ``unicycle_obstacle.json`` and ``unicycle_obstacle.png`` into ``--out``.
 Run: ``python examples/unicycle_obstacle.py --out out [--quick] [--seed N]``.
 """
@@ -43,6 +52,9 @@ START = np.array([-1.0, 0.0, np.pi / 2])
 DELTA = 0.05
 SHARPNESS = 20.0
 GOAL_TOLERANCE = 0.1
+FORMS = ("residual", "paper")  # the first is the default form, reported in "runs"
+N_MC = 2000
+PLANT = uc.true_model()
 
 
 def inside(Y: np.ndarray) -> np.ndarray:
@@ -62,6 +74,34 @@ def build(emb: pk.KernelEmbedding, horizon: int, seed: int) -> dict[str, object]
     problem = pk.MPCProblem(emb, horizon=horizon, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     mpc = pk.MPCController(problem, actions=uc.action_set())
     return {"action_set_lp": lp, "mpc": mpc}
+
+
+def embedding(form: str) -> pk.KernelEmbedding:
+    try:
+        return pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo", form=form)
+    except TypeError:  # TEMP until form lands: the constructor does not take form= yet (both forms run the paper form)
+        return pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo")
+
+
+def monte_carlo_probability(X: np.ndarray, U: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """P(next state in the disk | x_k, u_k) of the true plant by N_MC disturbance draws per row, shape (n,)."""
+    n = X.shape[0]
+    W = uc.sample_disturbances(rng, n * N_MC)
+    Y = PLANT(np.repeat(X, N_MC, axis=0), np.repeat(U, N_MC, axis=0), W)
+    return inside(Y).reshape(n, N_MC).mean(axis=1)
+
+
+def calibration(embedded: np.ndarray, truth: np.ndarray) -> dict:
+    err = np.abs(np.asarray(embedded) - np.asarray(truth))
+    return {
+        "n_draws": N_MC,
+        "mean_abs_error": float(err.mean()),
+        "max_abs_error": float(err.max()),
+        "max_true_probability": float(np.max(truth)),
+        "steps_true_probability_above_delta": int(np.sum(truth > DELTA)),
+        "pairs": [[float(a), float(b)] for a, b in zip(embedded, truth)],
+        "pairs_columns": ["embedded", "monte_carlo"],
+    }
 
 
 def summarise(method: str, horizon: int, res: pk.SimulationResult, emb: pk.KernelEmbedding) -> dict:
@@ -103,7 +143,7 @@ def summarise(method: str, horizon: int, res: pk.SimulationResult, emb: pk.Kerne
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out"))
-    parser.add_argument("--quick", action="store_true", help="30 steps, 1 seed (else 40 steps, 3 seeds)")
+    parser.add_argument("--quick", action="store_true", help="30 steps, 1 seed (else 40 steps, 3 seeds); both forms")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--M", type=int, default=500)
     parser.add_argument("--horizon", type=int, default=10)
@@ -117,29 +157,50 @@ def main() -> None:
     shown_prob: dict[str, np.ndarray] = {}
     for i, seed in enumerate(seeds):
         data = uc.sample_data(args.M, rng=seed)
-        start = time.perf_counter()
-        emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo").fit(data.X, data.U, data.Y)
-        print(f"seed {seed}: fitted M={args.M} in {1e3 * (time.perf_counter() - start):.1f} ms", flush=True)
-        for method, ctrl in build(emb, args.horizon, seed).items():
-            res = pk.simulate(uc.true_model(), ctrl, START, n_steps, reference=reference, disturbance=uc.disturbance, rng=2000 + seed)
-            H = args.horizon if method == "mpc" else 1
-            summary = summarise(method, H, res, emb)
-            summary["seed"] = seed
-            all_runs.append(summary)
-            print(
-                f"  {method:14s} goal reached {summary['goal_reached']!s:5s} (step {summary['steps_to_goal']}), "
-                f"min distance to obstacle {summary['min_distance_to_obstacle']:+.3f}, "
-                f"max embedded P(collision) {summary['max_embedded_collision_probability']:.3f}, "
-                f"median step {1e3 * summary['step_time_s']['median']:.2f} ms, fallbacks {summary['fallback_steps']}",
-                flush=True,
-            )
-            if i == 0:
-                label = "action-set LP" if method == "action_set_lp" else f"NLP MPC H={args.horizon}"
-                shown[label] = res
-                shown_prob[label] = np.asarray(summary["embedded_collision_probability"])
-                if method == "action_set_lp":
-                    shown_prob["action-set LP (mixed policy, G gamma)"] = np.asarray(summary["policy_embedded_collision_probability"])
+        for form in FORMS:
+            start = time.perf_counter()
+            emb = embedding(form).fit(data.X, data.U, data.Y)
+            print(f"seed {seed}, {form} form: fitted M={args.M} (lambda={emb.regularization_:.2g}) in {1e3 * (time.perf_counter() - start):.1f} ms", flush=True)
+            for method, ctrl in build(emb, args.horizon, seed).items():
+                res = pk.simulate(PLANT, ctrl, START, n_steps, reference=reference, disturbance=uc.disturbance, rng=2000 + seed)
+                H = args.horizon if method == "mpc" else 1
+                summary = summarise(method, H, res, emb)
+                summary["seed"] = seed
+                summary["form"] = form
+                summary["regularization"] = float(emb.regularization_)
+                truth = monte_carlo_probability(res.states[:-1], res.inputs, np.random.default_rng([seed, 3]))
+                summary["monte_carlo_collision_probability"] = truth.tolist()
+                summary["calibration"] = calibration(summary["embedded_collision_probability"], truth)
+                all_runs.append(summary)
+                cal = summary["calibration"]
+                print(
+                    f"  {method:14s} goal reached {summary['goal_reached']!s:5s} (step {summary['steps_to_goal']}), "
+                    f"min distance to obstacle {summary['min_distance_to_obstacle']:+.3f}, "
+                    f"max embedded P(collision) {summary['max_embedded_collision_probability']:.3f} (MC max {cal['max_true_probability']:.3f}, "
+                    f"|error| mean {cal['mean_abs_error']:.4f} max {cal['max_abs_error']:.4f}), "
+                    f"median step {1e3 * summary['step_time_s']['median']:.2f} ms, fallbacks {summary['fallback_steps']}",
+                    flush=True,
+                )
+                if i == 0:
+                    label = ("action-set LP" if method == "action_set_lp" else f"NLP MPC H={args.horizon}") + f" ({form})"
+                    shown[label] = res
+                    shown_prob[label] = np.asarray(summary["embedded_collision_probability"])
+                    if method == "action_set_lp":
+                        shown_prob[f"action-set LP ({form}, Monte Carlo truth)"] = truth
     first = [r for r in all_runs if r["seed"] == seeds[0]]
+    summary_by = {}
+    for form in FORMS:
+        for method in ("action_set_lp", "mpc"):
+            rs = [r for r in all_runs if r["form"] == form and r["method"] == method]
+            pairs = np.array([p for r in rs for p in r["calibration"]["pairs"]])
+            err = np.abs(pairs[:, 0] - pairs[:, 1])
+            summary_by.setdefault(form, {})[method] = {
+                "mean_abs_error": float(err.mean()),
+                "max_abs_error": float(err.max()),
+                "n_states": int(err.size),
+                "collided": [r["collided"] for r in rs],
+                "goal_reached": [r["goal_reached"] for r in rs],
+            }
     result = {
         "problem": "unicycle: goal past a circular obstacle with an embedded chance constraint",
         "obstacle": {"center": CENTER.tolist(), "radius": RADIUS},
@@ -147,10 +208,23 @@ def main() -> None:
         "goal_tolerance": GOAL_TOLERANCE,
         "delta": DELTA,
         "n_steps": n_steps,
-        "runs": first,
+        "forms": list(FORMS),
+        "default_form": FORMS[0],
+        "runs": [r for r in first if r["form"] == FORMS[0]],
+        "runs_paper_form": [r for r in first if r["form"] == "paper"],
         "all_seeds": all_runs,
+        "calibration_summary": summary_by,
+        "calibration_definition": (
+            f"embedded P(y in disk | x_k, u_k) of the exact indicator vs the true plant's by {N_MC} disturbance draws, "
+            "at each visited state x_k under the applied input u_k"
+        ),
+        "lp_entered_disk": {form: [r["collided"] for r in all_runs if r["form"] == form and r["method"] == "action_set_lp"] for form in FORMS},
     }
     (args.out / "unicycle_obstacle.json").write_text(json.dumps(result, indent=2))
+    print("\ncalibration of the embedded collision probability (all seeds): mean / max |embedded - Monte Carlo|")
+    for form, by_method in summary_by.items():
+        for method, c in by_method.items():
+            print(f"  {form:8s} {method:14s} {c['mean_abs_error']:.4f} / {c['max_abs_error']:.4f} over {c['n_states']} states; collided {c['collided']}")
 
     from pikempc.plotting import plot_obstacle_avoidance
 
