@@ -22,7 +22,7 @@ data-driven embedding, Y - F~ for PIKE; ``regularization="loo"``), for M > 1000 
 1000 samples and then refitted on all M with the selected value. ``fit_time_s`` covers the
 selection, the fit and the controller's precomputation (everything before the first step).
 
-``--quick``: two seeds, the M = 5000 run on the first seed only.
+``--quick``: two seeds, the M = 5000 and the MPC runs on the first seed only.
 
 Usage::
 
@@ -43,7 +43,7 @@ import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
-    parser.add_argument("--quick", action="store_true", help="two seeds, the M=5000 run on the first only")
+    parser.add_argument("--quick", action="store_true", help="two seeds, the M=5000 and MPC runs on the first only")
     parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
     _blas.add_argument(parser)
@@ -111,9 +111,9 @@ RUNS = (
     RunSpec("pike", 500, 0.75, "paper"),
     RunSpec("prior"),
     RunSpec("oracle"),
-    RunSpec("data_driven", 500, 0.75, "residual"),
-    RunSpec("data_driven", 500, 3.0, "residual"),
-    RunSpec("data_driven", 5000, 3.0, "residual"),
+    RunSpec("data_driven", 500, 0.75),
+    RunSpec("data_driven", 500, 3.0),
+    RunSpec("data_driven", 5000, 3.0),
     RunSpec("pike_continuous", 500, 0.75, "residual"),
     RunSpec("pike_continuous", 500, 0.75, "paper"),
     RunSpec("pike_mpc", 500, 0.75, "residual"),
@@ -122,11 +122,9 @@ RUNS = (
 
 
 def embedding(spec: RunSpec, regularization: float | str) -> pk.KernelEmbedding:
-    prior = PRIOR if spec.method.startswith("pike") else None
-    try:
-        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=spec.form)
-    except TypeError:  # TEMP until form lands: the constructor does not take form= yet (both forms run the paper form)
-        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization)
+    # without a prior both forms are the data-driven embedding (the library reports form_ "paper")
+    prior, form = (PRIOR, spec.form) if spec.method.startswith("pike") else (None, "paper")
+    return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=form)
 
 
 def fit(spec: RunSpec, data: pk.TransitionData) -> pk.KernelEmbedding:
@@ -156,7 +154,7 @@ def build_controller(spec: RunSpec, data: pk.TransitionData) -> tuple[pk.control
 def _hyperparameters(emb: pk.KernelEmbedding | None) -> dict | None:
     if emb is None:
         return None
-    out = {"regularization": float(emb.regularization_)}
+    out = {"regularization": float(emb.regularization_), "form_": emb.form_}
     for h in emb.kernel_.hyperparameters:
         out[h.name] = np.asarray(h.value, dtype=np.float64).tolist()
     return out
@@ -174,7 +172,7 @@ def run(args: argparse.Namespace) -> dict:
         data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, s, 0]), current=CURRENT)
         first_data = data if first_data is None else first_data
         for spec in RUNS:
-            if args.quick and spec.M > LOO_SUBSET and s > 0:
+            if args.quick and s > 0 and (spec.M > LOO_SUBSET or spec.method == "pike_mpc"):
                 continue
             start = time.perf_counter()
             ctrl, emb = build_controller(spec, data)
@@ -209,7 +207,7 @@ def run(args: argparse.Namespace) -> dict:
         "tracking_error_definition": "E = sum_{t=0}^{N-1} ||(x1, x2)_{t+1} - z_t||^2",
         "regularization_convention": "W = (G + lambda I)^-1, lambda unscaled, selected by leave-one-out on the mean regression targets",
         "loo_subset": LOO_SUBSET,
-        "form_note": "form is the KernelEmbedding form; without a prior (data_driven) both forms are the data-driven embedding; null: no embedding",
+        "form_note": "form: the KernelEmbedding form of a PIKE run (PAPER.md section 6); null for data_driven (without a prior both forms are the data-driven embedding) and for prior/oracle (no embedding)",
         "runs": runs_json,
         "success_criterion": criterion,
         "wall_time_s": time.perf_counter() - t_all,

@@ -20,7 +20,7 @@ infeasible (no action meets ``delta``) issue 3's documented fallback applies: th
 violation.
 
 Both forms of the embedded cost (PAPER.md section 6) run: ``runs`` holds the first seed in the
-default form (residual), ``runs_paper_form`` the paper form, ``all_seeds`` every run (each with
+residual form (meant for control; ``runs_form``), ``runs_paper_form`` the paper form, ``all_seeds`` every run (each with
 its ``form``). **Calibration**: at every visited state, under the input applied there, the
 embedded probability of the exact indicator is compared with the Monte Carlo truth of the true
 plant (``N_MC = 2000`` disturbance draws per state; standard error at most 0.011), per run
@@ -52,7 +52,7 @@ START = np.array([-1.0, 0.0, np.pi / 2])
 DELTA = 0.05
 SHARPNESS = 20.0
 GOAL_TOLERANCE = 0.1
-FORMS = ("residual", "paper")  # the first is the default form, reported in "runs"
+FORMS = ("residual", "paper")  # the first is the form reported in "runs"
 N_MC = 2000
 PLANT = uc.true_model()
 
@@ -77,10 +77,7 @@ def build(emb: pk.KernelEmbedding, horizon: int, seed: int) -> dict[str, object]
 
 
 def embedding(form: str) -> pk.KernelEmbedding:
-    try:
-        return pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo", form=form)
-    except TypeError:  # TEMP until form lands: the constructor does not take form= yet (both forms run the paper form)
-        return pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo")
+    return pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo", form=form)
 
 
 def monte_carlo_probability(X: np.ndarray, U: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -209,7 +206,7 @@ def main() -> None:
         "delta": DELTA,
         "n_steps": n_steps,
         "forms": list(FORMS),
-        "default_form": FORMS[0],
+        "runs_form": FORMS[0],
         "runs": [r for r in first if r["form"] == FORMS[0]],
         "runs_paper_form": [r for r in first if r["form"] == "paper"],
         "all_seeds": all_runs,

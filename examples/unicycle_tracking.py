@@ -4,7 +4,7 @@ Every run tracks the same target from the same x0 over N = 60 steps under the sa
 disturbance sequence per seed (common random numbers); each seed draws a new data sample.
 
 Runs (``method``, M, sigma), in ``runs``:
-  pike (500, 0.75, the default form: residual), pike_paper_form (500, 0.75, the paper's form,
+  pike (500, 0.75, the residual form, ``FORM``), pike_paper_form (500, 0.75, the paper's form,
   PAPER.md section 6), data_driven (500 and 5000, sigma 0.75 and 3), prior (no data),
   oracle (true model at its mean disturbance, no data), pike_continuous (500, 0.75, IPOPT,
   residual form).
@@ -93,8 +93,8 @@ class RunSpec:
     @property
     def form(self) -> str | None:
         """The embedding's form (None: no embedding)."""
-        if not self.M:
-            return None
+        if not self.method.startswith("pike"):
+            return None  # no embedding, or the data-driven one (where both forms coincide)
         return "paper" if self.method == "pike_paper_form" else FORM
 
 
@@ -117,11 +117,9 @@ WIDE_RUNS = (
 
 
 def embedding(spec: RunSpec, regularization: float | str) -> pk.KernelEmbedding:
-    prior = PRIOR if spec.method.startswith("pike") else None
-    try:
-        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=spec.form)
-    except TypeError:  # TEMP until form lands: the constructor does not take form= yet (both forms run the paper form)
-        return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization)
+    # without a prior both forms are the data-driven embedding (the library reports form_ "paper")
+    prior, form = (PRIOR, spec.form) if spec.method.startswith("pike") else (None, "paper")
+    return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=form)
 
 
 def select_lambda(spec: RunSpec, data: pk.TransitionData) -> tuple[float, float]:

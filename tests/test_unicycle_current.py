@@ -52,7 +52,7 @@ def test_example_quick_writes_the_contract(tmp_path):
     keys = {(r["method"], r["form"], r["M"], r["sigma"]) for r in runs}
     assert keys >= {
         ("pike", "residual", 500, 0.75), ("pike", "paper", 500, 0.75), ("prior", None, 0, None), ("oracle", None, 0, None),
-        ("data_driven", "residual", 500, 0.75), ("data_driven", "residual", 500, 3.0), ("data_driven", "residual", 5000, 3.0),
+        ("data_driven", None, 500, 0.75), ("data_driven", None, 500, 3.0), ("data_driven", None, 5000, 3.0),
         ("pike_continuous", "residual", 500, 0.75), ("pike_mpc", "residual", 500, 0.75),
     }
     for r in runs:

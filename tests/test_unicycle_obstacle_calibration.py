@@ -23,7 +23,7 @@ def test_obstacle_reports_calibration_for_both_forms(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "unicycle_obstacle.json").read_text())
-    assert data["forms"] == ["residual", "paper"] and data["default_form"] == "residual"
+    assert data["forms"] == ["residual", "paper"] and data["runs_form"] == "residual"
     assert {r["form"] for r in data["runs"]} == {"residual"} and {r["form"] for r in data["runs_paper_form"]} == {"paper"}
     assert {r["method"] for r in data["runs_paper_form"]} == {"action_set_lp", "mpc"}
     for r in data["all_seeds"]:
