@@ -128,6 +128,11 @@ def summarise(method: str, horizon: int, res: pk.SimulationResult, emb: pk.Kerne
         # the LP's (possibly mixed) policy: E_gamma[P] = G gamma, the quantity the LP constrains
         out["policy_embedded_collision_probability"] = [float(info.details["constraint_values"][0]) for info in res.infos]
         out["mixed_policy"] = "an action sampled from the LP weights gamma (honours the constraint in expectation)"
+        # steps where the policy met delta but the sampled action did not (a mixture component over delta)
+        out["sampled_action_above_delta"] = [
+            k for k, (p, q, f) in enumerate(zip(out["policy_embedded_collision_probability"], prob, res.fallback))
+            if not f and p <= DELTA + 1e-9 and q > DELTA
+        ]
     if method == "mpc":
         out["max_smoothed_probability"] = float(max(info.smoothed_probability[0] for info in res.infos))
         out["smoothing"] = (
@@ -196,6 +201,7 @@ def main() -> None:
                 "max_abs_error": float(err.max()),
                 "n_states": int(err.size),
                 "collided": [r["collided"] for r in rs],
+                "true_probability_above_delta_steps": [r["calibration"]["steps_true_probability_above_delta"] for r in rs],
                 "goal_reached": [r["goal_reached"] for r in rs],
             }
     result = {
