@@ -151,7 +151,7 @@ def test_plot(pike_controller):
     ref = uc.target(8)
     res = pk.simulate(uc.true_model(), pike_controller, uc.X0, 8, reference=ref, disturbance=uc.disturbance, rng=0)
     fig = res.plot(label="pike")
-    assert len(fig.axes) == 4
+    assert len(fig.axes) == 5  # states, inputs, cost, step time and the data support of the embedding
     fig2 = plot_planar_tracking({"pike": res}, ref, data=pike_controller.values.embedding.X_, region=(-1.2, 1.2, -1.2, 1.2))
     assert len(fig2.axes) == 2
     plt.close("all")

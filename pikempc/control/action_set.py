@@ -124,6 +124,11 @@ class ActionSetController(ControllerBase):
     def n_actions(self) -> int:
         return self.values.n_actions
 
+    @property
+    def embedding(self) -> KernelEmbedding | None:
+        """The embedding the action costs come from (``source``), or None for a model (prior-only / oracle)."""
+        return self.source if isinstance(self.source, KernelEmbedding) else None
+
     def __repr__(self) -> str:
         mode = "LP" if self.use_lp else "argmin"
         return f"ActionSetController({type(self.values).__name__}, n_actions={self.n_actions}, {mode}, constraints={len(self.constraints)})"

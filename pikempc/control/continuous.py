@@ -18,7 +18,7 @@ import numpy as np
 from ..base.errors import ValidationError
 from ..base.validation import as_int, check_kwargs_empty
 from ..blocks.spaces import InputBox
-from ..embedding import EmbeddedCost
+from ..embedding import EmbeddedCost, KernelEmbedding
 from ..tools.costs import as_cost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
@@ -108,6 +108,11 @@ class ContinuousController(ControllerBase):
         J = self.embedded_cost.function(x, u, reference, a)
         nlp = {"x": u, "p": ca.vertcat(x, reference, a), "f": J}
         self.nlp = self._backend.build("continuous_u", nlp, self._backend.options("one_step", solver_options, jit=jit))
+
+    @property
+    def embedding(self) -> KernelEmbedding | None:
+        """The embedding whose cost is minimised (the warm start's)."""
+        return self.warm_start.embedding
 
     def reset(self) -> None:
         super().reset()

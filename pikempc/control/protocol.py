@@ -10,6 +10,9 @@ steps ahead) to an input of shape (n_inputs,):
 
 The simulator relies only on :class:`Controller`: ``n_inputs``, ``n_reference``,
 ``reference_horizon`` (``None`` for one reference row per step), ``step`` and ``reset``.
+Optionally, ``embedding``: the fitted :class:`~pikempc.KernelEmbedding` the controller's costs
+come from, or None; the simulator reads it with ``getattr(controller, "embedding", None)`` and
+records its data support ``embedding.support(x_k, u_k)`` at every step, after the run.
 """
 
 from __future__ import annotations
@@ -105,6 +108,10 @@ class Controller(Protocol):
     reference_horizon : int or None
         None: ``step`` receives one reference row of shape (n_reference,). An integer H:
         ``step`` receives the next H rows, shape (H, n_reference) (MPC-style controllers).
+    embedding : KernelEmbedding or None, optional
+        Not part of the protocol's required members: a controller built on a fitted embedding
+        may expose it (the library's controllers do; None for a model-only controller), and
+        :func:`~pikempc.simulate` then records ``SimulationResult.support``.
     """
 
     n_inputs: int

@@ -270,6 +270,16 @@ class KernelEmbedding:
         X, U = self._inputs(X, U)
         return self.representation_.sample_weights(self._features(X, U))
 
+    def support(self, X: Any, U: Any = None) -> np.ndarray:
+        r"""Data support in [0, 1], array of shape (n,): one minus the kernel ridge posterior variance over the prior's.
+
+        ``s = K^T (G + lambda I)^{-1} K / k(q, q)`` at ``q = (x, u)``: 1 at a sample as lambda -> 0,
+        -> 0 far from the data (where the embedding is its prior), 0 without samples. O(n M^2).
+        ``X`` (n, n_states) or (n_states,); ``U`` (n, n_inputs) or (n_inputs,), None if autonomous.
+        """
+        X, U = self._inputs(X, U)
+        return self.representation_.support(np.hstack([X, U]))
+
     def _prior(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
 

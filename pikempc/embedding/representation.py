@@ -54,6 +54,25 @@ class Representation(ABC):
     def action_features(self, n_states: int, actions: np.ndarray) -> "ActionFeatures":
         """The factored features of the state/input product over a fixed action set."""
 
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        """``k(z, z)`` of the joint kernel for every row of ``Z`` (n, n_states + n_inputs): shape (n,)."""
+        raise NotImplementedError(f"{type(self).__name__} does not define the kernel's prior variance k(z, z)")
+
+    def support(self, Z: np.ndarray) -> np.ndarray:
+        r"""Data support ``s(z) = K(z)^T (G + lambda I)^{-1} K(z) / k(z, z)`` in [0, 1] for every row of ``Z``: shape (n,).
+
+        One minus the kernel ridge posterior variance over the prior variance: near 1 where the
+        samples pin the regression down, near 0 far from them (where the embedding is its prior).
+        Clipped to [0, 1] against rounding; 0 where ``k(z, z) = 0``.
+        """
+        features = self.features(Z)
+        if features.shape[1] == 0:
+            return np.zeros(features.shape[0])
+        explained = np.einsum("ij,ij->i", features, self.sample_weights(features))
+        prior = self.prior_variance(Z)
+        ratio = np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0)
+        return np.clip(ratio, 0.0, 1.0)
+
 
 class ActionFeatures:
     r"""``R(x)_{ij} = k(x_i, x)\, l(u_i, a_j)`` over a fixed action set, with ``L(U, A)`` computed once.
@@ -139,6 +158,9 @@ class ExactRepresentation(Representation):
     def symbolic_features(self, z: Any) -> Any:
         return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
 
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        return self.kernel.evaluate_diag(Z / self.feature_scale)
+
     def solve(self, values: np.ndarray) -> np.ndarray:
         return scipy.linalg.cho_solve(self.cholesky, values, check_finite=False)
 
@@ -170,6 +192,9 @@ class EmptyRepresentation(Representation):
 
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         return np.zeros((features.shape[0], 0))
+
+    def support(self, Z: np.ndarray) -> np.ndarray:
+        return np.zeros(Z.shape[0])
 
     def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
         return ActionFeatures(None, np.zeros((0, n_states)), np.ones(n_states), np.zeros((0, actions.shape[0])))

@@ -13,6 +13,7 @@ from ..control.action_values import make_action_values
 from ..control.seeding import ActionSeeder
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
 from ..control.solvers import WARM_START_IPOPT, SolverOutcome, nlp_backend
+from ..embedding.estimator import KernelEmbedding
 from .problem import MPCProblem
 from .result import MPCStepInfo
 from .transcription import Transcription, column
@@ -132,6 +133,12 @@ class MPCController(ControllerBase):
         self._plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._u_prev: np.ndarray | None = None
         self._duals: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def embedding(self) -> KernelEmbedding | None:
+        """The problem's prediction model if it is a :class:`~pikempc.KernelEmbedding`, else None."""
+        model = self.problem.model
+        return model if isinstance(model, KernelEmbedding) else None
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:

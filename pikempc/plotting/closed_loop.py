@@ -11,13 +11,15 @@ __all__ = ["plot_simulation", "plot_planar_tracking"]
 
 
 def plot_simulation(result: Any, axes: Any = None, label: str | None = None) -> Any:
-    """States, inputs, per-step cost and step time of one :class:`~pikempc.simulate.SimulationResult`.
+    """States, inputs, per-step cost, step time and data support of one :class:`~pikempc.simulate.SimulationResult`.
 
     Parameters
     ----------
     result : SimulationResult
-    axes : array of 4 matplotlib Axes, optional
-        Drawn into when given (to overlay several runs); a new figure otherwise.
+    axes : array of 4 or 5 matplotlib Axes, optional
+        Drawn into when given (to overlay several runs); a new figure otherwise (with a fifth,
+        thin panel of the data support ``result.support`` when it was recorded). The support is
+        drawn into a fifth Axes only.
     label : str, optional
         Legend label of this run.
 
@@ -27,8 +29,14 @@ def plot_simulation(result: Any, axes: Any = None, label: str | None = None) -> 
     """
     import matplotlib.pyplot as plt
 
+    support = getattr(result, "support", None)
     if axes is None:
-        fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True, constrained_layout=True)
+        if support is None:
+            fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True, constrained_layout=True)
+        else:
+            fig, axes = plt.subplots(
+                5, 1, figsize=(7, 10), sharex=True, constrained_layout=True, gridspec_kw={"height_ratios": [3, 3, 3, 3, 1.5]}
+            )
     else:
         axes = np.asarray(axes).ravel()
         fig = axes[0].figure
@@ -44,11 +52,16 @@ def plot_simulation(result: Any, axes: Any = None, label: str | None = None) -> 
         axes[2].plot(t[:-1], result.stage_costs, ls=":", label="realised stage cost")
     if np.any(result.fallback):
         axes[2].plot(t[:-1][result.fallback], result.costs[result.fallback], "rx", label="fallback")
-    axes[3].semilogy(t[:-1], np.maximum(result.step_times, 1e-9) * 1e3, label=label)
-    for ax, name in zip(axes, ["states", "inputs", "cost", "step time [ms]"]):
+    axes[3].semilogy(t[:-1], np.maximum(result.step_times, 1e-9) * 1e3, label=label or "step time")
+    names = ["states", "inputs", "cost", "step time [ms]"]
+    if support is not None and len(axes) > 4:
+        axes[4].step(t[:-1], support, where="post", label=label or "data support")
+        axes[4].set_ylim(-0.05, 1.05)
+        names.append("support")
+    for ax, name in zip(axes, names):
         ax.set_ylabel(name)
         ax.legend(fontsize="small", loc="best")
-    axes[3].set_xlabel("time")
+    axes[len(names) - 1].set_xlabel("time")
     return fig
 
 

@@ -43,6 +43,10 @@ class SimulationResult:
     parameters : ndarray of shape (n_steps, n_parameters)
         The plant parameters (e.g. the sampled disturbance) used at each step.
     infos : tuple of StepInfo
+    support : ndarray of shape (n_steps,) or None
+        The data support ``embedding.support(states[k], inputs[k])`` in [0, 1] of each step
+        when the controller exposes an ``embedding`` (computed once after the run, outside the
+        step timing), else None.
     """
 
     time: np.ndarray
@@ -56,6 +60,7 @@ class SimulationResult:
     step_times: np.ndarray
     parameters: np.ndarray
     infos: tuple[StepInfo, ...]
+    support: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -76,7 +81,7 @@ class SimulationResult:
         return tracking_errors(self.states, self.references, indices)
 
     def plot(self, **kwargs: Any) -> Any:
-        """Figure of states, inputs, costs and step times; see :func:`pikempc.plotting.closed_loop.plot_simulation`."""
+        """Figure of states, inputs, costs, step times and the data support (if recorded); see :func:`pikempc.plotting.closed_loop.plot_simulation`."""
         from ..plotting.closed_loop import plot_simulation
 
         return plot_simulation(self, **kwargs)
@@ -201,6 +206,8 @@ def simulate(
         infos.append(out.info)
         if stage is not None:
             stage[k] = float(stage_cost(states[k + 1], refs[k]))
+    embedding = getattr(controller, "embedding", None)
+    support = None if embedding is None else _support(embedding, states[:-1], inputs)
     dt = 1.0 if plant.dt is None else plant.dt
     return SimulationResult(
         time=float(t0) + dt * np.arange(n_steps + 1),
@@ -214,7 +221,18 @@ def simulate(
         step_times=step_times,
         parameters=used_params,
         infos=tuple(infos),
+        support=support,
     )
+
+
+def _support(embedding: Any, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    """The data support of every visited (state, input) pair in one batched call, shape (n_steps,)."""
+    if states.shape[0] == 0:
+        return np.zeros(0)
+    support = np.asarray(embedding.support(states, inputs if inputs.shape[1] else None), dtype=np.float64)
+    if support.shape != (states.shape[0],):
+        raise ShapeError(f"controller.embedding.support: expected an array of shape ({states.shape[0]},), got shape {support.shape}")
+    return support
 
 
 def _reference_rows(reference: Any, n_steps: int, n_ref: int, horizon: int) -> np.ndarray:
