@@ -548,3 +548,13 @@ def test_direct_and_matrix_product_cross_grams_agree(monkeypatch):
     np.testing.assert_allclose(k(a, b), direct, rtol=1e-12, atol=1e-15)
     diff = (a[:, None, :] - b[None, :, :]) / np.array([0.3, 0.7, 1.1])
     np.testing.assert_allclose(direct, np.exp(-0.5 * np.sum(diff**2, axis=2)), rtol=1e-14)
+
+
+def test_a_gaussian_subclass_is_not_fused_behind_its_back():
+    class Scaled(pk.GaussianKernel):
+        def evaluate(self, a, b=None):
+            return 0.5 * super().evaluate(a, b)
+
+    a = np.random.default_rng(0).normal(size=(4, 3))
+    product = pk.ProductKernel(Scaled(1.0), pk.GaussianKernel(1.0), split=2)
+    np.testing.assert_allclose(product(a), 0.5 * pk.GaussianKernel(1.0)(a), rtol=1e-12)

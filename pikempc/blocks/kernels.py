@@ -291,7 +291,7 @@ class ProductKernel(Kernel):
 
 def _as_gaussian(kernel: Kernel, d: int) -> GaussianKernel | None:
     """``kernel`` on R^d as one Gaussian (itself, or a product of Gaussians fused), else None."""
-    if isinstance(kernel, GaussianKernel):
+    if type(kernel) is GaussianKernel:  # a subclass may override evaluate: no fusion behind its back
         return kernel
     if isinstance(kernel, ProductKernel) and d > kernel.split:
         return kernel._joint_gaussian(d)
