@@ -228,7 +228,7 @@ def test_automatic_selection_is_the_default_only_without_given_kernels():
 def test_repr_of_a_fitted_embedding_shows_the_selected_values():
     prior, X, U, Y = smd_problem(20)
     emb = pk.KernelEmbedding(prior=prior, regularization="loo")
-    assert repr(emb) == "KernelEmbedding(physics-informed, kernel=None, regularization='loo')"
+    assert repr(emb) == "KernelEmbedding(physics-informed, kernel=None, regularization='loo', form='residual')"
     emb.fit(X, U, Y)
     sel = emb.selection_
     text = repr(emb)

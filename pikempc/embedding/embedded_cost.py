@@ -1,12 +1,24 @@
 r"""The embedded expectation of a cost: the one place that turns a cost into expected values.
 
 For a fitted embedding with representation ``K(x, u)`` (:mod:`.representation`), samples
-``y_i``, prior predictions ``f~_i = f~(x_i, u_i)`` and a cost ``c(y; reference)``,
+``y_i``, prior predictions ``f~_i = f~(x_i, u_i)``, residuals ``r_i = y_i - f~_i`` and a cost
+``c(y; reference)``, the two forms (``KernelEmbedding(form=...)``, PAPER.md sections 3 and 6) are
 
-.. math:: \mathbb E[c(y) \mid x, u] \approx a(\mathrm{ref})^\top K(x, u) + c(\tilde f(x, u); \mathrm{ref}),
-          \qquad a = W\,(\mathbf c - \tilde{\mathbf c})
+.. math:: \text{paper:}\quad \mathbb E[c(y) \mid x, u] \approx a(\mathrm{ref})^\top K(x, u) + c(\tilde f(x, u); \mathrm{ref}),
+          \qquad a = W\,(\mathbf c - \tilde{\mathbf c}),
 
-(PAPER.md section 3; without a prior both prior terms vanish). :class:`EmbeddedCost` offers the
+.. math:: \text{residual:}\quad \mathbb E[c(y) \mid x, u] \approx c(\tilde f) + \sum_i \beta_i(x, u)
+          \bigl[c(\tilde f + r_i) - c(\tilde f)\bigr], \qquad \beta = W K(x, u),\ \tilde f = \tilde f(x, u)
+
+(without a prior both are the data-driven embedding ``a^T K`` with ``a = W c``). For a cost
+quadratic in y (constant Hessian H, detected symbolically; e.g. any tracking cost) the residual
+form is exactly ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m = coef^T K`` and the
+embedded spread ``v = K^T W q``, ``q_i = r_i^T H r_i / 2`` (a basis solved once, O(n_features)
+per query). For other costs the numeric values are exact (they need ``beta`` itself,
+O(n_features^2) per query), and the CasADi expression is the second-order expansion in the
+residuals, ``c(f~) + dc/dy . m + tr(d^2c/dy^2 S) / 2`` with the embedded second moment
+``S = K^T W [r_i r_i^T]`` (exact for quadratic costs; the NLPs stay O(n_features n_outputs^2)).
+:class:`EmbeddedCost` offers the
 feature weights ``a`` (solved, through the affine-in-the-reference basis for a quadratic cost, or
 once for a cost without reference), numeric values at ``(X, U)``, the CasADi expression in
 ``(x, u, reference, weights)``, and the factored evaluator over a finite action set
@@ -16,6 +28,7 @@ chance constraints share.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -31,29 +44,41 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["EmbeddedCost"]
 
+_NO_WEIGHTS = np.zeros(0)
+_NO_WEIGHTS.setflags(write=False)
+
 
 class EmbeddedCost:
-    r"""``J(x, u; reference) = a(reference)^T K(x, u) + c(f~(x, u); reference)`` for one cost.
+    r"""The embedded expectation ``J(x, u; reference)`` of one cost, in the embedding's form (module notes).
 
-    Built by :meth:`KernelEmbedding.embed` (do not construct directly). ``J`` is exact for given
-    weights; derivatives in the reference through :attr:`function` hold the weights fixed.
+    Built by :meth:`KernelEmbedding.embed` (do not construct directly). In the paper form
+    ``J = a(reference)^T K(x, u) + c(f~(x, u); reference)``, exact for given weights; derivatives in
+    the reference through :attr:`function` hold the weights fixed. In the residual form the
+    expression takes no weights (``n_weights == 0``).
 
     Attributes
     ----------
     cost : Cost
     n_reference : int
+    form : str
+        ``"paper"`` or ``"residual"`` (the embedding's ``form_``).
     n_weights : int
-        The number of feature weights (the embedding's ``n_features``).
+        The number of per-reference feature weights the expression takes: the embedding's
+        ``n_features`` in the paper form, 0 in the residual form (its weights depend on the
+        query's prior prediction and are built into the expression).
     """
 
     def __init__(self, embedding: "KernelEmbedding", *, cost: Cost) -> None:
         embedding.check_fitted()
         self.embedding, self.cost = embedding, cost
         self.n_reference = cost.n_reference
-        self.n_weights = embedding.representation_.n_features
+        self.form = embedding.form_
+        self.n_weights = embedding.representation_.n_features if self.form == "paper" else 0
         cost.check_on(embedding.Y_)
         self._fixed: np.ndarray | None = None
         self._basis: np.ndarray | None = None
+        self._spread_basis: np.ndarray | None = None
+        self._moments: np.ndarray | None = None
         self._function: ca.Function | None = None
 
     def __repr__(self) -> str:
@@ -75,6 +100,8 @@ class EmbeddedCost:
 
     def weights_at(self, reference: np.ndarray) -> np.ndarray:
         """:meth:`weights` for an already validated reference (hot path of the controllers)."""
+        if self.form == "residual":
+            return _NO_WEIGHTS
         if self.n_reference == 0:
             if self._fixed is None:
                 self._fixed = self._solve(reference)
@@ -113,14 +140,61 @@ class EmbeddedCost:
             self._basis = emb.representation_.solve(np.hstack([q[:, None], s, ones]))
         return self._basis
 
+    # ----------------------------------------------------------------- residual form
+    def _residual_basis(self) -> np.ndarray | None:
+        """``[coef, W q]`` (n_features, n_outputs + 1) for a cost quadratic in y, with ``q_i = r_i^T H r_i / 2``
+        (H its constant Hessian): solved once; None for any other cost."""
+        if self._spread_basis is None:
+            emb = self.embedding
+            H = self.cost.hessian(emb.n_outputs_)
+            if H is None:
+                return None
+            R = emb.Y_ - emb.prior_Y_
+            spread = 0.5 * np.einsum("ij,jk,ik->i", R, H, R)
+            self._spread_basis = np.hstack([emb.coef_, emb.representation_.solve(spread)[:, None]])
+        return self._spread_basis
+
+    def residual_values(
+        self,
+        prior: np.ndarray,
+        reference: np.ndarray,
+        project: Callable[[np.ndarray], np.ndarray],
+        features: Callable[[], np.ndarray],
+        finite: bool = True,
+    ) -> np.ndarray:
+        """The residual form at n queries: shape (n,).
+
+        ``prior`` are their prior predictions (n, n_outputs); ``project(B)`` gives ``K^T B`` for
+        their features (n, k) (a cost quadratic in y needs only that: exactly
+        ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m`` and the embedded spread
+        ``v``); ``features()`` gives their feature rows (n, n_features) (any other cost needs
+        ``beta = W K``, O(n_features^2) per query).
+        """
+        emb = self.embedding
+        base = self.cost.values(prior, reference, finite=finite)
+        if not emb.representation_.n_features:
+            return base
+        basis = self._residual_basis()
+        if basis is not None:
+            m = project(basis)  # (n, n_outputs + 1): K^T [coef, W q]
+            return base + np.einsum("ij,ij->i", self.cost.gradient_values(prior, reference), m[:, :-1]) + m[:, -1]
+        R = emb.Y_ - emb.prior_Y_
+        n, M = prior.shape[0], R.shape[0]
+        shifted = self.cost.values((prior[:, None, :] + R[None, :, :]).reshape(n * M, -1), reference, finite=finite).reshape(n, M)
+        beta = emb.representation_.sample_weights(features())
+        return base + np.einsum("ij,ij->i", beta, shifted - base[:, None])
+
     # ----------------------------------------------------------------- values
     def __call__(self, X: Any, U: Any = None, reference: Any = None) -> np.ndarray:
         """Numeric ``J`` for every row of X (and U), array of shape (n,)."""
         emb = self.embedding
         X, U = emb._inputs(X, U)
         r = self._reference(reference)
-        value = emb.representation_.features(np.hstack([X, U])) @ self.weights_at(r)
+        features = emb.representation_.features(np.hstack([X, U]))
         prior = emb._prior(X, U)
+        if self.form == "residual":
+            return self.residual_values(prior, r, lambda B: features @ B, lambda: features)
+        value = features @ self.weights_at(r)
         return value if prior is None else value + self.cost.values(prior, r)
 
     # ----------------------------------------------------------------- symbolic
@@ -131,10 +205,38 @@ class EmbeddedCost:
         so that an NLP needing them for several expressions builds each once.
         """
         features, prior = self.embedding.symbolic_terms(x, u) if terms is None else terms
+        if self.form == "residual":
+            return self._residual_expression(features, prior, reference)
         value = ca.dot(weights, features) if self.n_weights else 0
         if prior is not None:
             value = value + self.cost.symbolic(prior, reference)
         return value
+
+    def _moment_basis(self) -> np.ndarray:
+        """``[coef, W vec(r r^T)]`` (n_features, n_outputs + n_outputs^2): the embedded residual mean and
+        second moment (for the symbolic residual form of a cost that is not quadratic in y), solved once."""
+        if self._moments is None:
+            emb = self.embedding
+            R = emb.Y_ - emb.prior_Y_
+            outer = np.einsum("ij,ik->ijk", R, R).reshape(R.shape[0], -1)
+            self._moments = np.hstack([emb.coef_, emb.representation_.solve(outer)])
+        return self._moments
+
+    def _residual_expression(self, features: Any, prior: Any, reference: Any) -> Any:
+        emb = self.embedding
+        n, M = emb.n_outputs_, emb.representation_.n_features
+        base = self.cost.symbolic(prior, reference)
+        if not M:
+            return base
+        basis = self._residual_basis()
+        if basis is not None:  # exact: c(f~) + dc/dy . m + v
+            m = ca.mtimes(ca.DM(basis).T, features)  # (n_outputs + 1, 1)
+            return base + ca.dot(self.cost.gradient(prior, reference), m[:n]) + m[n]
+        # any other cost: the second-order expansion in the residuals (exact up to third order),
+        # O(n_features n_outputs^2) per evaluation instead of the O(n_features^2) of beta itself
+        m = ca.mtimes(ca.DM(self._moment_basis()).T, features)  # (n + n^2, 1)
+        second = ca.reshape(m[n:], n, n)
+        return base + ca.dot(self.cost.gradient(prior, reference), m[:n]) + 0.5 * ca.sum1(ca.sum2(self.cost.hessian_expression(prior, reference) * second))
 
     @property
     def function(self) -> ca.Function:
@@ -159,12 +261,17 @@ class EmbeddedCost:
         references = [np.zeros(self.n_reference)] + [gen.standard_normal(self.n_reference) for _ in range(2)]
         Y = self.embedding.Y_
         rows = np.unique(np.linspace(0, Y.shape[0] - 1, min(n_rows, Y.shape[0])).astype(int)) if Y.shape[0] else np.zeros(0, int)
+        emb = self.embedding
         for z in references:
-            mine, theirs = self.weights_at(z), other.weights_at(z)
+            if self.form == "paper":
+                mine, theirs, what = self.weights_at(z), other.weights_at(z), "sample weights"
+            else:  # the residual form has no per-reference weights: compare embedded values at the samples
+                X, U = emb.X_[rows], emb.U_[rows]
+                mine, theirs, what = self(X, U, z if self.n_reference else None), other(X, U, z if self.n_reference else None), "embedded values"
             scale = max(1.0, float(np.max(np.abs(theirs), initial=0.0)))
             if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * scale):
                 raise ValidationError(
-                    f"cost: expected the CasADi form of the warm start's cost, got one whose sample weights differ "
+                    f"cost: expected the CasADi form of the warm start's cost, got one whose {what} differ "
                     f"(at reference {np.round(z, 4).tolist()})"
                 )
             if rows.size:

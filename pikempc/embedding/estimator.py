@@ -21,6 +21,9 @@ from .tuning import describe_selection, resolve_length_scales, select_hyperparam
 
 __all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
 
+#: How a cost is embedded (see ``KernelEmbedding(form=...)``).
+FORMS = ("paper", "residual")
+
 
 class KernelEmbedding:
     r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
@@ -59,16 +62,21 @@ class KernelEmbedding:
         kernels (every pair with lambda scored, ``length_scales="shared"``), or the grid of each
         length scale (``"separate"``, ``"per_dimension"``). Default: grids derived from the data.
     length_scales : {None, "fixed", "shared", "separate", "per_dimension"}, default None
-        Which ``length_scale`` hyperparameters of the kernels ``"loo"`` selects: none, one for
-        both kernels, one for the state kernel and one for the input kernel, or one per
-        dimension (coordinate-wise, about ``(n_states + n_inputs) / 2`` times the cost of
-        ``"separate"``). None: ``"shared"`` with a ``length_scale_grid``, else ``"separate"``
-        when neither ``kernel`` nor ``input_kernel`` is given, else ``"fixed"`` (given kernels
-        are used as given). The algorithm, its grids and its cost: :mod:`pikempc.embedding.search`;
-        a value still on an edge of its widened grid warns (:class:`~pikempc.SelectionAtGridEdgeWarning`).
+        Which ``length_scale`` hyperparameters ``"loo"`` selects: none, one for both kernels, one
+        each for the state and input kernels, or one per dimension (about ``(n_states +
+        n_inputs) / 2`` times the cost). None: ``"shared"`` with a ``length_scale_grid``, else
+        ``"separate"`` without given kernels, else ``"fixed"``. Algorithm and cost:
+        :mod:`pikempc.embedding.search`; an edge warns (:class:`~pikempc.SelectionAtGridEdgeWarning`).
     selection_subsample : int or None, default 1000
         The automatic search selects the length scales on at most this many random samples, then
         lambda on all samples (Nystroem approximation); None: all samples throughout.
+    form : {"residual", "paper"}, default "residual"
+        How a cost is embedded (PAPER.md section 6). ``"paper"``: the regression of the cost
+        differences at the samples, ``(c(Y) - c(F~))^T W K + c(f~)``. ``"residual"``: the
+        residual distribution applied at the query's own prior prediction,
+        ``c(f~) + sum_i beta_i [c(f~ + r_i) - c(f~)]`` with ``r_i = y_i - f~_i`` and
+        ``beta = W K``. Both give the same mean prediction; without a prior both are the
+        data-driven embedding.
 
     Attributes
     ----------
@@ -77,6 +85,8 @@ class KernelEmbedding:
         Length of the feature vector ``K(x, u)`` (``n_samples_`` for this exact embedding).
     representation_ : Representation
         The feature space (features, symbolic features, solves); consumers size by ``n_features_``.
+    form_ : str
+        The form in use: ``form``, or ``"paper"`` without a prior (where both forms coincide).
     coef_ : ndarray of shape (n_features, n_outputs)
         ``W (Y - F~)``, so that the mean prediction is ``f~(x, u) + K(x, u)^T coef_``.
     regularization_ : float
@@ -100,6 +110,7 @@ class KernelEmbedding:
         standardize: bool = False,
         regularization_grid: Sequence[float] | None = None,
         length_scale_grid: Sequence[float] | None = None,
+        form: str = "residual",
         length_scales: str | None = None,
         selection_subsample: int | None = SUBSAMPLE,
     ) -> None:
@@ -110,12 +121,13 @@ class KernelEmbedding:
         self.standardize = standardize
         self.regularization_grid = regularization_grid
         self.length_scale_grid = length_scale_grid
+        self.form = form
         self.length_scales = length_scales
         self.selection_subsample = selection_subsample
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
-        text = f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r}"
+        text = f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r}, form={self.form!r}"
         if getattr(self, "selection_", None) is not None:
             text += ", selected: " + describe_selection(self.regularization_, self.kernel_)
         return text + ")"
@@ -141,6 +153,8 @@ class KernelEmbedding:
             raise TypeError("KernelEmbedding.fit() missing the targets Y: call fit(X, U, Y) or fit(X, Y=Y)")
         prior = as_prior(self.prior)
         lam = self._check_regularization()
+        if self.form not in FORMS:
+            raise ValidationError(f"form: expected one of {list(FORMS)}, got {self.form!r}")
         X = as_samples(X, "X")
         M = X.shape[0]
         U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
@@ -153,12 +167,14 @@ class KernelEmbedding:
         self.n_states_, self.n_inputs_, self.n_outputs_ = X.shape[1], U.shape[1], Y.shape[1]
         self.n_samples_ = M
         self.prior_ = prior
+        self.form_ = self.form if prior is not None else "paper"
         self.X_, self.U_, self.Y_, self.prior_Y_ = X, U, Y, (prior_Y if prior is not None else None)
         self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
         joint = self._joint(self._base_kernels())
         self.selection_: HyperparameterSelection | LeaveOneOutResult | None = None
-        mode = self._length_scale_mode(lam)
+        given = self.kernel is not None or self.input_kernel is not None
+        mode = resolve_length_scales(self.length_scales, self.length_scale_grid, given, self.regularization)
         if lam == "loo" and M == 1:
             raise ValidationError("regularization='loo': leave-one-out needs at least 2 samples, got 1; give lambda explicitly")
         if lam == "loo" and M > 1:
@@ -201,11 +217,6 @@ class KernelEmbedding:
                 "would discard (use standardize=True for per-dimension scaling, or leave length_scale_grid=None)"
             )
         return joint.with_hyperparameters(length_scale=ell)
-
-    def _length_scale_mode(self, lam: float | str) -> str:
-        """The resolved ``length_scales`` option, validated against the others (:func:`.tuning.resolve_length_scales`)."""
-        given = self.kernel is not None or self.input_kernel is not None
-        return resolve_length_scales(self.length_scales, self.length_scale_grid, given, self.regularization if lam != "loo" else "loo")
 
     def _select(self, joint: Kernel, targets: np.ndarray, mode: str) -> tuple[HyperparameterSelection | LeaveOneOutResult, Kernel]:
         """The leave-one-out selection and the joint kernel with the selected length scales."""
@@ -277,6 +288,16 @@ class KernelEmbedding:
         """The weights ``beta(x, u) = W K(x, u)`` over the samples, array of shape (n, n_samples)."""
         X, U = self._inputs(X, U)
         return self.representation_.sample_weights(self._features(X, U))
+
+    def support(self, X: Any, U: Any = None) -> np.ndarray:
+        r"""Data support in [0, 1], array of shape (n,): one minus the kernel ridge posterior variance over the prior's.
+
+        ``s = K^T (G + lambda I)^{-1} K / k(q, q)`` at ``q = (x, u)``: 1 at a sample as lambda -> 0,
+        -> 0 far from the data (where the embedding is its prior), 0 without samples. O(n M^2).
+        ``X`` (n, n_states) or (n_states,); ``U`` (n, n_inputs) or (n_inputs,), None if autonomous.
+        """
+        X, U = self._inputs(X, U)
+        return self.representation_.support(np.hstack([X, U]))
 
     def _prior(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)

@@ -54,6 +54,25 @@ class Representation(ABC):
     def action_features(self, n_states: int, actions: np.ndarray) -> "ActionFeatures":
         """The factored features of the state/input product over a fixed action set."""
 
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        """``k(z, z)`` of the joint kernel for every row of ``Z`` (n, n_states + n_inputs): shape (n,)."""
+        raise NotImplementedError(f"{type(self).__name__} does not define the kernel's prior variance k(z, z)")
+
+    def support(self, Z: np.ndarray) -> np.ndarray:
+        r"""Data support ``s(z) = K(z)^T (G + lambda I)^{-1} K(z) / k(z, z)`` in [0, 1] for every row of ``Z``: shape (n,).
+
+        One minus the kernel ridge posterior variance over the prior variance: near 1 where the
+        samples pin the regression down, near 0 far from them (where the embedding is its prior).
+        Clipped to [0, 1] against rounding; 0 where ``k(z, z) = 0``.
+        """
+        features = self.features(Z)
+        if features.shape[1] == 0:
+            return np.zeros(features.shape[0])
+        explained = np.einsum("ij,ij->i", features, self.sample_weights(features))
+        prior = self.prior_variance(Z)
+        ratio = np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0)
+        return np.clip(ratio, 0.0, 1.0)
+
 
 class ActionFeatures:
     r"""``R(x)_{ij} = k(x_i, x)\, l(u_i, a_j)`` over a fixed action set, with ``L(U, A)`` computed once.
@@ -68,12 +87,24 @@ class ActionFeatures:
         #: ``L(U, A)``, shape (n_features, P).
         self.input_gram = input_gram
 
+    def _state_column(self, x: np.ndarray) -> np.ndarray:
+        return self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
+
     def contract(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """``R(x)^T weights`` for a state (n_states,) and feature weights (n_features,): shape (P,)."""
+        """``R(x)^T weights`` for a state (n_states,) and feature weights (n_features,) or (n_features, k):
+        shape (P,) or (P, k)."""
         if self._state_kernel is None:
-            return np.zeros(self.input_gram.shape[1])
-        k = self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
-        return (weights * k) @ self.input_gram
+            return np.zeros((self.input_gram.shape[1],) + weights.shape[1:])
+        k = self._state_column(x)
+        if weights.ndim == 1:
+            return (weights * k) @ self.input_gram
+        return self.input_gram.T @ (k[:, None] * weights)
+
+    def matrix(self, x: np.ndarray) -> np.ndarray:
+        """``R(x)^T``: the feature rows of the P actions at state ``x``, shape (P, n_features)."""
+        if self._state_kernel is None:
+            return np.zeros((self.input_gram.shape[1], 0))
+        return (self._state_column(x)[:, None] * self.input_gram).T
 
 
 class ExactRepresentation(Representation):
@@ -127,6 +158,9 @@ class ExactRepresentation(Representation):
     def symbolic_features(self, z: Any) -> Any:
         return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
 
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        return self.kernel.evaluate_diag(Z / self.feature_scale)
+
     def solve(self, values: np.ndarray) -> np.ndarray:
         return scipy.linalg.cho_solve(self.cholesky, values, check_finite=False)
 
@@ -158,6 +192,9 @@ class EmptyRepresentation(Representation):
 
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         return np.zeros((features.shape[0], 0))
+
+    def support(self, Z: np.ndarray) -> np.ndarray:
+        return np.zeros(Z.shape[0])
 
     def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
         return ActionFeatures(None, np.zeros((0, n_states)), np.ones(n_states), np.zeros((0, actions.shape[0])))

@@ -44,7 +44,7 @@ def resolve_length_scales(option: Any, length_scale_grid: Any, kernel_given: boo
         return "fixed" if kernel_given else "separate"
     if not isinstance(option, str) or option not in LENGTH_SCALE_MODES:
         raise ValidationError(f"length_scales: expected None, 'fixed', 'shared', 'separate' or 'per_dimension', got {option!r}")
-    if option != "fixed" and regularization != "loo":
+    if option != "fixed" and not (isinstance(regularization, str) and regularization == "loo"):
         raise ValidationError(
             f"length_scales: selecting length scales ({option!r}) needs regularization='loo', got regularization={regularization!r}"
         )
