@@ -1,4 +1,4 @@
-"""Validation against the independent AeroBench reference trajectories (``../shared/data/f16/reference``).
+"""Validation against the independent AeroBench reference trajectories (copied from ``../shared/data/f16/reference`` into ``tests/data/f16_reference``).
 
 Integrators used here:
 
@@ -24,7 +24,7 @@ from scipy.integrate import solve_ivp
 
 import models.f16 as f16
 
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "f16" / "reference"
+REF = Path(__file__).resolve().parent / "data" / "f16_reference"  # a copy of ../shared/data/f16/reference
 pytestmark = pytest.mark.skipif(not (REF / "manifest.json").exists(), reason="reference trajectories not available")
 CLOSED = ["ref_b_gcas_example.csv", "ref_b2_gcas_arch2018.csv", "ref_c1_gcas_box.csv", "ref_c2_gcas_box.csv",
           "ref_c3_gcas_box.csv"]

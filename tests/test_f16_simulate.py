@@ -11,7 +11,7 @@ import pytest
 import models.f16 as f16
 import pikempc as pk
 
-MANIFEST = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "f16" / "reference" / "manifest.json"
+MANIFEST = Path(__file__).resolve().parent / "data" / "f16_reference" / "manifest.json"  # a copy of ../shared/data/f16/reference
 
 
 @pytest.fixture(scope="module")
