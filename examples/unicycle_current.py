@@ -100,31 +100,37 @@ class RunSpec:
         names = {"pike": "PIKE", "pike_continuous": "PIKE continuous-u", "pike_mpc": f"PIKE MPC H={HORIZON}", "prior": "prior only", "oracle": "oracle", "data_driven": "data-driven"}
         text = names[self.method]
         if self.method.startswith("pike"):
-            text += f" ({self.form})"
+            text += f" ({self.form})" + ("" if self.sigma is None else f" $\\sigma$={self.sigma:g}")
         if self.method == "data_driven":
-            text += f" M={self.M} $\\sigma$={self.sigma:g}"
+            text += f" M={self.M} " + ("LOO $\\sigma$" if self.sigma is None else f"$\\sigma$={self.sigma:g}")
         return text
 
 
+#: PIKE selects lambda and its state and input length scales by leave-one-out (sigma None: the
+#: library's automatic search); one PIKE run keeps sigma = 0.75 as in PAPER.md 5.3, for comparison.
+#: The data-driven runs use the fixed sigma of PAPER.md 5.3, plus one with the automatic search.
 RUNS = (
+    RunSpec("pike", 500, None, "residual"),
+    RunSpec("pike", 500, None, "paper"),
     RunSpec("pike", 500, 0.75, "residual"),
-    RunSpec("pike", 500, 0.75, "paper"),
     RunSpec("prior"),
     RunSpec("oracle"),
     RunSpec("data_driven", 500, 0.75),
     RunSpec("data_driven", 500, 3.0),
     RunSpec("data_driven", 5000, 3.0),
-    RunSpec("pike_continuous", 500, 0.75, "residual"),
-    RunSpec("pike_continuous", 500, 0.75, "paper"),
-    RunSpec("pike_mpc", 500, 0.75, "residual"),
-    RunSpec("pike_mpc", 500, 0.75, "paper"),
+    RunSpec("data_driven", 500, None),
+    RunSpec("pike_continuous", 500, None, "residual"),
+    RunSpec("pike_continuous", 500, None, "paper"),
+    RunSpec("pike_mpc", 500, None, "residual"),
+    RunSpec("pike_mpc", 500, None, "paper"),
 )
 
 
 def embedding(spec: RunSpec, regularization: float | str) -> pk.KernelEmbedding:
     # without a prior both forms are the data-driven embedding (the library reports form_ "paper")
     prior, form = (PRIOR, spec.form) if spec.method.startswith("pike") else (None, "paper")
-    return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=form)
+    kernel = None if spec.sigma is None else pk.GaussianKernel(spec.sigma)
+    return pk.KernelEmbedding(prior, kernel=kernel, regularization=regularization, form=form)
 
 
 def fit(spec: RunSpec, data: pk.TransitionData) -> pk.KernelEmbedding:
@@ -244,8 +250,8 @@ def summarise(spec: RunSpec, rec: dict[str, list]) -> dict:
 
 
 def success_criterion(runs: list[dict], factor: float = 3.0) -> dict:
-    """Issue 9: PIKE (residual, action set) beats the prior and every data-driven run by >= 3x on every seed."""
-    pike = next(r for r in runs if r["method"] == "pike" and r["form"] == "residual")
+    """Issue 9: PIKE (residual, action set, selected hyperparameters) beats the prior and every data-driven run by >= 3x on every seed."""
+    pike = next(r for r in runs if r["method"] == "pike" and r["form"] == "residual" and r["sigma"] is None)
     by_seed = dict(zip(pike["seeds"], pike["tracking_error"]["per_seed"]))
     checks = []
     for r in runs:

@@ -51,9 +51,10 @@ def test_example_quick_writes_the_contract(tmp_path):
     assert {r["method"] for r in runs} == METHODS
     keys = {(r["method"], r["form"], r["M"], r["sigma"]) for r in runs}
     assert keys >= {
-        ("pike", "residual", 500, 0.75), ("pike", "paper", 500, 0.75), ("prior", None, 0, None), ("oracle", None, 0, None),
-        ("data_driven", None, 500, 0.75), ("data_driven", None, 500, 3.0), ("data_driven", None, 5000, 3.0),
-        ("pike_continuous", "residual", 500, 0.75), ("pike_mpc", "residual", 500, 0.75),
+        ("pike", "residual", 500, None), ("pike", "paper", 500, None), ("pike", "residual", 500, 0.75),
+        ("prior", None, 0, None), ("oracle", None, 0, None),
+        ("data_driven", None, 500, 0.75), ("data_driven", None, 500, 3.0), ("data_driven", None, 5000, 3.0), ("data_driven", None, 500, None),
+        ("pike_continuous", "residual", 500, None), ("pike_mpc", "residual", 500, None),
     }
     for r in runs:
         E = r["tracking_error"]
