@@ -1,0 +1,55 @@
+"""Issue 10 hardening, control side: boxes, unbounded inputs, a NaN numeric prior, symbolic branches, plot, README."""
+
+from __future__ import annotations
+
+import pathlib
+import re
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pikempc as pk
+from pikempc.mpc import MPCController, MPCProblem
+
+DT = 0.5
+
+
+def _step(x, u, p):
+    return x + DT * u
+
+
+@pytest.fixture(scope="module")
+def model():
+    return pk.DiscreteModel.from_function(_step, states=1, inputs=1, dt=DT, name="integrator")
+
+
+@pytest.fixture(scope="module")
+def data():
+    gen = np.random.default_rng(0)
+    X, U = gen.uniform(-2.0, 2.0, (30, 1)), gen.uniform(-1.0, 1.0, (30, 1))
+    return X, U, X + DT * U
+
+
+@pytest.fixture(scope="module")
+def emb(model, data):
+    return pk.KernelEmbedding(prior=model, kernel=pk.GaussianKernel(1.0), regularization=1e-3).fit(*data)
+
+
+ACTIONS = np.linspace(-1.0, 1.0, 5)[:, None]
+COST = pk.TrackingCost([0])
+
+
+# row 12: SimulationResult.plot() has no empty-legend warning (warnings are errors in the test run)
+def test_simulation_plot_has_no_legend_warning(model):
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ctrl = pk.greedy_controller(model, actions=ACTIONS, cost=COST)
+    res = pk.simulate(model, ctrl, [0.0], 4, reference=np.ones((4, 1)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = res.plot()
+    plt.close(fig)
