@@ -53,3 +53,11 @@ def test_simulation_plot_has_no_legend_warning(model):
         warnings.simplefilter("error")
         fig = res.plot()
     plt.close(fig)
+
+
+# row 15: the README says precisely what is bit-identical
+def test_readme_states_what_is_reproducible():
+    text = (pathlib.Path(__file__).resolve().parents[1] / "README.md").read_text()
+    intro = text[text.index("Measured results"):][:3000]
+    assert re.search(r"bit-identical", intro)
+    assert "_s" in intro and "_ms" in intro and "load" in intro
