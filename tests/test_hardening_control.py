@@ -41,6 +41,24 @@ ACTIONS = np.linspace(-1.0, 1.0, 5)[:, None]
 COST = pk.TrackingCost([0])
 
 
+# row 11: a Python branch on a symbol points to casadi.if_else
+def _branchy_rhs(t, x, u, p):
+    if x[0] > 0:
+        return ca.vertcat(-x[0] + u[0])
+    return ca.vertcat(x[0] + u[0])
+
+
+def test_python_branch_in_rhs_points_to_if_else():
+    with pytest.raises(TypeError, match=r"rhs: it branches on a symbolic value.*casadi\.if_else.*CasADi said: .*truth value") as info:
+        pk.ContinuousModel(_branchy_rhs, states=1, inputs=1)
+    assert isinstance(info.value.__cause__, RuntimeError)
+    with pytest.raises(TypeError, match=r"step: it branches on a symbolic value.*casadi\.if_else.*truth value"):
+        pk.DiscreteModel.from_function(lambda x, u, p: _branchy_rhs(0, x, u, p), states=1, inputs=1, dt=0.1)
+    # the if_else form works
+    m = pk.ContinuousModel(lambda t, x, u, p: ca.if_else(x[0] > 0, -x[0], x[0]) + u[0], states=1, inputs=1)
+    assert float(m.function(0, 2.0, 0.0, ca.DM.zeros(0, 1))) == -2.0
+
+
 # row 12: SimulationResult.plot() has no empty-legend warning (warnings are errors in the test run)
 def test_simulation_plot_has_no_legend_warning(model):
     matplotlib = pytest.importorskip("matplotlib")

@@ -9,7 +9,7 @@ import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["to_dm", "to_numpy", "as_casadi_column", "column_function", "BatchFunction"]
+__all__ = ["to_dm", "to_numpy", "as_casadi_column", "call_on_symbols", "column_function", "BatchFunction"]
 
 # casadi >= 3.8 warns until a NumPy interoperability mode is chosen; we want the
 # casadi-aware mode (numpy ufuncs on CasADi objects stay symbolic).
@@ -27,6 +27,21 @@ def to_numpy(value: Any) -> np.ndarray:
     if isinstance(value, ca.DM):
         return np.asarray(value.full(), dtype=np.float64).T
     return np.asarray(value, dtype=np.float64).T
+
+
+def call_on_symbols(fn: Any, *args: Any, what: str) -> Any:
+    """``fn(*args)`` on CasADi symbols; a Python branch on a symbol becomes a TypeError naming ``casadi.if_else``."""
+    try:
+        return fn(*args)
+    except RuntimeError as exc:
+        if "truth value" not in str(exc):
+            raise
+        raise TypeError(
+            f"{what}: it branches on a symbolic value (e.g. `if x[0] > 0:`, or and/or/not on a comparison); "
+            "it is called once on CasADi symbols, so write the branch as "
+            "casadi.if_else(condition, value_if_true, value_if_false) (or casadi.fmax / casadi.fmin). "
+            f"CasADi said: {exc}"
+        ) from exc
 
 
 def as_casadi_column(expr: Any, n: int, what: str) -> Any:

@@ -8,7 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import as_casadi_column
+from ..base.casadi_bridge import as_casadi_column, call_on_symbols
 from ..base.errors import ValidationError
 
 __all__ = ["ContinuousModel", "NamedDimensions", "Signature", "parameter_defaults", "symbols"]
@@ -158,7 +158,7 @@ class ContinuousModel(NamedDimensions):
         self.name = str(name)
         t = ca.SX.sym("t")
         x, u, p, named = symbols(self.signature)
-        xdot = as_casadi_column(rhs(t, x, u, named), self.signature.n_states, "rhs")
+        xdot = as_casadi_column(call_on_symbols(rhs, t, x, u, named, what="rhs"), self.signature.n_states, "rhs")
         self.function = ca.Function(
             f"{self.name}_rhs", [t, x, u, p], [xdot], ["t", "x", "u", "p"], ["xdot"]
         )

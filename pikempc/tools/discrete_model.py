@@ -8,7 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import as_casadi_column, to_dm, to_numpy
+from ..base.casadi_bridge import as_casadi_column, call_on_symbols, to_dm, to_numpy
 from ..base.errors import NonFiniteError, ShapeError
 from ..base.validation import as_samples, input_sequence
 from ..blocks.models import NamedDimensions, Signature, symbols
@@ -66,7 +66,7 @@ class DiscreteModel(NamedDimensions):
             raise TypeError(f"step: expected a callable (x, u, p) -> x_next, got {type(step).__name__}")
         signature = Signature(states, inputs=inputs, parameters=parameters)
         x, u, p, named = symbols(signature)
-        x_next = as_casadi_column(step(x, u, named), signature.n_states, "step")
+        x_next = as_casadi_column(call_on_symbols(step, x, u, named, what="step"), signature.n_states, "step")
         function = ca.Function(f"{name}_step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
         return cls(function, signature=signature, dt=dt, name=name)
 
