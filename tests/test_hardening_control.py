@@ -41,6 +41,33 @@ ACTIONS = np.linspace(-1.0, 1.0, 5)[:, None]
 COST = pk.TrackingCost([0])
 
 
+# row 8: a numeric prior that is NaN at x gives status "nonfinite" with the documented fallback
+def _sqrt_prior(X, U):
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(X + U)
+
+
+def test_numeric_prior_nan_gives_nonfinite_step():
+    gen = np.random.default_rng(5)
+    X, U = gen.uniform(1.0, 2.0, (40, 1)), gen.uniform(0.0, 1.0, (40, 1))
+    Y = np.sqrt(X + U)
+    emb = pk.KernelEmbedding(prior=_sqrt_prior, kernel=pk.GaussianKernel(0.5), regularization=1e-3).fit(X, U, Y)
+    actions = np.array([[-2.0], [0.0], [2.0]])
+    for cost, kw in ((COST, {}), (lambda Y, z: (Y[:, 0] - z[0]) ** 2, {"n_reference": 1})):
+        ctrl = pk.ActionSetController(emb, actions=actions, cost=cost, **kw)
+        step = ctrl.step([-5.0], 0, [1.0])
+        assert step.info.status == "nonfinite" and step.info.fallback and not step.info.success
+        assert np.isnan(step.info.cost) and step.info.details["n_nonfinite"] == 3
+        np.testing.assert_array_equal(step.u, actions[ctrl.fallback_index])
+        # x = 1: only u = -2 is undefined; the best of the others is chosen
+        step = ctrl.step([1.0], 0, [1.4])
+        assert step.info.status == "optimal" and step.info.details["n_nonfinite"] == 1
+        assert step.info.details["action_index"] == 2
+    # the fit-time check on the samples stays strict
+    with pytest.raises(pk.NonFiniteError, match=r"prior: returned non-finite values at row 0"):
+        pk.KernelEmbedding(prior=_sqrt_prior).fit(np.array([[-5.0], [1.0]]), np.array([[0.0], [0.0]]), np.ones((2, 1)))
+
+
 # row 11: a Python branch on a symbol points to casadi.if_else
 def _branchy_rhs(t, x, u, p):
     if x[0] > 0:

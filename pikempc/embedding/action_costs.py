@@ -52,7 +52,7 @@ class ActionBasis:
                 self._at_actions = lambda x: to_numpy(fn(x))
             else:
                 P, n_out = actions.shape[0], embedding.n_outputs_
-                self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out)
+                self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out, finite=False)
         #: The last state and its prior next states (a step's cost and constraints need them once).
         self._memo: list[Any] = [None, None]
 

@@ -50,8 +50,12 @@ class Prior:
     def has_symbolic(self) -> bool:
         return self._symbolic is not None
 
-    def __call__(self, x: np.ndarray, u: np.ndarray, n_outputs: int | None = None) -> np.ndarray:
-        """Validated prior predictions, array of shape (n, n_outputs)."""
+    def __call__(self, x: np.ndarray, u: np.ndarray, n_outputs: int | None = None, finite: bool = True) -> np.ndarray:
+        """Validated prior predictions, array of shape (n, n_outputs).
+
+        With ``finite=False`` non-finite predictions are returned as they are (a control step
+        excludes those actions) instead of raising ``NonFiniteError``.
+        """
         n = x.shape[0]
         try:
             raw = self._numeric(x, u)
@@ -65,7 +69,7 @@ class Prior:
         if out.ndim != 2 or out.shape[0] != n or (n_outputs is not None and out.shape[1] != n_outputs):
             want = f"({n}, {n_outputs})" if n_outputs is not None else f"({n}, n_outputs)"
             raise ShapeError(f"prior: expected predictions of shape {want}, got shape {out.shape}")
-        if not np.all(np.isfinite(out)):
+        if finite and not np.all(np.isfinite(out)):
             row = int(np.argwhere(~np.isfinite(out))[0, 0])
             raise NonFiniteError(f"prior: returned non-finite values at row {row} (x={x[row].tolist()})")
         return out
