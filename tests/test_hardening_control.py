@@ -41,6 +41,14 @@ ACTIONS = np.linspace(-1.0, 1.0, 5)[:, None]
 COST = pk.TrackingCost([0])
 
 
+# row 3: an InputBox as the actions is rejected with the fix
+def test_actions_as_input_box_is_rejected_with_grid_hint(emb):
+    with pytest.raises(TypeError, match=r"actions: expected an ActionSet or an array of shape \(P, 1\), got the continuous InputBox.*box\.grid\(counts\)"):
+        pk.ActionSetController(emb, actions=pk.InputBox([-1], [1]), cost=COST)
+    ctrl = pk.ActionSetController(emb, actions=pk.InputBox([-1], [1]).grid([5]), cost=COST)
+    assert ctrl.n_actions == 5
+
+
 # row 8: a numeric prior that is NaN at x gives status "nonfinite" with the documented fallback
 def _sqrt_prior(X, U):
     with np.errstate(invalid="ignore"):

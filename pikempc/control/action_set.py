@@ -39,6 +39,7 @@ class ActionSetController(ControllerBase):
         A fitted embedding (PIKE with a prior, data-driven without), or a model whose cost
         along ``f(x, a_j)`` is used directly (prior-only / oracle greedy; see :func:`greedy_controller`).
     actions : ActionSet or array_like of shape (P, n_inputs)
+        A finite set; an :class:`InputBox` is rejected (make its actions with ``box.grid(counts)``).
     cost : TrackingCost or callable
         ``TrackingCost`` (quadratic fast path: O(M P) per step) or ``cost(Y, reference) -> (n,)``.
     constraints : sequence of ExpectationConstraint or ChanceConstraint, optional

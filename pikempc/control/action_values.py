@@ -30,6 +30,11 @@ __all__ = ["ActionValues", "EmbeddedActionValues", "QuadraticActionValues", "Mod
 
 def as_actions(actions: Any, n_inputs: int, box: InputBox | None = None) -> np.ndarray:
     """Validated actions, array of shape (P, n_inputs), P >= 1, inside ``box`` (or the ActionSet's own box)."""
+    if isinstance(actions, InputBox):
+        raise TypeError(
+            f"actions: expected an ActionSet or an array of shape (P, {n_inputs}), got the continuous {actions!r}; "
+            "make a finite set of actions with box.grid(counts), e.g. box.grid([11] * box.n_inputs)"
+        )
     if isinstance(actions, ActionSet):
         box = actions.box if box is None else box
         actions = actions.actions
