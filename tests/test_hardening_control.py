@@ -49,6 +49,39 @@ def test_actions_as_input_box_is_rejected_with_grid_hint(emb):
     assert ctrl.n_actions == 5
 
 
+# row 4: (low, high) accepted wherever a box is taken
+def test_box_coerce():
+    box = pk.InputBox.coerce(([-1.0], [2.0]), "box", 1)
+    assert isinstance(box, pk.InputBox) and box.low.tolist() == [-1.0] and box.high.tolist() == [2.0]
+    same = pk.InputBox([0], [1])
+    assert pk.InputBox.coerce(same) is same and pk.InputBox.coerce(None) is None
+    with pytest.raises(TypeError, match=r"box: expected an InputBox or a pair \(low, high\), got float"):
+        pk.InputBox.coerce(1.0)
+    with pytest.raises(TypeError, match=r"input_box: expected an InputBox or a pair \(low, high\), got tuple"):
+        pk.InputBox.coerce(([0], [1], [2]), "input_box")
+    with pytest.raises(pk.ShapeError, match=r"box: expected a box of 2 inputs, got InputBox\(low=\[0.0\], high=\[1.0\]\)"):
+        pk.InputBox.coerce(([0], [1]), "box", 2)
+
+
+def test_tuple_box_in_controllers(emb, model):
+    asc = pk.ActionSetController(emb, actions=ACTIONS, cost=COST, box=([-1.0], [1.0]))
+    assert isinstance(asc.source_box, pk.InputBox)
+    with pytest.raises(pk.ValidationError, match=r"actions: expected every action inside InputBox"):
+        pk.ActionSetController(emb, actions=ACTIONS, cost=COST, box=([-0.5], [0.5]))
+    with pytest.raises(TypeError, match=r"box: expected an InputBox or a pair \(low, high\), got str"):
+        pk.ActionSetController(emb, actions=ACTIONS, cost=COST, box="unit")
+    ctrl = pk.ContinuousController(asc, box=([-1.0], [1.0]))
+    assert isinstance(ctrl.box, pk.InputBox)
+    step = ctrl.step([0.0], 0, [0.3])
+    assert step.u[0] == pytest.approx(0.6, abs=1e-4)
+    with pytest.raises(pk.ShapeError, match=r"box: expected a box of 1 inputs"):
+        pk.ContinuousController(asc, box=([-1.0, 0.0], [1.0, 1.0]))
+    with pytest.raises(TypeError, match=r"box: expected an InputBox or a pair \(low, high\), got int"):
+        pk.ContinuousController(asc, box=3)
+    problem = MPCProblem(model, horizon=3, stage_cost=lambda x, u, r: ca.sumsqr(x - r), n_reference=1, input_box=([-1.0], [1.0]))
+    assert isinstance(problem.input_box, pk.InputBox)
+
+
 # row 8: a numeric prior that is NaN at x gives status "nonfinite" with the documented fallback
 def _sqrt_prior(X, U):
     with np.errstate(invalid="ignore"):

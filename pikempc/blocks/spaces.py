@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,22 @@ class InputBox:
                 f"low, high: expected low <= high in every dimension, got low[{i}]={low_arr[i]} > high[{i}]={high_arr[i]}"
             )
         self.low, self.high = low_arr, high_arr
+
+    @classmethod
+    def coerce(cls, value: Any, name: str = "box", n_inputs: int | None = None) -> "InputBox | None":
+        """``value`` as an InputBox: an InputBox, a pair ``(low, high)``, or None (returned as None).
+
+        Raises ``TypeError`` for anything else and ``ShapeError`` when ``n_inputs`` is given and differs.
+        """
+        if value is None:
+            return None
+        if not isinstance(value, InputBox):
+            if not isinstance(value, (tuple, list)) or len(value) != 2:
+                raise TypeError(f"{name}: expected an InputBox or a pair (low, high), got {type(value).__name__}")
+            value = cls(value[0], value[1])
+        if n_inputs is not None and value.n_inputs != n_inputs:
+            raise ShapeError(f"{name}: expected a box of {n_inputs} inputs, got {value!r}")
+        return value
 
     @property
     def n_inputs(self) -> int:

@@ -46,7 +46,7 @@ class ActionSetController(ControllerBase):
         Embedded expected-value (or probability) constraints; their presence switches to the LP.
     n_reference : int, optional
         Width of the reference for a callable cost (a TrackingCost knows its own).
-    box : InputBox, optional
+    box : InputBox or (low, high), optional
         Every action must lie inside it.
     lp_backend : {"highs", "scipy"}
     always_lp : bool, default False
@@ -96,6 +96,7 @@ class ActionSetController(ControllerBase):
         check_kwargs_empty(kwargs, "ActionSetController()")
         if mixed not in MIXED_RULES:
             raise ValidationError(f"mixed: expected one of {list(MIXED_RULES)}, got {mixed!r}")
+        box = InputBox.coerce(box, "box")
         self.values: ActionValues = make_action_values(source, actions=actions, cost=cost, n_reference=n_reference, box=box, jit=jit)
         self.source = source
         #: The input box the actions were checked against (given, or the ActionSet's own), or None.

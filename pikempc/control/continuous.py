@@ -37,7 +37,7 @@ class ContinuousController(ControllerBase):
     warm_start : ActionSetController
         An unconstrained action-set controller on a fitted :class:`~pikempc.KernelEmbedding`;
         its best action starts the NLP and is the fallback. Its cost is reused.
-    box : InputBox, optional
+    box : InputBox or (low, high), optional
         Input bounds; default the box of the action set (``ActionSet.box``).
     cost : Cost or callable, optional
         CasADi form ``c(y, reference)`` of the warm start's cost. Needed only when that cost is a
@@ -85,6 +85,7 @@ class ContinuousController(ControllerBase):
             raise TypeError("warm_start: expected an action-set controller on a fitted KernelEmbedding, got one on a model")
         self._backend = nlp_backend(solver)
         n_starts = as_int(n_starts, "n_starts", minimum=1, maximum=warm_start.n_actions)
+        box = InputBox.coerce(box, "box", warm_start.n_inputs)
         if box is None:
             box = warm_start.source_box
         if box is None:

@@ -184,15 +184,7 @@ def _terminal_function(cost: Any, n_x: int, n_r: int) -> ca.Function:
 
 
 def _input_box(box: Any, n_u: int) -> InputBox | None:
-    if box is None:
-        return None
-    if not isinstance(box, InputBox):
-        if not isinstance(box, (tuple, list)) or len(box) != 2:
-            raise TypeError(f"input_box: expected an InputBox or a pair (low, high), got {type(box).__name__}")
-        box = InputBox(box[0], box[1])
-    if box.n_inputs != n_u:
-        raise ShapeError(f"input_box: expected a box of {n_u} inputs (the model's), got {box!r}")
-    return box
+    return InputBox.coerce(box, "input_box", n_u)
 
 
 def _input_rate(rate: Any, n_u: int) -> np.ndarray:
