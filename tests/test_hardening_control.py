@@ -109,6 +109,43 @@ def test_numeric_prior_nan_gives_nonfinite_step():
         pk.KernelEmbedding(prior=_sqrt_prior).fit(np.array([[-5.0], [1.0]]), np.array([[0.0], [0.0]]), np.ones((2, 1)))
 
 
+# row 10: unbounded inputs
+def test_input_box_accepts_infinite_bounds():
+    box = pk.InputBox([-np.inf, 0.0], [np.inf, 1.0])
+    assert box.contains([[1e300, 0.5]])[0] and not box.contains([[0.0, 2.0]])[0]
+    with pytest.raises(pk.NonFiniteError, match=r"low: expected numbers or \+-inf, got NaN"):
+        pk.InputBox([np.nan], [1.0])
+    with pytest.raises(pk.ValidationError, match=r"expected low <= high in every dimension"):
+        pk.InputBox([1.0], [0.0])
+    with pytest.raises(pk.ValidationError, match=r"expected low < inf and high > -inf"):
+        pk.InputBox([np.inf], [np.inf])
+    with pytest.raises(pk.ValidationError, match=r"InputBox.grid: expected finite bounds, got dimension 0 unbounded \(low=-inf, high=inf\); pass finite low= and high= to grid"):
+        box.grid([3, 3])
+    with pytest.raises(pk.ValidationError, match=r"InputBox.sample: expected finite bounds, got dimension 0 unbounded"):
+        box.sample(4, rng=0)
+    assert box.grid([3, 2], low=[-1, 0], high=[1, 1]).n_actions == 6
+
+
+def test_continuous_controller_with_one_infinite_bound(emb):
+    asc = pk.ActionSetController(emb, actions=ACTIONS, cost=COST)
+    ctrl = pk.ContinuousController(asc, box=pk.InputBox([-np.inf], [1.0]))
+    low = ctrl.step([0.0], 0, [-1.5])  # u = -3, outside every action, allowed (no lower bound)
+    assert low.info.success and low.u[0] < -1.5
+    assert low.info.cost <= asc.action_costs(np.array([0.0]), np.array([-1.5])).min()
+    high = ctrl.step([0.0], 0, [1.5])  # u = 3 wanted, clipped by the finite upper bound
+    assert high.u[0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_mpc_with_unbounded_input_box(model):
+    problem = MPCProblem(
+        model, horizon=3, stage_cost=lambda x, u, r: ca.sumsqr(x - r) + 1e-3 * ca.sumsqr(u), n_reference=1, input_box=([-np.inf], [np.inf])
+    )
+    ctrl = MPCController(problem)
+    step = ctrl.step([0.0], 0, np.full((3, 1), 4.0))
+    assert step.info.success and np.all(np.isfinite(step.u))
+    assert step.u[0] == pytest.approx(8.0, rel=1e-2)  # one step of dt = 0.5 reaches x = 4
+
+
 # row 11: a Python branch on a symbol points to casadi.if_else
 def _branchy_rhs(t, x, u, p):
     if x[0] > 0:

@@ -8,14 +8,30 @@ from typing import Any
 
 import numpy as np
 
-from ..base.errors import ShapeError, ValidationError
+from ..base.errors import NonFiniteError, ShapeError, ValidationError
 from ..base.validation import as_int, as_samples
 
 __all__ = ["InputBox", "ActionSet"]
 
 
+def _bounds(value: Any, name: str, n_dim: int | None = None) -> np.ndarray:
+    """One bound vector of shape (n_dim,): numbers or +-inf, never NaN."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and np.any(np.isnan(arr)):
+        raise NonFiniteError(f"{name}: expected numbers or +-inf, got NaN in {value!r}")
+    # shape checks on a finite stand-in; the infinite entries are kept
+    checked = as_samples(value if arr is None else np.where(np.isinf(arr), 0.0, arr), name, n_dim=n_dim, allow_1d="point")
+    return arr.reshape(checked.shape)[0]
+
+
 class InputBox:
-    """Box ``low <= u <= high`` of shape (n_inputs,).
+    """Box ``low <= u <= high`` of shape (n_inputs,); a bound may be infinite (an unbounded input).
+
+    An unbounded dimension can be used by the continuous controllers and MPC, but not by
+    :meth:`grid` or :meth:`sample` (they need finite bounds; pass ``low`` / ``high`` to ``grid``).
 
     Examples
     --------
@@ -25,8 +41,10 @@ class InputBox:
     """
 
     def __init__(self, low: Sequence[float], high: Sequence[float]) -> None:
-        low_arr = as_samples(low, "low", allow_1d="point")[0]
-        high_arr = as_samples(high, "high", n_dim=low_arr.shape[0], allow_1d="point")[0]
+        low_arr = _bounds(low, "low")
+        high_arr = _bounds(high, "high", n_dim=low_arr.shape[0])
+        if np.any(low_arr == np.inf) or np.any(high_arr == -np.inf):
+            raise ValidationError(f"low, high: expected low < inf and high > -inf (a non-empty box), got low={low_arr.tolist()}, high={high_arr.tolist()}")
         if np.any(low_arr > high_arr):
             i = int(np.argmax(low_arr > high_arr))
             raise ValidationError(
@@ -54,6 +72,12 @@ class InputBox:
     def n_inputs(self) -> int:
         return self.low.shape[0]
 
+    def _require_bounded(self, lo: np.ndarray, hi: np.ndarray, what: str, fix: str) -> None:
+        bad = ~(np.isfinite(lo) & np.isfinite(hi))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ValidationError(f"{what}: expected finite bounds, got dimension {i} unbounded (low={lo[i]}, high={hi[i]}); {fix}")
+
     def __repr__(self) -> str:
         return f"InputBox(low={self.low.tolist()}, high={self.high.tolist()})"
 
@@ -65,6 +89,7 @@ class InputBox:
     def sample(self, n: int, rng: int | np.random.Generator | None = None) -> np.ndarray:
         """``n`` inputs drawn uniformly from the box, shape (n, n_inputs)."""
         n = as_int(n, "n", description="a non-negative integer number of samples")
+        self._require_bounded(self.low, self.high, "InputBox.sample", "sample from a bounded InputBox")
         return np.random.default_rng(rng).uniform(self.low, self.high, size=(n, self.n_inputs))
 
     def grid(self, counts: Sequence[int], low: Sequence[float] | None = None, high: Sequence[float] | None = None) -> "ActionSet":
@@ -73,6 +98,7 @@ class InputBox:
         hi = self.high if high is None else np.asarray(high, dtype=float)
         if len(counts) != self.n_inputs:
             raise ShapeError(f"counts: expected {self.n_inputs} entries, got {len(counts)}")
+        self._require_bounded(lo, hi, "InputBox.grid", "pass finite low= and high= to grid")
         axes = [np.linspace(lo[i], hi[i], int(c)) for i, c in enumerate(counts)]
         return ActionSet(np.array(list(itertools.product(*axes))), box=self)
 

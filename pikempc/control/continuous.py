@@ -38,7 +38,7 @@ class ContinuousController(ControllerBase):
         An unconstrained action-set controller on a fitted :class:`~pikempc.KernelEmbedding`;
         its best action starts the NLP and is the fallback. Its cost is reused.
     box : InputBox or (low, high), optional
-        Input bounds; default the box of the action set (``ActionSet.box``).
+        Input bounds (a bound may be infinite); default the box of the action set (``ActionSet.box``).
     cost : Cost or callable, optional
         CasADi form ``c(y, reference)`` of the warm start's cost. Needed only when that cost is a
         numeric callable (a :class:`~pikempc.Cost` provides its own); checked against it on the samples.

@@ -111,7 +111,10 @@ class MPCController(ControllerBase):
         self.build_time = time.perf_counter() - start
         box = problem.input_box
         if u_init is None:
-            u = np.zeros(self.n_inputs) if box is None else np.where(np.isfinite(box.low + box.high), 0.5 * (box.low + box.high), 0.0)
+            u = np.zeros(self.n_inputs)
+            if box is not None:  # the box's centre where it is bounded, 0 (clipped) where not
+                bounded = np.isfinite(box.low) & np.isfinite(box.high)
+                u[bounded] = 0.5 * (box.low[bounded] + box.high[bounded])
             if box is not None:
                 u = np.clip(u, box.low, box.high)
         else:
