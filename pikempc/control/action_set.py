@@ -39,13 +39,14 @@ class ActionSetController(ControllerBase):
         A fitted embedding (PIKE with a prior, data-driven without), or a model whose cost
         along ``f(x, a_j)`` is used directly (prior-only / oracle greedy; see :func:`greedy_controller`).
     actions : ActionSet or array_like of shape (P, n_inputs)
+        A finite set; an :class:`InputBox` is rejected (make its actions with ``box.grid(counts)``).
     cost : TrackingCost or callable
         ``TrackingCost`` (quadratic fast path: O(M P) per step) or ``cost(Y, reference) -> (n,)``.
     constraints : sequence of ExpectationConstraint or ChanceConstraint, optional
         Embedded expected-value (or probability) constraints; their presence switches to the LP.
     n_reference : int, optional
         Width of the reference for a callable cost (a TrackingCost knows its own).
-    box : InputBox, optional
+    box : InputBox or (low, high), optional
         Every action must lie inside it.
     lp_backend : {"highs", "scipy"}
     always_lp : bool, default False
@@ -95,6 +96,7 @@ class ActionSetController(ControllerBase):
         check_kwargs_empty(kwargs, "ActionSetController()")
         if mixed not in MIXED_RULES:
             raise ValidationError(f"mixed: expected one of {list(MIXED_RULES)}, got {mixed!r}")
+        box = InputBox.coerce(box, "box")
         self.values: ActionValues = make_action_values(source, actions=actions, cost=cost, n_reference=n_reference, box=box, jit=jit)
         self.source = source
         #: The input box the actions were checked against (given, or the ActionSet's own), or None.
