@@ -1,0 +1,35 @@
+"""Hardening of the embedding (issue 10): pickling, clear errors at fit, callable embeddings."""
+
+import numpy as np
+import pytest
+
+import pikempc as pk
+
+
+def _model():
+    return pk.DiscreteModel.from_function(
+        lambda x, u, p: x + 0.1 * (x[::-1] * p["a"] + u[0]), 2, 1, parameters={"a": 1.0}, name="toy"
+    )
+
+
+@pytest.fixture
+def data():
+    model = _model()
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(30, 2))
+    U = rng.normal(size=(30, 1))
+    Y = model(X, U) + 0.01 * rng.normal(size=(30, 2))
+    return model, X, U, Y
+
+
+# row 2 ------------------------------------------------------------------------------------
+def test_per_dimension_length_scale_of_the_wrong_length_names_the_kernel(data):
+    _, X, U, Y = data
+    with pytest.raises(pk.ValidationError, match=r"kernel: GaussianKernel\(length_scale=\[0.5, 0.5, 0.5\]\) has 3 .* 2 states"):
+        pk.KernelEmbedding(kernel=pk.GaussianKernel([0.5, 0.5, 0.5])).fit(X, U, Y)
+    with pytest.raises(pk.ValidationError, match=r"kernel: .* 2 states"):
+        pk.KernelEmbedding(kernel=pk.GaussianKernel([0.5, 0.5, 0.5])).fit(X, None, Y)
+    with pytest.raises(pk.ValidationError, match=r"input_kernel: .* 1 inputs .*input_kernel defaults to kernel"):
+        pk.KernelEmbedding(kernel=pk.GaussianKernel([0.5, 0.5])).fit(X, U, Y)
+    emb = pk.KernelEmbedding(kernel=pk.GaussianKernel([0.5, 0.5]), input_kernel=pk.GaussianKernel(1.0)).fit(X, U, Y)
+    assert emb.predict(X[:2], U[:2]).shape == (2, 2)
