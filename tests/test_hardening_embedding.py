@@ -33,3 +33,12 @@ def test_per_dimension_length_scale_of_the_wrong_length_names_the_kernel(data):
         pk.KernelEmbedding(kernel=pk.GaussianKernel([0.5, 0.5])).fit(X, U, Y)
     emb = pk.KernelEmbedding(kernel=pk.GaussianKernel([0.5, 0.5]), input_kernel=pk.GaussianKernel(1.0)).fit(X, U, Y)
     assert emb.predict(X[:2], U[:2]).shape == (2, 2)
+
+
+# row 5 ------------------------------------------------------------------------------------
+def test_targets_with_more_columns_than_the_prior_predicts_name_Y(data):
+    model, X, U, Y = data
+    Y3 = np.hstack([Y, Y[:, :1]])
+    for prior in (model, lambda X, U: X):
+        with pytest.raises(pk.ShapeError, match=r"^Y: expected 2 columns \(the prior predicts 2 outputs\), got 3 columns"):
+            pk.KernelEmbedding(prior=prior).fit(X, U, Y3)

@@ -161,7 +161,7 @@ class KernelEmbedding:
         Y = as_samples(Y, "Y", n_samples=M)
         if prior is not None:
             prior.check_dimensions(X.shape[1], U.shape[1])
-        prior_Y = prior(X, U, Y.shape[1]) if (prior is not None and M) else np.zeros_like(Y)
+        prior_Y = prior(X, U, Y.shape[1], targets="Y") if (prior is not None and M) else np.zeros_like(Y)
         targets = Y - prior_Y
         self._forget()
         self.n_states_, self.n_inputs_, self.n_outputs_ = X.shape[1], U.shape[1], Y.shape[1]

@@ -50,8 +50,12 @@ class Prior:
     def has_symbolic(self) -> bool:
         return self._symbolic is not None
 
-    def __call__(self, x: np.ndarray, u: np.ndarray, n_outputs: int | None = None) -> np.ndarray:
-        """Validated prior predictions, array of shape (n, n_outputs)."""
+    def __call__(self, x: np.ndarray, u: np.ndarray, n_outputs: int | None = None, targets: str | None = None) -> np.ndarray:
+        """Validated prior predictions, array of shape (n, n_outputs).
+
+        ``targets`` names the data the predictions are compared with (e.g. ``"Y"``): a column
+        mismatch is then reported as that argument's error.
+        """
         n = x.shape[0]
         try:
             raw = self._numeric(x, u)
@@ -62,6 +66,10 @@ class Prior:
         out = np.asarray(raw, dtype=np.float64)
         if out.ndim == 1 and n_outputs is not None and out.shape[0] == n * n_outputs:
             out = out.reshape(n, n_outputs)
+        if targets is not None and n_outputs is not None and out.ndim == 2 and out.shape[0] == n and out.shape[1] != n_outputs:
+            raise ShapeError(
+                f"{targets}: expected {out.shape[1]} columns (the prior predicts {out.shape[1]} outputs), got {n_outputs} columns"
+            )
         if out.ndim != 2 or out.shape[0] != n or (n_outputs is not None and out.shape[1] != n_outputs):
             want = f"({n}, {n_outputs})" if n_outputs is not None else f"({n}, n_outputs)"
             raise ShapeError(f"prior: expected predictions of shape {want}, got shape {out.shape}")
