@@ -106,7 +106,7 @@ def test_wrong_columns_for_model(model, data):
         pk.KernelEmbedding(prior=model).fit(np.zeros((12, 3)), U, np.zeros((12, 3)))
     with pytest.raises(pk.ShapeError, match=r"U: expected 1 columns \(the prior's inputs\), got 0"):
         pk.KernelEmbedding(prior=model).fit(X, None, Y)
-    with pytest.raises(pk.ShapeError, match=r"prior: expected predictions of shape \(12, 3\), got shape \(12, 2\)"):
+    with pytest.raises(pk.ShapeError, match=r"Y: expected 2 columns \(the prior predicts 2 outputs, shape \(12, 2\)\), got 3 columns"):
         pk.KernelEmbedding(prior=model).fit(X, U, np.zeros((12, 3)))
 
 
@@ -122,7 +122,7 @@ def test_rollout_input_shapes(model, data):
 # ---------------------------------------------------------------- priors
 def test_prior_wrong_shape(data):
     X, U, Y = data
-    with pytest.raises(pk.ShapeError, match=r"prior: expected predictions of shape \(12, 2\), got shape \(12, 3\)"):
+    with pytest.raises(pk.ShapeError, match=r"Y: expected 3 columns \(the prior predicts 3 outputs, shape \(12, 3\)\), got 2 columns"):
         pk.KernelEmbedding(prior=lambda Xa, Ua: np.zeros((Xa.shape[0], 3))).fit(X, U, Y)
     with pytest.raises(pk.ShapeError, match=r"prior: expected predictions of shape \(12, 2\), got shape \(5,\)"):
         pk.KernelEmbedding(prior=lambda Xa, Ua: np.zeros(5)).fit(X, U, Y)

@@ -40,5 +40,5 @@ def test_targets_with_more_columns_than_the_prior_predicts_name_Y(data):
     model, X, U, Y = data
     Y3 = np.hstack([Y, Y[:, :1]])
     for prior in (model, lambda X, U: X):
-        with pytest.raises(pk.ShapeError, match=r"^Y: expected 2 columns \(the prior predicts 2 outputs\), got 3 columns"):
+        with pytest.raises(pk.ShapeError, match=r"^Y: expected 2 columns \(the prior predicts 2 outputs, shape \(30, 2\)\), got 3 columns: give Y one column"):
             pk.KernelEmbedding(prior=prior).fit(X, U, Y3)

@@ -17,7 +17,7 @@ from .prior import as_prior
 from .representation import EmptyRepresentation, ExactRepresentation
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
-from .tuning import describe_selection, resolve_length_scales, select_hyperparameters
+from .tuning import check_kernel_dimensions, describe_selection, resolve_length_scales, select_hyperparameters
 
 __all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
 
@@ -172,7 +172,7 @@ class KernelEmbedding:
         self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
         kernels = self._base_kernels()
-        _check_kernel_dimensions(kernels, self.n_states_, self.n_inputs_)
+        check_kernel_dimensions(kernels, self.n_states_, self.n_inputs_)
         joint = self._joint(kernels)
         self.selection_: HyperparameterSelection | LeaveOneOutResult | None = None
         given = self.kernel is not None or self.input_kernel is not None
@@ -408,22 +408,6 @@ def symbolic_features(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
 def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
     """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
     return embedding.symbolic_mean(x, u)
-
-
-def _check_kernel_dimensions(kernels: tuple[Kernel, Kernel], n_states: int, n_inputs: int) -> None:
-    """Raise ValidationError when a per-dimension hyperparameter does not match its kernel's dimensions."""
-    roles = [("kernel", kernels[0], n_states, "states (columns of X)")]
-    if n_inputs:
-        roles.append(("input_kernel", kernels[1], n_inputs, "inputs (columns of U)"))
-    for name, kernel, d, what in roles:
-        for h in kernel.hyperparameters:
-            value = np.asarray(h.value)
-            if "__" not in h.name and value.ndim == 1 and value.shape[0] != d:
-                default = " (input_kernel defaults to kernel; pass input_kernel= explicitly)" if name == "input_kernel" and kernels[0] is kernels[1] else ""
-                raise ValidationError(
-                    f"{name}: {kernel!r} has {value.shape[0]} per-dimension {h.name} entries, but it acts on the "
-                    f"{d} {what}{default}: give {d} entries or a scalar"
-                )
 
 
 def _feature_scale(Z: np.ndarray) -> np.ndarray:

@@ -68,7 +68,8 @@ class Prior:
             out = out.reshape(n, n_outputs)
         if targets is not None and n_outputs is not None and out.ndim == 2 and out.shape[0] == n and out.shape[1] != n_outputs:
             raise ShapeError(
-                f"{targets}: expected {out.shape[1]} columns (the prior predicts {out.shape[1]} outputs), got {n_outputs} columns"
+                f"{targets}: expected {out.shape[1]} columns (the prior predicts {out.shape[1]} outputs, shape {out.shape}), "
+                f"got {n_outputs} columns: give {targets} one column per prior output, or a prior predicting {n_outputs}"
             )
         if out.ndim != 2 or out.shape[0] != n or (n_outputs is not None and out.shape[1] != n_outputs):
             want = f"({n}, {n_outputs})" if n_outputs is not None else f"({n}, n_outputs)"

@@ -22,7 +22,7 @@ from ..blocks.kernels import Kernel
 from .search import DEFAULT_REGULARIZATION_GRID, search_hyperparameters
 from .selection import Coordinate, HyperparameterSelection, LeaveOneOutResult, length_scale_coordinates, select_by_loo
 
-__all__ = ["LENGTH_SCALE_MODES", "resolve_length_scales", "select_hyperparameters", "describe_selection"]
+__all__ = ["LENGTH_SCALE_MODES", "resolve_length_scales", "select_hyperparameters", "describe_selection", "check_kernel_dimensions"]
 
 LENGTH_SCALE_MODES = ("fixed", "shared", "separate", "per_dimension")
 
@@ -139,3 +139,19 @@ def _warn_at_edge(values: dict[str, float]) -> None:
         SelectionAtGridEdgeWarning,
         stacklevel=5,
     )
+
+
+def check_kernel_dimensions(kernels: tuple[Kernel, Kernel], n_states: int, n_inputs: int) -> None:
+    """Raise ValidationError when a per-dimension hyperparameter does not match its kernel's dimensions."""
+    roles = [("kernel", kernels[0], n_states, "states (columns of X)")]
+    if n_inputs:
+        roles.append(("input_kernel", kernels[1], n_inputs, "inputs (columns of U)"))
+    for name, kernel, d, what in roles:
+        for h in kernel.hyperparameters:
+            value = np.asarray(h.value)
+            if "__" not in h.name and value.ndim == 1 and value.shape[0] != d:
+                default = " (input_kernel defaults to kernel; pass input_kernel= explicitly)" if name == "input_kernel" and kernels[0] is kernels[1] else ""
+                raise ValidationError(
+                    f"{name}: {kernel!r} has {value.shape[0]} per-dimension {h.name} entries, but it acts on the "
+                    f"{d} {what}{default}: give {d} entries or a scalar"
+                )
