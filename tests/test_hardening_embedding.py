@@ -1,5 +1,7 @@
 """Hardening of the embedding (issue 10): pickling, clear errors at fit, callable embeddings."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -42,3 +44,21 @@ def test_targets_with_more_columns_than_the_prior_predicts_name_Y(data):
     for prior in (model, lambda X, U: X):
         with pytest.raises(pk.ShapeError, match=r"^Y: expected 2 columns \(the prior predicts 2 outputs, shape \(30, 2\)\), got 3 columns: give Y one column"):
             pk.KernelEmbedding(prior=prior).fit(X, U, Y3)
+
+
+# row 6 ------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(length_scale_grid=[0.1, 1.0]), r"length_scale_grid: a grid is only searched with regularization='loo', got regularization=1e-06"),
+        (dict(length_scales="shared"), r"length_scales: selecting length scales \('shared'\) needs regularization='loo'"),
+    ],
+)
+def test_search_options_without_loo_are_rejected_not_ignored(data, kwargs, message):
+    _, X, U, Y = data
+    with pytest.raises(pk.ValidationError, match=message):
+        pk.KernelEmbedding(regularization=1e-6, **kwargs).fit(X, U, Y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pk.SelectionAtGridEdgeWarning)
+        pk.KernelEmbedding(regularization="loo", **kwargs).fit(X, U, Y)  # the same options with 'loo' are searched
+    pk.KernelEmbedding(regularization=1e-6, length_scales="fixed").fit(X, U, Y)  # nothing to search: fine

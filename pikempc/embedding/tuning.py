@@ -36,8 +36,14 @@ def resolve_length_scales(option: Any, length_scale_grid: Any, kernel_given: boo
     Raises
     ------
     ValidationError
-        For an unknown option, a searched mode without ``regularization="loo"``, or a grid with ``"fixed"``.
+        For an unknown option, a searched mode or a grid without ``regularization="loo"``, or a grid with ``"fixed"``.
     """
+    loo = isinstance(regularization, str) and regularization == "loo"
+    if length_scale_grid is not None and not loo:
+        raise ValidationError(
+            f"length_scale_grid: a grid is only searched with regularization='loo', got regularization={regularization!r} "
+            "(the grid would be ignored): pass regularization='loo' to search it, or leave length_scale_grid=None"
+        )
     if option is None:
         if length_scale_grid is not None:
             return "shared"
