@@ -62,3 +62,21 @@ def test_search_options_without_loo_are_rejected_not_ignored(data, kwargs, messa
         warnings.simplefilter("ignore", pk.SelectionAtGridEdgeWarning)
         pk.KernelEmbedding(regularization="loo", **kwargs).fit(X, U, Y)  # the same options with 'loo' are searched
     pk.KernelEmbedding(regularization=1e-6, length_scales="fixed").fit(X, U, Y)  # nothing to search: fine
+
+
+# row 7 ------------------------------------------------------------------------------------
+def test_overflowing_inputs_raise_at_fit_and_predict_never_returns_nan(data):
+    _, X, U, Y = data
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy RuntimeWarning on the way
+        with pytest.raises(pk.NonFiniteError, match=r"non-finite entries in the Gram matrix .*overflow.* \d\.\d+e\+160.*standardize=True"):
+            pk.KernelEmbedding().fit(X * 1e160, None, Y)
+        emb = pk.KernelEmbedding(standardize=True).fit(X * 1e160, None, Y)  # the suggested fix works
+        assert np.all(np.isfinite(emb.predict(X[:3] * 1e160)))
+        fitted = pk.KernelEmbedding().fit(X, U, Y)
+        # few far queries: exact distances, features 0, the prediction is the (zero) prior
+        np.testing.assert_array_equal(fitted.predict(X[:3] * 1e160, U[:3]), np.zeros((3, 2)))
+        # a large batch (norm expansion) overflows: an error, never NaN
+        Q = np.random.default_rng(1).normal(size=(5000, 2)) * 1e160
+        with pytest.raises(pk.NonFiniteError, match=r"non-finite entries in the feature vectors K\(x, u\)"):
+            fitted.predict(Q, np.zeros((5000, 1)))

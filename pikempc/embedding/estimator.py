@@ -411,5 +411,8 @@ def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
 
 
 def _feature_scale(Z: np.ndarray) -> np.ndarray:
-    scale = Z.std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
+    # the standard deviation of Z / max|Z|, scaled back: no overflow for inputs of any magnitude
+    peak = np.max(np.abs(Z), axis=0, initial=0.0)
+    peak = np.where(peak > 0, peak, 1.0)
+    scale = peak * (Z / peak).std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
     return np.where(scale > 0, scale, 1.0)

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from ..base.errors import SingularGramError
+from ..base.errors import NonFiniteError, SingularGramError
 from ..blocks.kernels import Kernel, ProductKernel
 from .selection import LeaveOneOutResult, select_by_loo
 
@@ -129,7 +129,9 @@ class ExactRepresentation(Representation):
 
     def _factor(self) -> tuple[np.ndarray, bool]:
         M, lam = self.n_features, self.regularization
-        gram = self.kernel.gram(self.centres)
+        with np.errstate(over="ignore", invalid="ignore"):
+            gram = self.kernel.gram(self.centres)
+        _check_finite(gram, "Gram matrix", self.centres * self.feature_scale, self.kernel)
         gram.flat[:: M + 1] += lam
         try:
             # gram.T is the same (symmetric) matrix in Fortran order: LAPACK factors it in place
@@ -153,7 +155,10 @@ class ExactRepresentation(Representation):
         return select_by_loo(lambda ell: kernel_for(ell).gram(centres), targets, length_scales, regularizations)
 
     def features(self, Z: np.ndarray) -> np.ndarray:
-        return self.kernel.evaluate(Z / self.feature_scale, self.centres)
+        with np.errstate(over="ignore", invalid="ignore"):
+            features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
+        _check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
+        return features
 
     def symbolic_features(self, z: Any) -> Any:
         return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
@@ -198,3 +203,14 @@ class EmptyRepresentation(Representation):
 
     def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
         return ActionFeatures(None, np.zeros((0, n_states)), np.ones(n_states), np.zeros((0, actions.shape[0])))
+
+
+def _check_finite(values: np.ndarray, what: str, Z: np.ndarray, kernel: Kernel) -> None:
+    """Raise NonFiniteError (overflow, e.g. inputs of magnitude 1e160) unless every entry is finite."""
+    if np.all(np.isfinite(values)):
+        return
+    biggest = float(np.max(np.abs(Z))) if Z.size else 0.0
+    raise NonFiniteError(
+        f"non-finite entries in the {what} of kernel {kernel!r} (numerical overflow; the largest |x|, |u| "
+        f"is {biggest:.3g}): rescale X and U (e.g. to unit magnitude), or fit with standardize=True"
+    )
