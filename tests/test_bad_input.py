@@ -158,9 +158,9 @@ def test_prior_bad_kind(data):
     X, U, Y = data
     with pytest.raises(TypeError, match="prior: expected None, a DiscreteModel, a casadi.Function or a callable, got str"):
         pk.KernelEmbedding(prior="damped").fit(X, U, Y)
-    f3 = ca.Function("f", [ca.SX.sym("a"), ca.SX.sym("b"), ca.SX.sym("c")], [ca.SX(0)])
+    f4 = ca.Function("f", [ca.SX.sym("a"), ca.SX.sym("b"), ca.SX.sym("c"), ca.SX.sym("d")], [ca.SX(0)])
     with pytest.raises(TypeError, match="prior: expected a casadi.Function of"):
-        pk.KernelEmbedding(prior=f3).fit(X, U, Y)
+        pk.KernelEmbedding(prior=f4).fit(X, U, Y)
 
 
 def test_prior_raising_gets_context(data):

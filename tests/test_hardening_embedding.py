@@ -80,3 +80,29 @@ def test_overflowing_inputs_raise_at_fit_and_predict_never_returns_nan(data):
         Q = np.random.default_rng(1).normal(size=(5000, 2)) * 1e160
         with pytest.raises(pk.NonFiniteError, match=r"non-finite entries in the feature vectors K\(x, u\)"):
             fitted.predict(Q, np.zeros((5000, 1)))
+
+
+# row 9 ------------------------------------------------------------------------------------
+def test_a_casadi_function_of_x_u_p_is_a_prior_when_p_is_empty(data):
+    model, X, U, Y = data
+    with pytest.raises(TypeError, match=r"prior: a casadi.Function of \(x, u, p\) carries no default parameters, and its p has 1 entries: pass the DiscreteModel itself"):
+        pk.KernelEmbedding(prior=model.function).fit(X, U, Y)
+    fixed = pk.DiscreteModel.from_function(lambda x, u, p: x + 0.1 * (x[::-1] + u[0]), 2, 1)
+    assert fixed.function.n_in() == 3 and fixed.function.numel_in(2) == 0
+    by_function = pk.KernelEmbedding(prior=fixed.function).fit(X, U, Y)
+    by_model = pk.KernelEmbedding(prior=fixed).fit(X, U, Y)
+    np.testing.assert_allclose(by_function.predict(X[:5], U[:5]), by_model.predict(X[:5], U[:5]), rtol=1e-12, atol=1e-14)
+    import casadi as ca
+
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    np.testing.assert_allclose(
+        ca.evalf(ca.substitute(by_function.symbolic_mean(x, u), ca.vertcat(x, u), ca.DM([0.3, -0.2, 0.5]))).full().ravel(),
+        by_model.predict([0.3, -0.2], [0.5]).ravel(), rtol=1e-12,
+    )
+    # Functions of (x) and (x, u) keep working
+    xu = ca.Function("f", [x, u], [x + u[0]])
+    np.testing.assert_allclose(pk.KernelEmbedding(prior=xu).fit(X, U, Y)._prior(X, U), X + U, rtol=1e-12)
+    auto = ca.Function("g", [x], [2 * x])
+    np.testing.assert_allclose(pk.KernelEmbedding(prior=auto).fit(X, None, Y)._prior(X, np.zeros((30, 0))), 2 * X)
+    with pytest.raises(pk.ShapeError, match=r"^Y: expected 2 columns \(the prior predicts 2 outputs"):
+        pk.KernelEmbedding(prior=fixed.function).fit(X, U, np.hstack([Y, Y[:, :1]]))

@@ -90,14 +90,22 @@ class Prior:
 
 
 def as_prior(prior: Any) -> Prior | None:
-    """Wrap a DiscreteModel, a ``casadi.Function`` (x, u) -> y, or a numeric callable."""
+    """Wrap a DiscreteModel, a ``casadi.Function`` of (x,), (x, u) or (x, u, p) with empty p, or a numeric callable."""
     if prior is None or isinstance(prior, Prior):
         return prior
     if isinstance(prior, DiscreteModel):
         return Prior(lambda x, u: prior(x, u), prior.symbolic, (prior.n_states, prior.n_inputs))
     if isinstance(prior, ca.Function):
+        if prior.n_in() == 3:
+            if prior.numel_in(2):
+                raise TypeError(
+                    f"prior: a casadi.Function of (x, u, p) carries no default parameters, and its p has "
+                    f"{prior.numel_in(2)} entries: pass the DiscreteModel itself (prior=model, which knows its "
+                    "default parameters; model.with_parameters(...) for others), or a Function of (x, u)"
+                )
+            prior = _without_parameters(prior)
         if prior.n_in() not in (1, 2):
-            raise TypeError(f"prior: expected a casadi.Function of (x, u) or (x,), got one with {prior.n_in()} inputs")
+            raise TypeError(f"prior: expected a casadi.Function of (x,), (x, u) or (x, u, p) with empty p, got one with {prior.n_in()} inputs")
         mapped: dict[int, ca.Function] = {}
 
         def numeric(x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -113,3 +121,9 @@ def as_prior(prior: Any) -> Prior | None:
     if callable(prior):
         return Prior(prior)
     raise TypeError(f"prior: expected None, a DiscreteModel, a casadi.Function or a callable, got {type(prior).__name__}")
+
+
+def _without_parameters(function: ca.Function) -> ca.Function:
+    """A Function of (x, u, p) with an empty p as a Function of (x, u)."""
+    x, u = ca.MX.sym("x", function.sparsity_in(0)), ca.MX.sym("u", function.sparsity_in(1))
+    return ca.Function(f"{function.name()}_prior", [x, u], [function(x, u, ca.DM(0, 1))], ["x", "u"], [function.name_out(0)])
