@@ -106,3 +106,25 @@ def test_a_casadi_function_of_x_u_p_is_a_prior_when_p_is_empty(data):
     np.testing.assert_allclose(pk.KernelEmbedding(prior=auto).fit(X, None, Y)._prior(X, np.zeros((30, 0))), 2 * X)
     with pytest.raises(pk.ShapeError, match=r"^Y: expected 2 columns \(the prior predicts 2 outputs"):
         pk.KernelEmbedding(prior=fixed.function).fit(X, U, np.hstack([Y, Y[:, :1]]))
+
+
+# row 16 -----------------------------------------------------------------------------------
+def test_an_embedding_is_called_like_a_model(data):
+    model, X, U, Y = data
+    for prior in (None, model):
+        emb = pk.KernelEmbedding(prior=prior).fit(X, U, Y)
+        np.testing.assert_array_equal(emb(X[:4], U[:4]), emb.predict(X[:4], U[:4]))
+        np.testing.assert_array_equal(emb(X[0], U[0]), emb.predict(X[0], U[0]))
+    auto = pk.KernelEmbedding().fit(X, None, Y)
+    np.testing.assert_array_equal(auto(X[:3]), auto.predict(X[:3]))
+    with pytest.raises(pk.NotFittedError):
+        pk.KernelEmbedding()(X, U)
+    assert "embedding(X, U)" in pk.KernelEmbedding.__call__.__doc__
+
+
+def test_readme_has_the_one_cost_convention_table():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    assert "**One cost convention.**" in text and text.index("**One cost convention.**") > text.index("| `simulate` →")
+    assert "`embedding(X, U)` is `embedding.predict(X, U)`" in text

@@ -305,11 +305,13 @@ class KernelEmbedding:
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
 
     def predict(self, X: Any, U: Any = None) -> np.ndarray:
-        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs)."""
+        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs); also ``embedding(X, U)``."""
         X, U = self._inputs(X, U)
         mean = self._features(X, U) @ self.coef_
         prior = self._prior(X, U)
         return mean if prior is None else mean + prior
+
+    __call__ = predict  # embedding(X, U) is the mean prediction, as model(X, U) is a model's step
 
     def embed(self, cost: Cost) -> EmbeddedCost:
         """The embedded expectation of ``cost``: weights, numeric values, CasADi form, action-set evaluator.
