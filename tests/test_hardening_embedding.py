@@ -128,3 +128,79 @@ def test_readme_has_the_one_cost_convention_table():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     assert "**One cost convention.**" in text and text.index("**One cost convention.**") > text.index("| `simulate` →")
     assert "`embedding(X, U)` is `embedding.predict(X, U)`" in text
+
+
+# row 1 ------------------------------------------------------------------------------------
+def _roundtrip(obj):
+    import pickle
+
+    return pickle.loads(pickle.dumps(obj))
+
+
+@pytest.mark.parametrize("kind", ["model", "function", "callable", None])
+def test_a_fitted_embedding_pickles_with_bit_identical_predictions(data, kind):
+    model, X, U, Y = data
+    fixed = pk.DiscreteModel.from_function(lambda x, u, p: x + 0.1 * (x[::-1] + u[0]), 2, 1)
+    prior = {"model": model, "function": fixed.function, "callable": _numeric_prior, None: None}[kind]
+    emb = pk.KernelEmbedding(prior=prior, regularization="loo", length_scale_grid=[0.5, 1.0, 2.0]).fit(X, U, Y)
+    copy = _roundtrip(emb)
+    Xq, Uq = X[:7] + 0.05, U[:7]
+    np.testing.assert_array_equal(copy.predict(Xq, Uq), emb.predict(Xq, Uq))
+    np.testing.assert_array_equal(copy.weights(Xq, Uq), emb.weights(Xq, Uq))
+    assert copy.regularization_ == emb.regularization_ and repr(copy) == repr(emb)
+
+
+def _numeric_prior(X, U):
+    return X + 0.1 * (X[:, ::-1] + U[:, :1])
+
+
+def _same_steps(original, copy, states, reference):
+    for x in states:
+        a, b = original.step(x, 0, reference), copy.step(x, 0, reference)
+        np.testing.assert_array_equal(b.u, a.u)
+        assert b.info.status == a.info.status
+        np.testing.assert_array_equal(b.info.cost, a.info.cost)
+
+
+def test_controllers_and_mpc_on_a_pike_embedding_pickle_and_step_the_same(data):
+    model, X, U, Y = data
+    emb = pk.KernelEmbedding(prior=model).fit(X, U, Y)
+    cost = pk.TrackingCost([0, 1])
+    box = pk.InputBox([-1.0], [1.0])
+    states = [np.array([0.3, -0.2]), np.array([0.1, 0.4]), np.array([-0.5, 0.2])]
+    reference = np.array([0.2, 0.0])
+
+    asc = pk.ActionSetController(emb, actions=np.linspace(-1, 1, 9)[:, None], cost=cost)
+    _same_steps(asc, _roundtrip(asc), states, reference)
+
+    cc = pk.ContinuousController(pk.ActionSetController(emb, actions=np.linspace(-1, 1, 5)[:, None], cost=cost), box=box)
+    cc_copy = _roundtrip(cc)
+    _same_steps(cc, cc_copy, states, reference)
+
+    problem = pk.MPCProblem(emb, horizon=4, stage_cost=cost, input_box=box)
+    mpc = pk.MPCController(problem)
+    mpc_copy = _roundtrip(mpc)
+    from_problem = pk.MPCController(_roundtrip(problem))
+    horizon_reference = np.tile(reference, (4, 1))
+    _same_steps(mpc, mpc_copy, states, horizon_reference)
+    mpc.reset()
+    _same_steps(mpc, from_problem, states, horizon_reference)
+
+
+def test_a_cost_written_as_a_lambda_pickles_once_built_and_a_numeric_lambda_is_reported(data):
+    import pickle
+
+    import casadi as ca
+
+    model, X, U, Y = data
+    emb = pk.KernelEmbedding(prior=model).fit(X, U, Y)
+    cost = pk.Cost(lambda y, reference: ca.sumsqr(y - reference), n_reference=2)
+    asc = pk.ActionSetController(emb, actions=np.linspace(-1, 1, 9)[:, None], cost=cost)
+    copy = _roundtrip(asc)  # the lambda is replaced by the CasADi Function built from it
+    _same_steps(asc, copy, [np.array([0.3, -0.2]), np.array([-0.1, 0.5])], np.array([0.2, 0.0]))
+    embedded = emb.embed(pk.Cost(lambda y, reference: ca.sumsqr(y), name="energy"))
+    np.testing.assert_array_equal(_roundtrip(embedded)(X[:3], U[:3]), embedded(X[:3], U[:3]))
+    # a numpy lambda has no CasADi form to stand in for it: pickle's own error (define it with def)
+    numeric = pk.ActionSetController(emb, actions=np.linspace(-1, 1, 9)[:, None], cost=lambda Y, r: (Y**2).sum(1))
+    with pytest.raises((pickle.PicklingError, AttributeError), match="lambda"):
+        pickle.dumps(numeric)

@@ -42,19 +42,30 @@ class ActionBasis:
     def __init__(self, embedding: "KernelEmbedding", actions: np.ndarray, jit: bool = False) -> None:
         self.embedding, self.actions, self.jit = embedding, actions, bool(jit)
         self.features = embedding.representation_.action_features(embedding.n_states_, actions)
-        prior = embedding.prior_
         #: The user's prior object, the key of the batched-function cache (None for a numeric callable).
         self.prior_owner = embedding.prior if isinstance(embedding.prior, (DiscreteModel, ca.Function)) else None
+        self._build()
+
+    def _build(self) -> None:
+        """The prior batched over the actions and an empty memo (rebuilt on unpickling, not pickled)."""
+        embedding, actions, prior = self.embedding, self.actions, self.embedding.prior_
         self._at_actions: Callable[[np.ndarray], np.ndarray] | None = None
         if prior is not None:
             if prior.has_symbolic:
-                fn = step_at_actions(prior.symbolic, embedding.n_states_, actions, owner=self.prior_owner, jit=jit)
+                fn = step_at_actions(prior.symbolic, embedding.n_states_, actions, owner=self.prior_owner, jit=self.jit)
                 self._at_actions = lambda x: to_numpy(fn(x))
             else:
                 P, n_out = actions.shape[0], embedding.n_outputs_
                 self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out)
         #: The last state and its prior next states (a step's cost and constraints need them once).
         self._memo: list[Any] = [None, None]
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in vars(self).items() if k not in ("_at_actions", "_memo")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        vars(self).update(state)
+        self._build()
 
     @property
     def n_actions(self) -> int:

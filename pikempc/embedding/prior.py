@@ -94,7 +94,7 @@ def as_prior(prior: Any) -> Prior | None:
     if prior is None or isinstance(prior, Prior):
         return prior
     if isinstance(prior, DiscreteModel):
-        return Prior(lambda x, u: prior(x, u), prior.symbolic, (prior.n_states, prior.n_inputs))
+        return Prior(prior, prior.symbolic, (prior.n_states, prior.n_inputs))
     if isinstance(prior, ca.Function):
         if prior.n_in() == 3:
             if prior.numel_in(2):
@@ -106,18 +106,8 @@ def as_prior(prior: Any) -> Prior | None:
             prior = _without_parameters(prior)
         if prior.n_in() not in (1, 2):
             raise TypeError(f"prior: expected a casadi.Function of (x,), (x, u) or (x, u, p) with empty p, got one with {prior.n_in()} inputs")
-        mapped: dict[int, ca.Function] = {}
-
-        def numeric(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-            n = x.shape[0]
-            if n not in mapped:
-                mapped[n] = prior.map(n)
-            f = mapped[n]
-            args = [to_dm(x)] if prior.n_in() == 1 else [to_dm(x), to_dm(u)]
-            return to_numpy(f(*args))
-
         sizes = [prior.numel_in(i) for i in range(prior.n_in())] + [0]
-        return Prior(numeric, lambda x, u: prior(x) if prior.n_in() == 1 else prior(x, u), (sizes[0], sizes[1]))
+        return Prior(_FunctionNumeric(prior), _FunctionSymbolic(prior), (sizes[0], sizes[1]))
     if callable(prior):
         return Prior(prior)
     raise TypeError(f"prior: expected None, a DiscreteModel, a casadi.Function or a callable, got {type(prior).__name__}")
@@ -127,3 +117,34 @@ def _without_parameters(function: ca.Function) -> ca.Function:
     """A Function of (x, u, p) with an empty p as a Function of (x, u)."""
     x, u = ca.MX.sym("x", function.sparsity_in(0)), ca.MX.sym("u", function.sparsity_in(1))
     return ca.Function(f"{function.name()}_prior", [x, u], [function(x, u, ca.DM(0, 1))], ["x", "u"], [function.name_out(0)])
+
+
+class _FunctionSymbolic:
+    """A ``casadi.Function`` of (x,) or (x, u) applied to CasADi columns (a class, so that it pickles)."""
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+
+    def __call__(self, x: Any, u: Any) -> Any:
+        return self.function(x) if self.function.n_in() == 1 else self.function(x, u)
+
+
+class _FunctionNumeric(_FunctionSymbolic):
+    """The same Function on numpy batches, by one mapped call per batch size (cached, not pickled)."""
+
+    def __init__(self, function: ca.Function) -> None:
+        super().__init__(function)
+        self._mapped: dict[int, ca.Function] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"function": self.function}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["function"])
+
+    def __call__(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        n = x.shape[0]
+        if n not in self._mapped:
+            self._mapped[n] = self.function.map(n)
+        args = [to_dm(x)] if self.function.n_in() == 1 else [to_dm(x), to_dm(u)]
+        return to_numpy(self._mapped[n](*args))

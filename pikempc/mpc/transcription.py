@@ -212,6 +212,16 @@ class Transcription:
         self.solver: Any = None
         self.warm_solver: Any = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        # SX expressions do not pickle outside a casadi context: keep the NLP as its Functions
+        return {k: v for k, v in vars(self).items() if k != "nlp"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        vars(self).update(state)
+        w = ca.SX.sym("w", self.objective.sparsity_in(0))
+        p = ca.SX.sym("p", self.objective.sparsity_in(1))
+        self.nlp = {"x": w, "p": p, "f": self.objective(w, p), "g": self.constraints(w, p)}
+
     # ---------------------------------------------------------------- packing
     def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
         """``p`` for a state (n_states,), reference rows (H, n_reference) and weights (n_features,)."""

@@ -68,6 +68,16 @@ class Cost:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, n_reference={self.n_reference})"
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle state: the batched and derivative caches are dropped (rebuilt lazily). An
+        expression that does not pickle (a lambda or a nested function) is replaced by the CasADi Function built
+        from it when exactly one output width was built (then the unpickled cost has that width)."""
+        state = {**vars(self), "_batch": {}, "_derivatives": {}}
+        local = "<" in getattr(self.expression, "__qualname__", "")  # a lambda or a nested function
+        if local and not isinstance(self.expression, ca.Function) and len(self._functions) == 1:
+            state["expression"] = next(iter(self._functions.values()))
+        return state
+
     @property
     def has_symbolic(self) -> bool:
         """True when the cost has a CasADi form (every cost but a :class:`NumericCost`)."""
