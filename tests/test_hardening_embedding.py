@@ -204,3 +204,19 @@ def test_a_cost_written_as_a_lambda_pickles_once_built_and_a_numeric_lambda_is_r
     numeric = pk.ActionSetController(emb, actions=np.linspace(-1, 1, 9)[:, None], cost=lambda Y, r: (Y**2).sum(1))
     with pytest.raises((pickle.PicklingError, AttributeError), match="lambda"):
         pickle.dumps(numeric)
+
+
+def _stage(x, u, reference):
+    import casadi as ca
+
+    return ca.sumsqr(x - reference) + 0.1 * ca.sumsqr(u)
+
+
+def test_an_mpc_controller_pickled_mid_run_continues_from_its_warm_start(data):
+    model, X, U, Y = data
+    emb = pk.KernelEmbedding(prior=model).fit(X, U, Y)
+    mpc = pk.MPCController(pk.MPCProblem(emb, horizon=3, stage_cost=_stage, n_reference=2, input_box=pk.InputBox([-1.0], [1.0])))
+    reference = np.zeros((3, 2))
+    mpc.step([0.3, 0.1], 0, reference)
+    copy = _roundtrip(mpc)
+    _same_steps(mpc, copy, [np.array([0.2, 0.1]), np.array([0.1, 0.05])], reference)
