@@ -17,7 +17,7 @@ from .prior import as_prior
 from .representation import EmptyRepresentation, ExactRepresentation
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
-from .tuning import describe_selection, resolve_length_scales, select_hyperparameters
+from .tuning import check_kernel_dimensions, describe_selection, resolve_length_scales, select_hyperparameters
 
 __all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
 
@@ -161,7 +161,7 @@ class KernelEmbedding:
         Y = as_samples(Y, "Y", n_samples=M)
         if prior is not None:
             prior.check_dimensions(X.shape[1], U.shape[1])
-        prior_Y = prior(X, U, Y.shape[1]) if (prior is not None and M) else np.zeros_like(Y)
+        prior_Y = prior(X, U, Y.shape[1], targets="Y") if (prior is not None and M) else np.zeros_like(Y)
         targets = Y - prior_Y
         self._forget()
         self.n_states_, self.n_inputs_, self.n_outputs_ = X.shape[1], U.shape[1], Y.shape[1]
@@ -171,7 +171,9 @@ class KernelEmbedding:
         self.X_, self.U_, self.Y_, self.prior_Y_ = X, U, Y, (prior_Y if prior is not None else None)
         self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
-        joint = self._joint(self._base_kernels())
+        kernels = self._base_kernels()
+        check_kernel_dimensions(kernels, self.n_states_, self.n_inputs_)
+        joint = self._joint(kernels)
         self.selection_: HyperparameterSelection | LeaveOneOutResult | None = None
         given = self.kernel is not None or self.input_kernel is not None
         mode = resolve_length_scales(self.length_scales, self.length_scale_grid, given, self.regularization)
@@ -303,11 +305,13 @@ class KernelEmbedding:
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
 
     def predict(self, X: Any, U: Any = None) -> np.ndarray:
-        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs)."""
+        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs); also ``embedding(X, U)``."""
         X, U = self._inputs(X, U)
         mean = self._features(X, U) @ self.coef_
         prior = self._prior(X, U)
         return mean if prior is None else mean + prior
+
+    __call__ = predict  # embedding(X, U) is the mean prediction, as model(X, U) is a model's step
 
     def embed(self, cost: Cost) -> EmbeddedCost:
         """The embedded expectation of ``cost``: weights, numeric values, CasADi form, action-set evaluator.
@@ -409,5 +413,8 @@ def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
 
 
 def _feature_scale(Z: np.ndarray) -> np.ndarray:
-    scale = Z.std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
+    # the standard deviation of Z / max|Z|, scaled back: no overflow for inputs of any magnitude
+    peak = np.max(np.abs(Z), axis=0, initial=0.0)
+    peak = np.where(peak > 0, peak, 1.0)
+    scale = peak * (Z / peak).std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
     return np.where(scale > 0, scale, 1.0)
