@@ -14,9 +14,16 @@ dominated by the positions and the altitude (in feet), and restricted to every 1
 The final fit with the selected pair uses every time step in model units (for fixed
 hyperparameters the scaling would change nothing); see :class:`ScaledEmbedding`.
 
+Data efficiency (``rmse_by_M``): with the primary prior, the same protocol (scale, selection by
+leave-one-out, final fit) is rerun on nested subsets of the one sample, the first M trajectories
+of the data set above (M in 50, 100, 200, 500; ``--quick``: 25, 50, 100), scored on the same
+held-out initial conditions. No new data are generated: the subsets come from the (cached) data
+set of the main run, whose M is the largest of the sweep, and the row for that M is the main run.
+
 Writes into ``--out``: ``f16_prediction.json`` (per-state RMSE per method and reading, prior
-divergence counts, timings) and ``f16_prediction_<reading>.png`` (states vs time: true, prior,
-PIKE, data-driven, for a few test cases).
+divergence counts, timings, the sweep over M), ``f16_prediction_<reading>.png`` (states vs time:
+true, prior, PIKE, data-driven, for a few test cases) and ``f16_prediction_by_M.png`` (RMSE of
+h and psi vs M, log-log).
 
     MPLBACKEND=Agg python examples/f16_prediction.py --out out --quick
 """
@@ -38,6 +45,8 @@ PRIMARY = "tables"
 LENGTH_SCALES = [1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 21.0, 34.0, 55.0, 89.0, 144.0, 233.0, 377.0]
 LAMBDAS = np.logspace(-8, 2, 21)
 PLOT_STATES = ("vt", "alpha", "phi", "theta", "psi", "h")
+SWEEP_M, SWEEP_M_QUICK = (50, 100, 200, 500), (25, 50, 100)
+SWEEP_STATES = ("h", "psi")
 
 
 def log(msg: str) -> None:
@@ -149,19 +158,51 @@ def plot(out: Path, reading: str, t: np.ndarray, curves: dict[str, np.ndarray], 
     return path
 
 
+def plot_by_M(out: Path, rows: list[dict]) -> Path:
+    """RMSE of h and psi vs M (log-log): PIKE, data-driven, prior; one panel per state."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    Ms = [r["M"] for r in rows]
+    styles = {"pike": dict(color="tab:blue", marker="o", label="PIKE"),
+              "data_driven": dict(color="tab:red", marker="s", label="data-driven"),
+              "prior": dict(color="tab:gray", ls=":", marker="^", label=f"prior ({PRIMARY})")}
+    fig, axes = plt.subplots(1, len(SWEEP_STATES), figsize=(4.5 * len(SWEEP_STATES), 3.6), squeeze=False)
+    for ax, name in zip(axes[0], SWEEP_STATES):
+        for method, st in styles.items():
+            ax.loglog(Ms, [r[method][name] for r in rows], **st)
+        ax.set_xlabel("M (training trajectories)")
+        ax.set_ylabel(f"RMSE {name} [{ {'h': 'ft', 'psi': 'rad'}.get(name, '')}]")
+        ax.set_xticks(Ms, [str(m) for m in Ms])
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+        ax.set_title(name)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("F-16 data efficiency: nested subsets of one sample, held-out test set")
+    fig.tight_layout()
+    path = out / "f16_prediction_by_M.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="output directory")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="M = 100, 20 test cases, 3 s trajectories")
+    ap.add_argument("--quick", action="store_true", help="M = 100, 20 test cases, 3 s trajectories, sweep M in 25, 50, 100")
     ap.add_argument("--cache-dir", type=Path, default=None, help="data set cache (default: models.f16.dataset_cache_dir())")
     args = ap.parse_args(argv)
     M, n_test, n_steps = (100, 20, 300) if args.quick else (500, 50, 1500)
+    sweep = SWEEP_M_QUICK if args.quick else SWEEP_M
     args.out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     sim = f16.ClosedLoopSimulator(dt=0.01)
 
-    log(f"[1/4] sample: M={M} closed-loop trajectories x {n_steps} steps (dt=0.01 s), 1 % noise")
+    log(f"[1/5] sample: M={M} closed-loop trajectories x {n_steps} steps (dt=0.01 s), 1 % noise")
     t0 = time.perf_counter()
     data = f16.generate_dataset(M, n_steps=n_steps, dt=0.01, rng=args.seed, noise=0.01,
                                 cache_dir=args.cache_dir, progress=True, simulator=sim)
@@ -169,7 +210,7 @@ def main(argv: list[str] | None = None) -> dict:
     log(f"      kept {data.M} of {data.n_requested}; dropped {data.dropped}; {dataset_time:.1f} s"
         f"{' (from cache)' if data.from_cache else ''}")
 
-    log(f"[2/4] test: {n_test} held-out initial conditions, noise-free true trajectories")
+    log(f"[2/5] test: {n_test} held-out initial conditions, noise-free true trajectories")
     x_test = f16.sample_initial_conditions(n_test, np.random.default_rng([args.seed, 1]))
     res_test = sim.simulate(x_test, n_steps, params="true", progress="true test")
     if not np.all(res_test.valid):
@@ -178,7 +219,7 @@ def main(argv: list[str] | None = None) -> dict:
     keep = res_test.valid
     x_test, y_test = x_test[keep], y_test[keep]
 
-    log("[3/4] data-driven embedding (LOO on Y)")
+    log("[3/5] data-driven embedding (LOO on Y)")
     t0 = time.perf_counter()
     state_scale = np.maximum(data.y.reshape(-1, 13).std(axis=0), 1e-12)
     scale = np.tile(state_scale, n_steps)  # flattened time-major: all 13 states at t1, then t2, ...
@@ -189,7 +230,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     results: dict[str, dict] = {}
     for reading in READINGS:
-        log(f"[4/4] prior '{reading}': prior trajectories and PIKE (LOO on Y - prior)")
+        log(f"[4/5] prior '{reading}': prior trajectories and PIKE (LOO on Y - prior)")
         t0 = time.perf_counter()
         prior = TrajectoryPrior(sim, reading, n_steps)
         prior.precompute(np.vstack([data.x0, x_test]), "samples+test")
@@ -216,6 +257,43 @@ def main(argv: list[str] | None = None) -> dict:
         fig = plot(args.out, reading, data.t, {"true": y_test, "prior": pred_prior, "pike": pred_pike,
                                                "data_driven": pred_dd}, cases)
         log(f"      figure: {fig}")
+        if reading == PRIMARY:
+            prior_primary, pike_primary = prior, pike
+
+    log(f"[5/5] data efficiency, prior '{PRIMARY}': nested subsets (first M of the {data.M} samples), M in {sweep}")
+    t0 = time.perf_counter()
+    X_all, Y_all = data.x0, data.flat()
+    pred_prior = prior_primary(x_test, np.zeros((len(x_test), 0))).reshape(y_test.shape)
+    rmse_by_M = []
+    for m in sweep:
+        if m > data.M:
+            log(f"      M={m}: skipped, only {data.M} samples kept")
+            continue
+        t1 = time.perf_counter()
+        if m == data.M:  # the main run itself
+            e_dd, e_pike = dd, pike_primary
+        else:
+            sc = np.tile(np.maximum(data.y[:m].reshape(-1, 13).std(axis=0), 1e-12), n_steps)
+            e_dd = ScaledEmbedding(None, sc).fit(X_all[:m], Y_all[:m])
+            e_pike = ScaledEmbedding(prior_primary, sc).fit(X_all[:m], Y_all[:m])
+        row = {"M": int(m), "pike": rmse_per_state(e_pike.predict(x_test).reshape(y_test.shape), y_test),
+               "data_driven": rmse_per_state(e_dd.predict(x_test).reshape(y_test.shape), y_test),
+               "prior": rmse_per_state(pred_prior, y_test),
+               "pike_length_scale": e_pike.length_scale, "pike_lambda": e_pike.regularization,
+               "data_driven_length_scale": e_dd.length_scale, "data_driven_lambda": e_dd.regularization,
+               "time_s": time.perf_counter() - t1}
+        row["ratio_data_driven_over_pike"] = {s: row["data_driven"][s] / max(row["pike"][s], 1e-300)
+                                              for s in SWEEP_STATES}
+        rmse_by_M.append(row)
+        log(f"      M={m}: {row['time_s']:.1f} s")
+    sweep_time = time.perf_counter() - t0
+    log("         M   h: PIKE  data-driven  prior  ratio | psi: PIKE  data-driven  prior  ratio")
+    for r in rmse_by_M:
+        cells = "  |".join(f" {r['pike'][s]:9.4g} {r['data_driven'][s]:10.4g} {r['prior'][s]:9.4g} "
+                           f"{r['ratio_data_driven_over_pike'][s]:5.2f}x" for s in SWEEP_STATES)
+        log(f"      {r['M']:4d}{cells}")
+    if rmse_by_M:
+        log(f"      figure: {plot_by_M(args.out, rmse_by_M)}")
 
     prim = results[PRIMARY]
     claims = {
@@ -234,6 +312,11 @@ def main(argv: list[str] | None = None) -> dict:
         "quick": bool(args.quick), "primary_prior": PRIMARY,
         "rmse": {k: prim[k] for k in ("pike", "data_driven", "prior")},
         "rmse_by_prior": results, "claims_primary": claims,
+        "rmse_by_M": rmse_by_M, "rmse_by_M_protocol": (
+            f"prior '{PRIMARY}'; nested subsets: the first M of the {data.M} samples of the one data set "
+            "(no new data), same selection protocol per M (scale = state std over the subset, LOO on "
+            "every 10th step), same held-out test set"),
+        "sweep_time_s": sweep_time,
         "dataset_time_s": dataset_time, "dataset_from_cache": data.from_cache,
         "dataset_dropped": data.dropped, "dataset_requested": data.n_requested,
         "data_driven_length_scale": dd.length_scale, "data_driven_lambda": dd.regularization,

@@ -53,7 +53,16 @@ def test_example_quick_writes_the_json_contract(tmp_path):
     assert set(rep["rmse_by_prior"]) == {"tables", "gravity", "tables+gravity", "literal"}
     for r in rep["rmse_by_prior"].values():
         assert isinstance(r["prior_diverged"], int) and set(r["pike"]) == set(f16.STATE_NAMES)
-    assert len(list(tmp_path.glob("f16_prediction_*.png"))) == 4
+    assert len(list(tmp_path.glob("f16_prediction_*.png"))) == 5  # four readings + the sweep over M
+    # data efficiency: nested subsets of the one sample, the largest M is the main run
+    by_M = rep["rmse_by_M"]
+    assert [r["M"] for r in by_M] == [25, 50, 100]
+    for r in by_M:
+        for method in ("pike", "data_driven", "prior"):
+            assert set(r[method]) == set(f16.STATE_NAMES)
+    assert by_M[-1]["pike"] == rep["rmse"]["pike"] and by_M[-1]["data_driven"] == rep["rmse"]["data_driven"]
+    assert all(r["prior"] == rep["rmse"]["prior"] for r in by_M)
+    assert (tmp_path / "f16_prediction_by_M.png").exists()
     # The measured claims for the primary ("tables") prior. At these settings (quick, seeds 0 to 3)
     # PIKE beats the data-driven embedding on h and psi by factors 1.7 to 5, and the prior on psi by
     # 1.3 to 2.2. It does NOT beat the prior on h (RMSE about 7-9 ft against 4-5 ft; the 1 % noise on
