@@ -20,7 +20,7 @@ from ._design import Q_LAT_MASTER, Q_LAT_SPEC, Q_LONG, Linearization, TrimPoint,
 from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
 from ._plant import PARAM_NAMES, READINGS, outputs_function, plant_function, plant_parameters
 from ._models import CLOSED_LOOP_PARAM_NAMES, CLOSED_LOOP_STATE_NAMES, closed_loop_model, plant_model
-from ._simulate import INVALID_REASONS, ClosedLoopResult, ClosedLoopSimulator
+from ._simulate import INVALID_REASONS, VALIDITY_LIMITS, ClosedLoopResult, ClosedLoopSimulator, validity_bits
 from ._tables import INPUT_NAMES, STATE_NAMES, build_tables, edge_rule_interp, load_data
 
 __all__ = [
@@ -30,6 +30,8 @@ __all__ = [
     "READINGS",
     "MODES",
     "INVALID_REASONS",
+    "VALIDITY_LIMITS",
+    "validity_bits",
     "load_data",
     "build_tables",
     "edge_rule_interp",

@@ -27,7 +27,7 @@ from ._tables import _load_cached, load_data
 __all__ = ["TrajectoryDataset", "sample_initial_conditions", "add_observation_noise", "generate_dataset",
            "dataset_cache_dir", "box_indices"]
 
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: the validity reasons 16, 32, 64 also drop runs
 
 
 def box_indices() -> list[int]:
@@ -116,9 +116,10 @@ class TrajectoryDataset:
         Number of initial conditions simulated.
     dropped : dict of str to int
         Trajectories dropped per reason, keyed by the names of :data:`INVALID_REASONS`: "non-finite
-        state", "altitude below zero", "airspeed out of range", "alpha or beta beyond 90 deg" (every
-        key is present, 0 when nothing was dropped for it); a trajectory is dropped once, under its
-        first listed reason.
+        state", "altitude below zero", "airspeed out of range", "alpha or beta beyond 90 deg" (these
+        four keys are always present, 0 when nothing was dropped for them), and "theta near +-90
+        deg", "engine power outside [0, 100]", "alpha or beta beyond the aero tables" only when they
+        dropped a run; a trajectory is dropped once, under its first listed reason.
     settings : dict
         Everything that generated the data set (also the cache key).
     generation_time_s : float
@@ -162,10 +163,11 @@ def generate_dataset(
 ) -> TrajectoryDataset:
     """Simulate ``M`` closed-loop trajectories from the box, add noise, drop invalid runs.
 
-    A run is dropped if it left the valid set at any step, for one of the four reasons of
+    A run is dropped if it left the valid set at any step, for one of the reasons of
     :data:`INVALID_REASONS` (non-finite state, altitude below zero, airspeed outside the
-    simulator's ``vt_range``, ``|alpha|`` or ``|beta|`` beyond 90 deg); the counts are in
-    :attr:`TrajectoryDataset.dropped`.
+    simulator's ``vt_range``, ``|alpha|`` or ``|beta|`` beyond 90 deg, theta near +-90 deg,
+    engine power outside [0, 100], alpha or beta beyond the aerodynamic tables); the counts are
+    in :attr:`TrajectoryDataset.dropped`.
 
     Parameters
     ----------
@@ -229,7 +231,8 @@ def generate_dataset(
     keep = np.ones(M, dtype=bool)
     for bit, name in INVALID_REASONS.items():
         hit = keep & ((res.status & bit) != 0)
-        dropped[name] = int(np.count_nonzero(hit))
+        if bit <= 8 or np.any(hit):  # the four original reasons always, the later ones when they drop a run
+            dropped[name] = int(np.count_nonzero(hit))
         keep &= ~hit
     y_clean = res.states[keep, 1:, :13]
     y = add_observation_noise(y_clean, gen, noise) if noise > 0 else y_clean.copy()

@@ -28,14 +28,66 @@ from ._plant import PARAM_NAMES, plant_parameters
 
 N_PLANT_PARAMS = len(PARAM_NAMES)
 
-__all__ = ["ClosedLoopResult", "ClosedLoopSimulator", "INVALID_REASONS", "ProgressBar"]
+__all__ = ["ClosedLoopResult", "ClosedLoopSimulator", "INVALID_REASONS", "VALIDITY_LIMITS", "ProgressBar"]
 
 INVALID_REASONS: dict[int, str] = {
     1: "non-finite state", 2: "altitude below zero", 4: "airspeed out of range", 8: "alpha or beta beyond 90 deg",
+    16: "theta near +-90 deg", 32: "engine power outside [0, 100]", 64: "alpha or beta beyond the aero tables",
+    128: "wall-clock budget exceeded",
 }
 """Bit flags of :attr:`ClosedLoopResult.status`. All but "altitude below zero" mean the run left
 the model's validity and is frozen at its last valid state; below ground it is flagged and goes
-on (the model has no ground)."""
+on (the model has no ground).
+
+- 1 "non-finite state": a NaN / inf state (or, in :func:`simulate_accurate`, a NaN / inf
+  derivative, or an integrator failure).
+- 4 "airspeed out of range": ``vt`` outside the simulator's ``vt_range``.
+- 8 "alpha or beta beyond 90 deg": ``|alpha|`` or ``|beta| > pi/2``.
+- 16 "theta near +-90 deg": ``cos(theta) < VALIDITY_LIMITS["cos_theta_min"]`` (1e-3, i.e.
+  ``|theta|`` within 0.057 deg of 90 deg): the Euler-angle kinematics divide by ``cos(theta)``
+  (``phi_dot``, ``psi_dot`` grow as ``1/cos(theta)``; at theta = pi/2 one step gives phi, psi ~ 1e13 rad).
+- 32 "engine power outside [0, 100]": ``pow`` outside ``VALIDITY_LIMITS["power"]`` widened by
+  ``VALIDITY_LIMITS["power_tol"]`` (1e-6, for rounding only).
+- 64 "alpha or beta beyond the aero tables": ``alpha`` outside ``VALIDITY_LIMITS["alpha_deg"]``
+  = [-10, 45] deg or ``|beta|`` above ``VALIDITY_LIMITS["beta_abs_deg"]`` = 30 deg, the
+  breakpoint ranges of the aerodynamic tables (spec section 5; beyond them the tables are only
+  extrapolated linearly).
+- 128 "wall-clock budget exceeded": :func:`simulate_accurate` only, its ``time_budget_s`` ran out.
+"""
+
+VALIDITY_LIMITS: dict[str, Any] = {
+    "cos_theta_min": 1e-3, "power": (0.0, 100.0), "power_tol": 1e-6,
+    "alpha_deg": (-10.0, 45.0), "beta_abs_deg": 30.0,
+}
+"""Thresholds of the validity reasons 16, 32 and 64 of :data:`INVALID_REASONS`."""
+
+
+def validity_bits(x: np.ndarray, vt_range: tuple[float, float]) -> np.ndarray:
+    """Status bits (an OR of :data:`INVALID_REASONS` bits except 2 and 128) of states ``x``.
+
+    ``x`` has shape (n_states >= 13, n) (columns are states); returns an int array of shape (n,),
+    0 where the state is inside the model's validity. A non-finite column gets bit 1 only.
+    """
+    x = np.asarray(x, dtype=float)
+    bits = np.zeros(x.shape[1], dtype=int)
+    with np.errstate(invalid="ignore"):
+        nonfinite = ~np.all(np.isfinite(x), axis=0)
+        ok = ~nonfinite
+        alpha_deg, beta_deg = np.degrees(x[1]), np.degrees(x[2])
+        lo_p, hi_p = VALIDITY_LIMITS["power"]
+        tol = VALIDITY_LIMITS["power_tol"]
+        a_lo, a_hi = VALIDITY_LIMITS["alpha_deg"]
+        tests = (
+            (1, nonfinite),
+            (4, ok & ((x[0] < vt_range[0]) | (x[0] > vt_range[1]))),
+            (8, ok & ((np.abs(x[1]) > np.pi / 2) | (np.abs(x[2]) > np.pi / 2))),
+            (16, ok & (np.cos(x[4]) < VALIDITY_LIMITS["cos_theta_min"])),
+            (32, ok & ((x[12] < lo_p - tol) | (x[12] > hi_p + tol))),
+            (64, ok & ((alpha_deg < a_lo) | (alpha_deg > a_hi) | (np.abs(beta_deg) > VALIDITY_LIMITS["beta_abs_deg"]))),
+        )
+    for bit, mask in tests:
+        bits[mask] |= bit
+    return bits
 
 
 class ProgressBar:
@@ -80,9 +132,12 @@ class ClosedLoopResult:
         0 if the trajectory stayed valid, else an OR of the bits of :data:`INVALID_REASONS`.
     first_invalid_time : array of shape (n_traj,)
         Time of the first step at which the trajectory left the valid set (NaN if never).
-        A trajectory that leaves the model's validity (non-finite state, airspeed outside
-        ``vt_range``, ``|alpha|`` or ``|beta|`` above 90 deg) is frozen at its last valid state,
-        so that its record stays finite and bounded; it is flagged, never dropped here.
+        A trajectory that leaves the model's validity (every reason of :data:`INVALID_REASONS`
+        but "altitude below zero": non-finite state, airspeed outside ``vt_range``, ``|alpha|`` or
+        ``|beta|`` above 90 deg, theta near +-90 deg, engine power outside [0, 100], alpha or beta
+        beyond the aerodynamic tables) is frozen at its last valid state, so that its record stays
+        finite and bounded; it is flagged, never dropped here. An initial state already outside
+        the validity is flagged at t = 0 and the trajectory stays at it.
     mode_switches : list of list of (float, str, str)
         Per trajectory, the mode switches as ``(time, from, to)``.
     wall_time_s : float
@@ -234,7 +289,8 @@ class ClosedLoopSimulator:
         switches: list[list[tuple[float, str, str]]] = [[] for _ in range(n)]
         status = np.zeros(n, dtype=int)
         first_bad = np.full(n, np.nan)
-        frozen = np.zeros(n, dtype=bool)
+        frozen = self._leaves_validity(xt, status)
+        first_bad[frozen] = 0.0
 
         n_rec = n_steps // record_every + 1
         rec_x = np.empty((n, n_rec, 16))
@@ -259,11 +315,12 @@ class ClosedLoopSimulator:
             if j == n_steps:
                 break
             x_new = step(xt, no_input, np.vstack([mode_indicators(modes), pmat])).full()
-            bad = self._leaves_validity(x_new, status) | frozen
+            bad = self._leaves_validity(x_new, status, frozen)
             if np.any(bad):
-                first_bad[bad & ~frozen & np.isnan(first_bad)] = tj + self.dt
+                first_bad[bad & np.isnan(first_bad)] = tj + self.dt
                 frozen |= bad
-                x_new[:, bad] = xt[:, bad]
+            if np.any(frozen):
+                x_new[:, frozen] = xt[:, frozen]
             xt = x_new
             bar.update(j + 1)
         return ClosedLoopResult(
@@ -271,15 +328,16 @@ class ClosedLoopSimulator:
             mode_switches=switches, wall_time_s=time.perf_counter() - t_start,
         )
 
-    def _leaves_validity(self, x: np.ndarray, status: np.ndarray) -> np.ndarray:
-        """Mark (in ``status``) and return the columns of ``x`` outside the model's validity."""
-        with np.errstate(invalid="ignore"):
-            nonfinite = ~np.all(np.isfinite(x), axis=0)
-            vt_bad = ~nonfinite & ((x[0] < self.vt_range[0]) | (x[0] > self.vt_range[1]))
-            ang_bad = ~nonfinite & ((np.abs(x[1]) > np.pi / 2) | (np.abs(x[2]) > np.pi / 2))
-        for bit, mask in ((1, nonfinite), (4, vt_bad), (8, ang_bad)):
-            status[mask] |= bit
-        return nonfinite | vt_bad | ang_bad
+    def _leaves_validity(self, x: np.ndarray, status: np.ndarray, frozen: np.ndarray | None = None) -> np.ndarray:
+        """Mark (in ``status``) and return the columns of ``x`` that newly leave the model's validity.
+
+        Columns already ``frozen`` are skipped (their step result is discarded anyway).
+        """
+        bits = validity_bits(x, self.vt_range)
+        if frozen is not None:
+            bits[frozen] = 0
+        status |= bits
+        return bits != 0
 
     def _check(self, xt: np.ndarray, status: np.ndarray, first_bad: np.ndarray, t: float) -> None:
         low = xt[11] < 0
