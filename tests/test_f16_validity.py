@@ -99,3 +99,66 @@ def test_leaving_during_the_run_freezes_at_the_last_valid_state(sim, x0):
 def test_valid_box_runs_stay_valid(sim):
     res = sim.simulate(f16.sample_initial_conditions(50, 1), 1500)
     assert np.all(res.valid), res.invalid_counts()
+
+
+# ---- the accurate simulator -------------------------------------------------------------------
+
+
+def test_accurate_vt_zero_returns_quickly_flagged(x0):
+    # vt = 0 made simulate_accurate hang (> 120 s) in solve_ivp on a NaN derivative (alpha_dot = 0/0)
+    x = _with(x0, vt=0.0)
+    t = time.perf_counter()
+    res = f16.simulate_accurate(x, 5.0)
+    assert time.perf_counter() - t < 5.0
+    assert res.status[0] == BIT["airspeed out of range"] and res.first_invalid_time[0] == 0.0
+    # with the airspeed band opened, the state reaches the integrator: the non-finite derivative stops it
+    t = time.perf_counter()
+    res = f16.simulate_accurate(x, 5.0, vt_range=(-np.inf, np.inf))
+    assert time.perf_counter() - t < 5.0
+    assert res.status[0] == BIT["non-finite state"] and res.first_invalid_time[0] == 0.0
+    assert res.states.shape == (1, 151, 16) and np.all(np.isfinite(res.states))
+    np.testing.assert_array_equal(res.states[0], np.broadcast_to(np.r_[x, 0, 0, 0], (151, 16)))
+
+
+def test_accurate_wall_clock_budget(x0):
+    t = time.perf_counter()
+    res = f16.simulate_accurate(x0, 15.0, time_budget_s=0.2)
+    assert time.perf_counter() - t < 3.0
+    assert res.status[0] == BIT["wall-clock budget exceeded"]
+    assert 0.0 <= res.first_invalid_time[0] < 15.0 and res.states.shape == (1, 451, 16)
+    k = int(round(res.first_invalid_time[0] * 30))
+    assert np.all(res.states[0, k:] == res.states[0, k])
+    assert res.modes.shape == (1, 451)
+    with pytest.raises(ValueError, match="time_budget_s: expected a positive number or None"):
+        f16.simulate_accurate(x0, 1.0, time_budget_s=0)
+    assert f16.simulate_accurate(x0, 0.2, time_budget_s=None).status[0] == 0
+
+
+def test_accurate_theta_at_pi_over_2_is_flagged(x0):
+    res = f16.simulate_accurate(_with(x0, theta=np.pi / 2), 2.0)
+    assert res.status[0] == BIT["theta near +-90 deg"] and res.first_invalid_time[0] == 0.0
+    assert np.all(res.states[0] == res.states[0, 0])
+
+
+def test_accurate_catches_a_limit_crossed_between_samples(x0):
+    # pitching over the top inside one 1/30 s interval: the adaptive integrator passes the
+    # singularity (phi, psi flip by 180 deg) and no sample is near it; the event catches it.
+    res = f16.simulate_accurate(_with(x0, theta=np.radians(89.5), q=1.0, phi=0.0), 1.0)
+    assert res.status[0] == BIT["theta near +-90 deg"]
+    assert res.first_invalid_time[0] == pytest.approx(1 / 30)
+    assert np.all(res.states[0] == res.states[0, 0])
+
+
+@pytest.mark.parametrize("kw, reason", [
+    ({"pow": 101.0}, "engine power outside [0, 100]"),
+    ({"alpha": np.radians(-12.0)}, "alpha or beta beyond the aero tables"),
+    ({"beta": np.radians(31.0)}, "alpha or beta beyond the aero tables"),
+])
+def test_accurate_initial_states_outside_the_model(x0, kw, reason):
+    res = f16.simulate_accurate(_with(x0, **kw), 1.0)
+    assert res.status[0] == BIT[reason] and res.first_invalid_time[0] == 0.0
+
+
+def test_accurate_valid_run_stays_valid(x0):
+    res = f16.simulate_accurate(x0, 3.0, rtol=1e-8, atol=1e-8)
+    assert res.status[0] == 0 and np.isnan(res.first_invalid_time[0])
