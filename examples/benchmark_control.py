@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import sys
 
 import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
 
@@ -39,7 +38,6 @@ _blas.add_argument(_parser)
 ARGS = _parser.parse_args() if __name__ == "__main__" else None
 if ARGS is not None:
     _blas.configure(ARGS.blas_threads)
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import json  # noqa: E402
 import time  # noqa: E402
@@ -48,7 +46,7 @@ import numpy as np  # noqa: E402
 import scipy.linalg  # noqa: E402
 
 import pikempc as pk  # noqa: E402
-from models import unicycle as uc  # noqa: E402
+from pikempc.models import unicycle as uc  # noqa: E402
 
 LAMBDA = 1e-3
 

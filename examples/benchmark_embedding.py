@@ -41,7 +41,6 @@ if __name__ == "__main__":
     _pre = argparse.ArgumentParser(add_help=False)
     _blas.add_argument(_pre)
     _blas.configure(_pre.parse_known_args()[0].blas_threads)
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import json  # noqa: E402
 import time  # noqa: E402
@@ -168,7 +167,7 @@ def full_search(data, prior, grids: dict, lambdas: np.ndarray) -> dict:
 
 def selection_section(sizes: list[int], seed: int) -> dict:
     """The automatic selection at each size (PIKE and data-driven), and the full search at the first size."""
-    from models import unicycle as uc
+    from pikempc.models import unicycle as uc
 
     prior = uc.prior_model()
     print("\nselection: regularization='loo' picks lambda and the state and input length scales (unicycle data, standardize=True)")

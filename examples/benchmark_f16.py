@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 
 
 def stage_cost(x, u, r):

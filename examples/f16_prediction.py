@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 import pikempc as pk
 
 READINGS = ("tables", "gravity", "tables+gravity", "literal")
@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--out", type=Path, required=True, help="output directory")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="M = 100, 20 test cases, 3 s trajectories, sweep M in 25, 50, 100")
-    ap.add_argument("--cache-dir", type=Path, default=None, help="data set cache (default: models.f16.dataset_cache_dir())")
+    ap.add_argument("--cache-dir", type=Path, default=None, help="data set cache (default: pikempc.models.f16.dataset_cache_dir())")
     args = ap.parse_args(argv)
     M, n_test, n_steps = (100, 20, 300) if args.quick else (500, 50, 1500)
     sweep = SWEEP_M_QUICK if args.quick else SWEEP_M

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import pikempc as pk
-from models import spring_mass_damper as smd
+from pikempc.models import spring_mass_damper as smd
 
 FULL_M = [5, 10, 20, 50, 75, 100, 200, 300, 400, 500, 600, 700, 800, 900, 1000, 1250, 1500, 2000, 2500, 5000]
 QUICK_M = [5, 10, 20, 50, 100, 200, 500]

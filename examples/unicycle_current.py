@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
 
@@ -54,7 +53,6 @@ ARGS = _parse() if __name__ == "__main__" else None
 if ARGS is not None:
     _blas.configure(ARGS.blas_threads)
 os.environ.setdefault("MPLBACKEND", "Agg")
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import json  # noqa: E402
 import time  # noqa: E402
@@ -64,7 +62,7 @@ import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pikempc as pk  # noqa: E402
-from models import unicycle as uc  # noqa: E402
+from pikempc.models import unicycle as uc  # noqa: E402
 
 CURRENT = uc.CURRENT
 X0 = np.array([-1.0, 0.5, 3.0 * np.pi / 4.0])

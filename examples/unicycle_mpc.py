@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 
 HORIZONS = (1, 5, 10)
 

@@ -43,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 
 CENTER = np.array([0.0, 0.0])
 RADIUS = 0.3

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
 
@@ -51,7 +50,6 @@ ARGS = _parse() if __name__ == "__main__" else None
 if ARGS is not None:
     _blas.configure(ARGS.blas_threads)
 os.environ.setdefault("MPLBACKEND", "Agg")
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import json  # noqa: E402
 import time  # noqa: E402
@@ -60,7 +58,7 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pikempc as pk  # noqa: E402
-from models import unicycle as uc  # noqa: E402
+from pikempc.models import unicycle as uc  # noqa: E402
 
 LOO_SUBSET = 1000
 #: The form of the embedded cost of the "pike" runs (PAPER.md section 6); "pike_paper_form" runs the paper's.

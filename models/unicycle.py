@@ -13,7 +13,7 @@ data of ``examples/unicycle_current.py``. With the default every model is the PA
 
 Examples
 --------
->>> from models import unicycle
+>>> from pikempc.models import unicycle
 >>> plant, prior = unicycle.true_model(), unicycle.prior_model()
 >>> data = unicycle.sample_data(500, rng=0)
 >>> data.X.shape, data.U.shape, data.Y.shape

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.control import (
     INFEASIBLE,
     OPTIMAL,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.control import OPTIMAL, SOLVER_FAILED
 
 COST = pk.TrackingCost([0, 1])

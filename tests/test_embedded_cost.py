@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.embedding.representation import EmptyRepresentation, ExactRepresentation
 from pikempc.tools.stage_cost import StageCost
 from tests.conftest import product_rbf

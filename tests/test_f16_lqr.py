@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 
 
 def test_trim_matches_the_published_equilibrium():

@@ -6,9 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 import pikempc as pk
-from models.f16._plant import plant_expressions
+from pikempc.models.f16._plant import plant_expressions
 
 X_EQ = np.array([502.0, 0.0389, 0, 0, 0.0389, 0, 0, 0, 0, 0, 0, 1000.0, 9.0567])
 U_EQ = np.array([0.1395, -0.7496, 0.0, 0.0])

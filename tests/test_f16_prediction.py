@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 import pikempc as pk
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +43,7 @@ def test_perfect_prior_reproduces_true_trajectories_and_bad_prior_is_corrected()
 
 @pytest.mark.slow
 def test_example_quick_writes_the_json_contract(tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT), PIKEMPC_F16_DATA=str(tmp_path / "cache"))
+    env = dict(os.environ, MPLBACKEND="Agg", PIKEMPC_F16_DATA=str(tmp_path / "cache"))
     subprocess.run([sys.executable, str(ROOT / "examples" / "f16_prediction.py"), "--out", str(tmp_path), "--quick",
                     "--seed", "3"], check=True, env=env, capture_output=True, text=True, timeout=900)
     rep = json.loads((tmp_path / "f16_prediction.json").read_text())

@@ -2,8 +2,8 @@
 
 Integrators used here:
 
-- open loop: scipy ``solve_ivp`` DOP853 at rtol = atol = 1e-12 on :func:`models.f16.plant_function`;
-- closed loop: :func:`models.f16.simulate_accurate`, scipy DOP853 at rtol = atol = 1e-11, restarted
+- open loop: scipy ``solve_ivp`` DOP853 at rtol = atol = 1e-12 on :func:`pikempc.models.f16.plant_function`;
+- closed loop: :func:`pikempc.models.f16.simulate_accurate`, scipy DOP853 at rtol = atol = 1e-11, restarted
   at every 1/30 s sample (accumulated sample times) with the GCAS mode logic evaluated there;
 - the production batched simulator, fixed-step RK4 with dt = 1/300 s (ten steps per autopilot
   sample), is checked with a looser bound (RK4 loses order where the saturations switch).
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 
 REF = Path(__file__).resolve().parent / "data" / "f16_reference"  # a copy of ../shared/data/f16/reference
 pytestmark = pytest.mark.skipif(not (REF / "manifest.json").exists(), reason="reference trajectories not available")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 import pikempc as pk
 
 MANIFEST = Path(__file__).resolve().parent / "data" / "f16_reference" / "manifest.json"  # a copy of ../shared/data/f16/reference

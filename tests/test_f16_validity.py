@@ -1,7 +1,7 @@
 """F-16 states that leave the model: flagged and frozen, never returned as valid (issue 10).
 
-The validity reasons of :data:`models.f16.INVALID_REASONS` with the thresholds of
-:data:`models.f16.VALIDITY_LIMITS`, in the batched RK4 simulator and in ``simulate_accurate``,
+The validity reasons of :data:`pikempc.models.f16.INVALID_REASONS` with the thresholds of
+:data:`pikempc.models.f16.VALIDITY_LIMITS`, in the batched RK4 simulator and in ``simulate_accurate``,
 and the guards of the accurate simulator (non-finite derivative, wall-clock budget).
 """
 
@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-import models.f16 as f16
+import pikempc.models.f16 as f16
 
 BIT = {name: bit for bit, name in f16.INVALID_REASONS.items()}
 

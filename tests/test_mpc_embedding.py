@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.control import ActionSetController, ContinuousController, Controller, TrackingCost
 from pikempc.mpc import MPCController, MPCProblem, PredictionModel
 from pikempc.simulate import simulate

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_example(name: str, out: Path) -> None:
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, MPLBACKEND="Agg")
     subprocess.run([sys.executable, str(ROOT / "examples" / name), "--out", str(out), "--quick", "--seed", "1"], check=True, env=env, cwd=ROOT, timeout=900)
 
 

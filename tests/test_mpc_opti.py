@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.mpc import MPCController, MPCProblem, state_box
 
 H = 6

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.mpc import ChanceConstraint, MPCController, MPCProblem, StateConstraint, disk
 from pikempc.simulate import simulate
 

@@ -8,7 +8,7 @@ import pytest
 
 import pikempc as pk
 from conftest import product_rbf
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 
 LAM, ELL = 1e-3, 0.75
 

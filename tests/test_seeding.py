@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.control.action_values import make_action_values
 from pikempc.control.seeding import ActionSeeder
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from models import spring_mass_damper as smd
+from pikempc.models import spring_mass_damper as smd
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "spring_mass_damper.py"
 

@@ -136,7 +136,7 @@ class _SolveCalled(BaseException):
 
 def _build_unicycle_embedding():
     import pikempc as pk
-    from models import unicycle as uc
+    from pikempc.models import unicycle as uc
 
     data = uc.sample_data(120, rng=3)
     emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3)
@@ -153,7 +153,7 @@ def test_embedding_solve_is_not_called_outside_embedding(monkeypatch):
     import numpy as np
 
     import pikempc as pk
-    from models import unicycle as uc
+    from pikempc.models import unicycle as uc
 
     emb = _build_unicycle_embedding()  # fitted before patching: fit is the embedding's own business
     embedding_dir = (ROOT / "pikempc" / "embedding").resolve()

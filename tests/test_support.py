@@ -8,7 +8,7 @@ import pytest
 from conftest import product_rbf, rbf
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 from pikempc.control import ControllerBase, ControlStep, StepInfo
 
 COST = pk.TrackingCost([0, 1])

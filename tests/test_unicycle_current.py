@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = {"pike", "pike_continuous", "pike_mpc", "prior", "oracle", "data_driven"}
@@ -39,7 +39,7 @@ def test_plot_tracking_comparison_draws_runs_and_seed_ranges():
 
 @pytest.mark.slow
 def test_example_quick_writes_the_contract(tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "unicycle_current.py"), "--out", str(tmp_path), "--quick", "--seed", "2"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from models import unicycle as uc
+from pikempc.models import unicycle as uc
 
 
 def test_current_adds_to_x1_derivative_held_over_step():

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.slow
 def test_obstacle_reports_calibration_for_both_forms(tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "unicycle_obstacle.py"), "--out", str(tmp_path), "--quick", "--seed", "2"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,

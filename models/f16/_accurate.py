@@ -4,7 +4,7 @@ This reproduces how the reference trajectories were generated (spec sections 11 
 samples every 1/30 s with accumulated sample times, the GCAS mode logic at each sample, and an
 adaptive integrator (scipy ``solve_ivp``, DOP853 by default) restarted at every sample with the
 mode held over the interval. It shares the closed-loop right-hand side and the mode logic with
-the batched RK4 simulator, and its validity reasons (:data:`models.f16.INVALID_REASONS`); a
+the batched RK4 simulator, and its validity reasons (:data:`pikempc.models.f16.INVALID_REASONS`); a
 non-finite derivative and a wall-clock budget (``time_budget_s``) stop the integrator with a
 flagged result instead of letting it hang (e.g. at vt = 0, where alpha_dot is 0/0).
 """
@@ -76,7 +76,7 @@ def simulate_accurate(
     t_final : float
         Final time, s; the last sample is the largest accumulated sample time ``<= t_final``.
     params : str or array of shape (4,)
-        Plant parameters or a reading name (see :func:`models.f16.plant_parameters`).
+        Plant parameters or a reading name (see :func:`pikempc.models.f16.plant_parameters`).
     gains : LqrGains, optional
         Controller (reference gains by default).
     init_mode : str or int
@@ -98,8 +98,8 @@ def simulate_accurate(
     -------
     ClosedLoopResult
         One trajectory, recorded at the sample instants. Its state is checked at every sample
-        (and at t = 0) against the reasons of :data:`models.f16.INVALID_REASONS` with the
-        thresholds of :data:`models.f16.VALIDITY_LIMITS`. Every reason but "altitude below
+        (and at t = 0) against the reasons of :data:`pikempc.models.f16.INVALID_REASONS` with the
+        thresholds of :data:`pikempc.models.f16.VALIDITY_LIMITS`. Every reason but "altitude below
         zero" stops the run, which is frozen at its last valid sample (the remaining records
         repeat it) and flagged, with ``first_invalid_time`` the first sample outside. A
         non-finite derivative, an integrator failure (both "non-finite state", bit 1) or the

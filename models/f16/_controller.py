@@ -39,7 +39,7 @@ class LqrGains:
     u_eq : array of shape (4,)
         Trim input: throttle (fraction), elevator, aileron, rudder (degrees).
     source : str
-        ``"reference"`` (JSON gains) or ``"designed"`` (:func:`models.f16.design_gains`).
+        ``"reference"`` (JSON gains) or ``"designed"`` (:func:`pikempc.models.f16.design_gains`).
     """
 
     K: np.ndarray

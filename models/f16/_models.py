@@ -1,7 +1,7 @@
 """The F-16 plant and closed loop as :class:`pikempc.ContinuousModel` objects.
 
-Both wrap the same CasADi expressions as :func:`models.f16.plant_function` and
-:func:`models.f16.closed_loop_function`, so they can be discretised with
+Both wrap the same CasADi expressions as :func:`pikempc.models.f16.plant_function` and
+:func:`pikempc.models.f16.closed_loop_function`, so they can be discretised with
 :func:`pikempc.discretize` and used like any other pikempc model.
 """
 
@@ -30,7 +30,7 @@ CLOSED_LOOP_PARAM_NAMES: tuple[str, ...] = (
     + tuple(f"u_eq_{n}" for n in INPUT_NAMES)
 )
 """Closed-loop parameters: the GCAS mode indicators, then the plant parameters and the
-controller in the order of :func:`models.f16.closed_loop_parameters` (K row-major)."""
+controller in the order of :func:`pikempc.models.f16.closed_loop_parameters` (K row-major)."""
 
 
 def plant_model(reading: str = "true", table_mode: str | None = None) -> pk.ContinuousModel:
@@ -39,15 +39,15 @@ def plant_model(reading: str = "true", table_mode: str | None = None) -> pk.Cont
     Parameters
     ----------
     reading : {"true", "tables", "gravity", "tables+gravity", "literal"}
-        Parameter defaults: the true model or a prior reading (:func:`models.f16.plant_parameters`).
+        Parameter defaults: the true model or a prior reading (:func:`pikempc.models.f16.plant_parameters`).
     table_mode : {"whole", "increment"}, optional
         Override the reading's table mode.
 
     Returns
     -------
     pikempc.ContinuousModel
-        States :data:`models.f16.STATE_NAMES`, inputs :data:`models.f16.INPUT_NAMES`, parameters
-        :data:`models.f16.PARAM_NAMES`; e.g. ``pikempc.discretize(plant_model(), 0.01)``.
+        States :data:`pikempc.models.f16.STATE_NAMES`, inputs :data:`pikempc.models.f16.INPUT_NAMES`, parameters
+        :data:`pikempc.models.f16.PARAM_NAMES`; e.g. ``pikempc.discretize(plant_model(), 0.01)``.
     """
     defaults = dict(zip(PARAM_NAMES, plant_parameters(reading, table_mode).tolist()))
 
@@ -63,7 +63,7 @@ def closed_loop_model(
     """The autonomous closed loop (plant + LQR + GCAS command law) as a ``pikempc.ContinuousModel``.
 
     The GCAS mode is a pair of parameters (``is_roll``, ``is_pull``), held over a step; the mode
-    logic itself is discrete and runs outside the model (:func:`models.f16.advance_modes`).
+    logic itself is discrete and runs outside the model (:func:`pikempc.models.f16.advance_modes`).
 
     Parameters
     ----------
@@ -72,7 +72,7 @@ def closed_loop_model(
     gains : LqrGains, optional
         Controller defaults (reference gains when omitted).
     mode : str or int
-        Default GCAS mode (one of :data:`models.f16.MODES`).
+        Default GCAS mode (one of :data:`pikempc.models.f16.MODES`).
 
     Returns
     -------

@@ -29,7 +29,7 @@ INPUT_NAMES: tuple[str, ...] = ("throttle", "elevator", "aileron", "rudder")
 
 @lru_cache(maxsize=1)
 def _load_cached() -> str:
-    return resources.files("models.f16").joinpath("data", "f16_tables.json").read_text()
+    return resources.files("pikempc.models.f16").joinpath("data", "f16_tables.json").read_text()
 
 
 def load_data() -> dict[str, Any]:
