@@ -52,3 +52,18 @@ def test_models_import_as_pikempc_models_and_not_from_pikempc():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT / "tests" / "data", capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "None"
+
+
+def test_library_never_imports_the_ready_models():
+    """pikempc/ (scanned by test_structure, models/ is not part of it) has no import of pikempc.models."""
+    from package_ast import scan_package
+
+    modules = scan_package()
+    assert "pikempc.models" not in modules and not any(name.startswith("pikempc.models.") for name in modules)
+    offenders = [
+        f"{m.at(i.line)}: imports {i.target}"
+        for m in modules.values()
+        for i in m.imports
+        if i.target == "pikempc.models" or i.target.startswith("pikempc.models.") or i.target.split(".")[0] == "models"
+    ]
+    assert not offenders, offenders
