@@ -144,7 +144,7 @@ class ModelActionValues(ActionValues):
 
 
 class EmbeddedActionValues(ActionValues):
-    """``J = R(x)^T a(z) + C(x, z)`` for any cost, through a fitted embedding.
+    """The expected cost of every action through a fitted embedding, in its form (``R(x)^T a(z) + C(x, z)`` in the paper form).
 
     Parameters
     ----------

@@ -1,8 +1,9 @@
 r"""The continuous-u controller: the embedded cost minimised over the input box by an NLP solver.
 
-:math:`J(u) = a(z)^\top K(x, u) + c(\tilde f(x, u); z)` (PAPER.md section 4) is built once as a
-CasADi SX expression of ``u`` (:class:`~pikempc.EmbeddedCost`), with the state ``x``, the
-reference ``z`` and the sample weights ``a(z)`` as NLP parameters. Each step warm-starts the
+The embedding's expected cost ``J(u)`` (:class:`~pikempc.EmbeddedCost`, in the embedding's form:
+:math:`a(z)^\top K(x, u) + c(\tilde f(x, u); z)` in the paper form, PAPER.md section 4; the residual
+form of section 6 by default) is built once as a CasADi SX expression of ``u``, with the state ``x``,
+the reference ``z`` and (paper form) the sample weights ``a(z)`` as NLP parameters. Each step warm-starts the
 solver from the best action of an :class:`~pikempc.control.ActionSetController` (J is nonconvex
 in u) and never returns an input whose embedded cost is above that action's.
 """

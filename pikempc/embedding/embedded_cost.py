@@ -79,6 +79,7 @@ class EmbeddedCost:
         self._basis: np.ndarray | None = None
         self._spread_basis: np.ndarray | None = None
         self._moments: np.ndarray | None = None
+        self._R: np.ndarray | None = None
         self._function: ca.Function | None = None
 
     def __repr__(self) -> str:
@@ -141,6 +142,13 @@ class EmbeddedCost:
         return self._basis
 
     # ----------------------------------------------------------------- residual form
+    @property
+    def _residuals(self) -> np.ndarray:
+        """``R = Y - F~`` (n_samples, n_outputs), formed once (the residual form's hot path reuses it)."""
+        if self._R is None:
+            self._R = self.embedding.Y_ - self.embedding.prior_Y_
+        return self._R
+
     def _residual_basis(self) -> np.ndarray | None:
         """``[coef, W q]`` (n_features, n_outputs + 1) for a cost quadratic in y, with ``q_i = r_i^T H r_i / 2``
         (H its constant Hessian): solved once; None for any other cost."""
@@ -149,7 +157,7 @@ class EmbeddedCost:
             H = self.cost.hessian(emb.n_outputs_)
             if H is None:
                 return None
-            R = emb.Y_ - emb.prior_Y_
+            R = self._residuals
             spread = 0.5 * np.einsum("ij,jk,ik->i", R, H, R)
             self._spread_basis = np.hstack([emb.coef_, emb.representation_.solve(spread)[:, None]])
         return self._spread_basis
@@ -178,7 +186,7 @@ class EmbeddedCost:
         if basis is not None:
             m = project(basis)  # (n, n_outputs + 1): K^T [coef, W q]
             return base + np.einsum("ij,ij->i", self.cost.gradient_values(prior, reference), m[:, :-1]) + m[:, -1]
-        R = emb.Y_ - emb.prior_Y_
+        R = self._residuals
         n, M = prior.shape[0], R.shape[0]
         shifted = self.cost.values((prior[:, None, :] + R[None, :, :]).reshape(n * M, -1), reference, finite=finite).reshape(n, M)
         beta = emb.representation_.sample_weights(features())
@@ -217,7 +225,7 @@ class EmbeddedCost:
         second moment (for the symbolic residual form of a cost that is not quadratic in y), solved once."""
         if self._moments is None:
             emb = self.embedding
-            R = emb.Y_ - emb.prior_Y_
+            R = self._residuals
             outer = np.einsum("ij,ik->ijk", R, R).reshape(R.shape[0], -1)
             self._moments = np.hstack([emb.coef_, emb.representation_.solve(outer)])
         return self._moments

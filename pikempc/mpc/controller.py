@@ -115,7 +115,6 @@ class MPCController(ControllerBase):
             if box is not None:  # the box's centre where it is bounded, 0 (clipped) where not
                 bounded = np.isfinite(box.low) & np.isfinite(box.high)
                 u[bounded] = 0.5 * (box.low[bounded] + box.high[bounded])
-            if box is not None:
                 u = np.clip(u, box.low, box.high)
         else:
             u = as_point(u_init, "u_init", self.n_inputs)

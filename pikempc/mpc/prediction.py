@@ -3,10 +3,12 @@ r"""The prediction model of the MPC: a fitted embedding, or a deterministic Disc
 With a :class:`~pikempc.KernelEmbedding` (physics-informed or data-driven) the horizon is
 predicted as follows.
 
-* **First step, exact.** The expected stage cost of the next state is the embedded expectation
-  :math:`\mathbb E[c(y) \mid x_0, u_0] \approx a^\top K(x_0, u_0) + c(\tilde f(x_0, u_0))`
-  (PAPER.md section 3) with sample weights :math:`a = W(\mathbf c - \tilde{\mathbf c})` computed
-  numerically at each step (they depend on the reference) and passed to the NLP as a parameter.
+* **First step, embedded.** The expected stage cost of the next state is the embedding's
+  :class:`~pikempc.EmbeddedCost` in its form: in the paper form
+  :math:`a^\top K(x_0, u_0) + c(\tilde f(x_0, u_0))` (PAPER.md section 3) with sample weights
+  :math:`a = W(\mathbf c - \tilde{\mathbf c})` computed numerically at each step and passed to the
+  NLP as a parameter; in the residual form (section 6, the default) the expression takes no
+  weights (exact for a stage cost quadratic in the state, a second-order expansion otherwise).
 * **Later steps, approximate.** The state is propagated by the embedding's mean prediction
   :math:`\hat x_{k+1} = \tilde f(\hat x_k, u_k) + \mathrm{coef}^\top K(\hat x_k, u_k)` and the
   stage cost is evaluated at the mean, :math:`c(\hat x_{k+1})`. This is a certainty-equivalence

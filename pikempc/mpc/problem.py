@@ -38,8 +38,9 @@ class MPCProblem:
 
     .. math:: \ell(y, u, r) = \ell(y, 0, r) + \bigl[\ell(0, u, r) - \ell(0, 0, r)\bigr]
 
-    (exact for an additively separable ``l``): the state part :math:`\ell(y, 0, r)` is embedded,
-    :math:`a^\top K(x_0, u_0) + \ell(\tilde f(x_0, u_0), 0, r)`, and the input part in brackets
+    (exact for an additively separable ``l``): the state part :math:`\ell(y, 0, r)` is embedded
+    (:class:`~pikempc.tools.stage_cost.StageCost`; in the paper form
+    :math:`a^\top K(x_0, u_0) + \ell(\tilde f(x_0, u_0), 0, r)`), and the input part in brackets
     is added exactly, not embedded. For a true distribution any split gives the same value. An embedding's
     weights need not sum to one (always so for a data-driven embedding, where
     :math:`\sum_i \beta_i \ne 1`), so embedding a constant is not the constant, and the result

@@ -63,6 +63,7 @@ class Cost:
         self.name = str(name)
         self._functions: dict[int, ca.Function] = {}
         self._batch: dict[int, BatchFunction] = {}
+        self._gradient_batch: dict[int, BatchFunction] = {}
         self._derivatives: dict[int, tuple[ca.Function, np.ndarray | None, ca.Function]] = {}
 
     def __repr__(self) -> str:
@@ -72,7 +73,7 @@ class Cost:
         """Pickle state: the batched and derivative caches are dropped (rebuilt lazily). An
         expression that does not pickle (a lambda or a nested function) is replaced by the CasADi Function built
         from it when exactly one output width was built (then the unpickled cost has that width)."""
-        state = {**vars(self), "_batch": {}, "_derivatives": {}}
+        state = {**vars(self), "_batch": {}, "_gradient_batch": {}, "_derivatives": {}}
         local = "<" in getattr(self.expression, "__qualname__", "")  # a lambda or a nested function
         if local and not isinstance(self.expression, ca.Function) and len(self._functions) == 1:
             state["expression"] = next(iter(self._functions.values()))
@@ -154,10 +155,10 @@ class Cost:
 
     def gradient_values(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """``dc/dy`` at every row of ``Y`` (n, n_outputs): shape (n, n_outputs)."""
-        key = -Y.shape[1] - 1  # the gradient's batch form, next to the value's
-        if key not in self._batch:
-            self._batch[key] = BatchFunction(self._derivative(Y.shape[1])[0])
-        return self._batch[key](Y, np.asarray(reference, dtype=np.float64).reshape(1, -1))
+        n_outputs = Y.shape[1]
+        if n_outputs not in self._gradient_batch:
+            self._gradient_batch[n_outputs] = BatchFunction(self._derivative(n_outputs)[0])
+        return self._gradient_batch[n_outputs](Y, np.asarray(reference, dtype=np.float64).reshape(1, -1))
 
     def check_outputs(self, n_outputs: int) -> None:
         """Raise a clear error unless the cost applies to next states of ``n_outputs`` entries."""
