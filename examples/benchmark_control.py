@@ -51,8 +51,8 @@ from pikempc.models import unicycle as uc  # noqa: E402
 LAMBDA = 1e-3
 
 
-def _controller(data, M, prior, continuous=None):
-    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.75), regularization=LAMBDA).fit(data.X[:M], data.U[:M], data.Y[:M])
+def _controller(data, M, prior, continuous=None, form="residual"):
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.75), regularization=LAMBDA, form=form).fit(data.X[:M], data.U[:M], data.Y[:M])
     ctrl = pk.ActionSetController(emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]))
     if continuous:
         ctrl = pk.ContinuousController(ctrl, box=uc.INPUT_BOX, solver=continuous)
@@ -118,24 +118,25 @@ def main(args: argparse.Namespace) -> dict:
 
     # 1c. the constrained LP step (two chance constraints)
     chance = [pk.chance_constraint(lambda Y: Y[:, 0] > 0.5, 0.2), pk.chance_constraint(lambda Y: Y[:, 1] > 0.5, 0.2)]
-    lp = pk.ActionSetController(ctrl.values.embedding, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=chance, rng=0)
+    paper = _controller(data, 500, prior, form="paper")
+    lp = pk.ActionSetController(paper.values.embedding, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=chance, rng=0)
     steps = np.concatenate(
         [pk.simulate(uc.true_model(), lp, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]
     )
     out["lp_step_M500_P210_two_chance_constraints"] = {"median_ms": _ms(steps)}
-    print(f"[1c] LP step with two chance constraints, M=500, P=210: median {np.median(steps) * 1e3:.3f} ms")
+    print(f"[1c] LP step with two chance constraints, M=500, P=210 (paper form): median {np.median(steps) * 1e3:.3f} ms")
 
     # 1d. the residual form (PAPER.md section 6) against the paper form, runs interleaved (same machine state)
-    residual_emb = pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(0.75), regularization=LAMBDA, form="residual").fit(data.X[:500], data.U[:500], data.Y[:500])
-    residual = pk.ActionSetController(residual_emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]))
+    residual = ctrl  # the library's default form
+    residual_emb = residual.values.embedding
     paired: dict[str, list] = {"paper": [], "residual": []}
     for r in range(reps):
-        for name, c in (("paper", ctrl), ("residual", residual)):
+        for name, c in (("paper", paper), ("residual", residual)):
             paired[name].append(pk.simulate(uc.true_model(), c, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times)
     paper_ms, residual_ms = (_ms(np.concatenate(paired[k])) for k in ("paper", "residual"))
     out["action_set_step_M500_P210_residual_form"] = {"median_ms": residual_ms, "paper_form_median_ms": paper_ms, "ratio_to_paper_form": residual_ms / paper_ms}
     print(f"[1d] residual-form action-set step: median {residual_ms:.3f} ms, paper form {paper_ms:.3f} ms in the same runs "
-          f"(ratio {residual_ms / paper_ms:.2f}, target <= 1.2)")
+          f"(ratio {residual_ms / paper_ms:.2f})")
     lp_residual = pk.ActionSetController(residual_emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=chance, rng=0)
     steps = np.concatenate(
         [pk.simulate(uc.true_model(), lp_residual, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times for r in range(reps)]

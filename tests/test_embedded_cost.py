@@ -180,3 +180,19 @@ def test_chance_constraint_is_one_concept(pike):
         pk.MPCProblem(pike, horizon=2, stage_cost=pk.TrackingCost([0, 1]), chance_constraints=[by_indicator])
     with pytest.raises(TypeError, match="exactly one of signed_distance"):
         pk.ChanceConstraint(delta=0.1)
+
+
+def test_buffered_function_equals_the_ordinary_call_and_pickles():
+    import pickle
+
+    from pikempc.base.casadi_bridge import BufferedFunction
+
+    x, r, e = ca.SX.sym("x", 3), ca.SX.sym("r", 2), ca.SX.sym("e", 0)
+    f = ca.Function("f", [x, r, e], [ca.horzcat(x[:2] * r, ca.vertcat(ca.sin(x[2]), r[0]))])
+    buffered = BufferedFunction(f)
+    a, b = np.array([0.1, -0.4, 0.7]), np.array([2.0, 3.0])
+    np.testing.assert_array_equal(buffered(a, b, np.zeros(0)), np.asarray(f(a, b, ca.DM(0, 1))).ravel(order="F"))
+    first = buffered(a, b, np.zeros(0))
+    buffered(b[:1].repeat(3), b, np.zeros(0))  # a later call does not change an earlier result
+    np.testing.assert_array_equal(first, np.asarray(f(a, b, ca.DM(0, 1))).ravel(order="F"))
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(buffered))(a, b, np.zeros(0)), first)

@@ -175,3 +175,15 @@ def test_continuous_controller_checks_a_given_casadi_cost_in_the_residual_form(d
     assert ok.embedded_cost.form == "residual"
     with pytest.raises(pk.ValidationError, match="embedded values differ"):
         pk.ContinuousController(numeric, box=uc.INPUT_BOX, cost=lambda y, r: (y[0] - 3 * r[0]) ** 2 + (y[1] - 3 * r[1]) ** 2)
+
+
+def test_active_outputs_and_the_narrow_residual_basis(data):
+    cost = pk.Cost(lambda y, reference: (y[0] - reference[0]) ** 2 + 0.5 * y[2], n_reference=1)
+    np.testing.assert_array_equal(cost.active_outputs(3), [0, 2])
+    np.testing.assert_array_equal(pk.TrackingCost([1, 0]).active_outputs(3), [0, 1])
+    emb = _fit(data, "residual")
+    active, basis = emb.embed(cost)._residual_basis()
+    assert basis.shape == (emb.n_features_, 3) and active.tolist() == [0, 2]
+    numeric = pk.NumericCost(lambda Y, r: (Y[:, 0] - r[0]) ** 2 + 0.5 * Y[:, 2], n_reference=1)
+    X, U, _ = _queries()
+    np.testing.assert_allclose(emb.embed(cost)(X, U, [0.2]), emb.embed(numeric)(X, U, [0.2]), rtol=1e-9, atol=1e-11)

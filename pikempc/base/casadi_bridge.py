@@ -94,3 +94,40 @@ class BatchFunction:
             return np.zeros((0, self.function.numel_out(0)))
         args = [to_dm(a) for a in arrays]
         return to_numpy(self.mapped(n)(*args))
+
+
+class BufferedFunction:
+    """A ``casadi.Function`` of dense vector inputs evaluated into preallocated numpy buffers.
+
+    ``buffered(a, b, ...)`` copies the inputs (array_like of each input's size) into the
+    Function's argument buffers, evaluates it and returns a copy of its first output, flat in
+    CasADi's column-major order. This skips the DM conversions of an ordinary call (measured on a
+    3 x 210 output: 19 us against 66 us): the hot path of the per-step batched model calls.
+    Pickles as its Function (the buffers are rebuilt).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._setup()
+
+    def _setup(self) -> None:
+        f = self.function
+        self._buffer, self._trigger = f.buffer()
+        self._args = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
+        self._out = np.zeros(f.numel_out(0))
+        for i, arg in enumerate(self._args):
+            self._buffer.set_arg(i, memoryview(arg))
+        self._buffer.set_res(0, memoryview(self._out))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"function": self.function}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.function = state["function"]
+        self._setup()
+
+    def __call__(self, *args: Any) -> np.ndarray:
+        for buffer, value in zip(self._args, args):
+            buffer[:] = np.ravel(value)
+        self._trigger()
+        return self._out.copy()

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..base.casadi_bridge import to_numpy
+from ..base.casadi_bridge import BufferedFunction
 from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_samples
 from ..blocks.spaces import ActionSet, InputBox
@@ -123,10 +123,12 @@ class ModelActionValues(ActionValues):
         self.cost = as_cost(cost, n_reference, numeric=True)
         self.n_reference = self.cost.n_reference
         self.cost.check_outputs(model.n_states)
-        self._at_actions = step_at_actions(model.symbolic, self.n_states, self.actions, owner=model, jit=jit)
+        self._at_actions = BufferedFunction(step_at_actions(model.symbolic, self.n_states, self.actions, owner=model, jit=jit))
         self._cost_at_actions = None
         if self.cost.quadratic is not None:
-            self._cost_at_actions = step_at_actions(model.symbolic, self.n_states, self.actions, owner=model, jit=jit, cost=self.cost)
+            self._cost_at_actions = BufferedFunction(
+                step_at_actions(model.symbolic, self.n_states, self.actions, owner=model, jit=jit, cost=self.cost)
+            )
         self._jit = jit
 
     def for_cost(self, cost: Any, n_reference: int | None = None) -> "ModelActionValues":
@@ -135,11 +137,11 @@ class ModelActionValues(ActionValues):
 
     def next_states(self, x: np.ndarray) -> np.ndarray:
         """``f(x, a_j)`` for every action, array of shape (P, n_states)."""
-        return to_numpy(self._at_actions(x))
+        return self._at_actions(x).reshape(self.n_actions, self.n_states)
 
     def values(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         if self._cost_at_actions is not None:
-            return to_numpy(self._cost_at_actions(x, reference)).ravel()
+            return self._cost_at_actions(x, reference)
         return self.cost.values(self.next_states(x), reference, finite=False)
 
 

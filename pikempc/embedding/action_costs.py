@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_numpy
+from ..base.casadi_bridge import BufferedFunction
 from ..tools.batched import step_at_actions
 from ..tools.discrete_model import DiscreteModel
 
@@ -52,8 +52,9 @@ class ActionBasis:
         self._at_actions: Callable[[np.ndarray], np.ndarray] | None = None
         if prior is not None:
             if prior.has_symbolic:
-                fn = step_at_actions(prior.symbolic, embedding.n_states_, actions, owner=self.prior_owner, jit=self.jit)
-                self._at_actions = lambda x: to_numpy(fn(x))
+                fn = BufferedFunction(step_at_actions(prior.symbolic, embedding.n_states_, actions, owner=self.prior_owner, jit=self.jit))
+                shape = (actions.shape[0], embedding.n_outputs_)  # the (n_outputs, P) output, column-major
+                self._at_actions = lambda x: fn(x).reshape(shape)
             else:
                 P, n_out = actions.shape[0], embedding.n_outputs_
                 self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out, finite=False)
@@ -90,11 +91,10 @@ class ActionCosts:
     def __init__(self, embedded: "EmbeddedCost", basis: ActionBasis) -> None:
         self.embedded, self.basis = embedded, basis
         cost, emb = embedded.cost, basis.embedding
-        self._prior_cost: ca.Function | None = None
+        self._prior_cost: BufferedFunction | None = None
         if embedded.form == "paper" and cost.quadratic is not None and emb.prior_ is not None and emb.prior_.has_symbolic:
-            self._prior_cost = step_at_actions(
-                emb.prior_.symbolic, emb.n_states_, basis.actions, owner=basis.prior_owner, jit=basis.jit, cost=cost
-            )
+            batched = step_at_actions(emb.prior_.symbolic, emb.n_states_, basis.actions, owner=basis.prior_owner, jit=basis.jit, cost=cost)
+            self._prior_cost = BufferedFunction(batched)
 
     @property
     def cost(self) -> Any:
@@ -111,7 +111,7 @@ class ActionCosts:
     def prior_part(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray | float:
         """``c(f~(x, a_j); reference)`` for every action, shape (P,), or 0.0 without a prior."""
         if self._prior_cost is not None:
-            return to_numpy(self._prior_cost(x, reference)).ravel()
+            return self._prior_cost(x, reference)
         prior_y = self.basis.prior_next_states(x)
         return 0.0 if prior_y is None else self.embedded.cost.values(prior_y, reference, finite=False)
 

@@ -149,9 +149,10 @@ class EmbeddedCost:
             self._R = self.embedding.Y_ - self.embedding.prior_Y_
         return self._R
 
-    def _residual_basis(self) -> np.ndarray | None:
-        """``[coef, W q]`` (n_features, n_outputs + 1) for a cost quadratic in y, with ``q_i = r_i^T H r_i / 2``
-        (H its constant Hessian): solved once; None for any other cost."""
+    def _residual_basis(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(active, [coef[:, active], W q])`` for a cost quadratic in y: the outputs it depends on and the
+        basis (n_features, n_active + 1), ``q_i = r_i^T H r_i / 2`` (H its constant Hessian), solved once;
+        None for any other cost."""
         if self._spread_basis is None:
             emb = self.embedding
             H = self.cost.hessian(emb.n_outputs_)
@@ -159,7 +160,8 @@ class EmbeddedCost:
                 return None
             R = self._residuals
             spread = 0.5 * np.einsum("ij,jk,ik->i", R, H, R)
-            self._spread_basis = np.hstack([emb.coef_, emb.representation_.solve(spread)[:, None]])
+            active = self.cost.active_outputs(emb.n_outputs_)
+            self._spread_basis = (active, np.hstack([emb.coef_[:, active], emb.representation_.solve(spread)[:, None]]))
         return self._spread_basis
 
     def residual_values(
@@ -174,7 +176,7 @@ class EmbeddedCost:
 
         ``prior`` are their prior predictions (n, n_outputs); ``project(B)`` gives ``K^T B`` for
         their features (n, k) (a cost quadratic in y needs only that: exactly
-        ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m`` and the embedded spread
+        ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m`` (on the outputs the cost depends on) and the embedded spread
         ``v``); ``features()`` gives their feature rows (n, n_features) (any other cost needs
         ``beta = W K``, O(n_features^2) per query).
         """
@@ -182,10 +184,12 @@ class EmbeddedCost:
         base = self.cost.values(prior, reference, finite=finite)
         if not emb.representation_.n_features:
             return base
-        basis = self._residual_basis()
-        if basis is not None:
-            m = project(basis)  # (n, n_outputs + 1): K^T [coef, W q]
-            return base + np.einsum("ij,ij->i", self.cost.gradient_values(prior, reference), m[:, :-1]) + m[:, -1]
+        quadratic = self._residual_basis()
+        if quadratic is not None:
+            active, basis = quadratic
+            m = project(basis)  # (n, n_active + 1): K^T [coef, W q]
+            gradient = self.cost.gradient_values(prior, reference)[:, active]
+            return base + np.einsum("ij,ij->i", gradient, m[:, :-1]) + m[:, -1]
         R = self._residuals
         n, M = prior.shape[0], R.shape[0]
         shifted = self.cost.values((prior[:, None, :] + R[None, :, :]).reshape(n * M, -1), reference, finite=finite).reshape(n, M)
@@ -236,10 +240,12 @@ class EmbeddedCost:
         base = self.cost.symbolic(prior, reference)
         if not M:
             return base
-        basis = self._residual_basis()
-        if basis is not None:  # exact: c(f~) + dc/dy . m + v
-            m = ca.mtimes(ca.DM(basis).T, features)  # (n_outputs + 1, 1)
-            return base + ca.dot(self.cost.gradient(prior, reference), m[:n]) + m[n]
+        quadratic = self._residual_basis()
+        if quadratic is not None:  # exact: c(f~) + dc/dy . m + v
+            active, basis = quadratic
+            m = ca.mtimes(ca.DM(basis).T, features)  # (n_active + 1, 1)
+            k = active.shape[0]
+            return base + ca.dot(self.cost.gradient(prior, reference)[[int(i) for i in active]], m[:k]) + m[k]
         # any other cost: the second-order expansion in the residuals (exact up to third order),
         # O(n_features n_outputs^2) per evaluation instead of the O(n_features^2) of beta itself
         m = ca.mtimes(ca.DM(self._moment_basis()).T, features)  # (n + n^2, 1)

@@ -86,6 +86,7 @@ class ActionFeatures:
         self._state_scale = state_scale
         #: ``L(U, A)``, shape (n_features, P).
         self.input_gram = input_gram
+        self._input_gram_t = np.ascontiguousarray(input_gram.T)  # (P, n_features): the matrix products below read rows
 
     def _state_column(self, x: np.ndarray) -> np.ndarray:
         return self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
@@ -98,13 +99,13 @@ class ActionFeatures:
         k = self._state_column(x)
         if weights.ndim == 1:
             return (weights * k) @ self.input_gram
-        return self.input_gram.T @ (k[:, None] * weights)
+        return self._input_gram_t @ (k[:, None] * weights)
 
     def matrix(self, x: np.ndarray) -> np.ndarray:
         """``R(x)^T``: the feature rows of the P actions at state ``x``, shape (P, n_features)."""
         if self._state_kernel is None:
             return np.zeros((self.input_gram.shape[1], 0))
-        return (self._state_column(x)[:, None] * self.input_gram).T
+        return self._input_gram_t * self._state_column(x)
 
 
 class ExactRepresentation(Representation):

@@ -145,6 +145,12 @@ class Cost:
         """The Hessian ``d^2 c / dy^2`` (n_outputs, n_outputs) when it is constant (c quadratic in y), else None."""
         return self._derivative(n_outputs)[1]
 
+    def active_outputs(self, n_outputs: int) -> np.ndarray:
+        """The outputs the cost depends on (structurally), sorted indices."""
+        f = self.function(n_outputs)
+        y, reference = ca.SX.sym("y", n_outputs), ca.SX.sym("reference", self.n_reference)
+        return np.flatnonzero(ca.which_depends(f(y, reference), y, 1, False))
+
     def gradient(self, y: Any, reference: Any) -> Any:
         """``dc/dy`` on CasADi columns (or numeric vectors) ``y`` and ``reference``: a column."""
         return self._derivative(int(y.shape[0]))[0](y, reference)
@@ -196,6 +202,9 @@ class NumericCost(Cost):
 
     def hessian(self, n_outputs: int) -> np.ndarray | None:
         return None
+
+    def active_outputs(self, n_outputs: int) -> np.ndarray:
+        return np.arange(n_outputs)
 
     def check_outputs(self, n_outputs: int) -> None:
         self.values(np.zeros((2, n_outputs)), np.zeros(self.n_reference))
@@ -250,6 +259,9 @@ class TrackingCost(Cost):
     def values(self, Y: np.ndarray, reference: np.ndarray, finite: bool = True) -> np.ndarray:
         diff = Y[:, self.indices] - np.asarray(reference, dtype=np.float64)
         return (diff * diff) @ self.weights
+
+    def active_outputs(self, n_outputs: int) -> np.ndarray:
+        return np.sort(self.indices)
 
     def hessian(self, n_outputs: int) -> np.ndarray:
         H = np.zeros((n_outputs, n_outputs))
