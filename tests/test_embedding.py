@@ -37,6 +37,8 @@ def system():
 
 
 def make(prior=None, lam=LAM, **kw):
+    """The embedding of the paper's formulas (no fallback to the prior: tests/test_fallback.py)."""
+    kw.setdefault("fallback", False)
     return pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(SX), input_kernel=pk.GaussianKernel(SU), regularization=lam, **kw)
 
 
@@ -186,7 +188,7 @@ def test_autonomous_pike_and_rollout():
     prior = true.with_parameters(b=0.0)
     X = np.random.default_rng(2).uniform(-0.15, 0.15, (25, 2))
     Y = true(X)
-    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.2), regularization=1e-8).fit(X, Y=Y)
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.2), regularization=1e-8, fallback=False).fit(X, Y=Y)
     assert emb.n_inputs_ == 0 and isinstance(emb.kernel_, pk.GaussianKernel)
     alpha = krr_coef(rbf(X, X, 0.2), Y - prior(X), 1e-8)
     xq = np.array([[0.1, 0.1], [-0.05, 0.02]])
@@ -217,7 +219,7 @@ def test_trajectory_outputs_and_prior_callable():
     X = g.uniform(-1, 1, (15, 1))
     Y = np.hstack([X, 2 * X, 3 * X]) + 0.1
     prior = lambda Xa, Ua: np.hstack([Xa, 2 * Xa, 3 * Xa])  # noqa: E731
-    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.5), regularization=1e-6).fit(X, Y=Y)
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(0.5), regularization=1e-6, fallback=False).fit(X, Y=Y)
     xq = np.array([[0.3], [-0.2]])
     alpha = krr_coef(rbf(X, X, 0.5), np.full((15, 3), 0.1), 1e-6)
     np.testing.assert_allclose(emb.predict(xq), prior(xq, None) + rbf(xq, X, 0.5) @ alpha, rtol=1e-8)
@@ -296,7 +298,7 @@ def test_pike_mean_is_krr_property(seed, M, ell, lam):
     prior = lambda Xa, Ua: np.column_stack([Xa[:, 0] + Ua[:, 0], np.sin(Xa[:, 1])])  # noqa: E731
     Y = prior(X, U) + g.normal(size=(M, 2))
     Xq, Uq = g.uniform(-1.5, 1.5, (4, 2)), g.uniform(-1.5, 1.5, (4, 1))
-    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(ell), regularization=lam).fit(X, U, Y)
+    emb = pk.KernelEmbedding(prior=prior, kernel=pk.GaussianKernel(ell), regularization=lam, fallback=False).fit(X, U, Y)
     alpha = krr_coef(product_rbf(X, U, X, U, ell, ell), Y - prior(X, U), lam)
     expected = prior(Xq, Uq) + product_rbf(Xq, Uq, X, U, ell, ell) @ alpha
     np.testing.assert_allclose(emb.predict(Xq, Uq), expected, rtol=1e-7, atol=1e-8)

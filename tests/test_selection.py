@@ -183,7 +183,7 @@ def refit_loo(prior, X, U, Y, ell_x, ell_u, lam):
     for i in range(X.shape[0]):
         keep = np.arange(X.shape[0]) != i
         emb = pk.KernelEmbedding(
-            prior=prior, kernel=pk.GaussianKernel(ell_x), input_kernel=pk.GaussianKernel(ell_u), regularization=lam
+            prior=prior, kernel=pk.GaussianKernel(ell_x), input_kernel=pk.GaussianKernel(ell_u), regularization=lam, fallback=False
         ).fit(X[keep], U[keep], Y[keep])
         errs.append(Y[i] - emb.predict(X[i], U[i])[0])
     return np.mean(np.square(errs))

@@ -119,6 +119,17 @@ class Kernel(ABC):
         z : casadi.SX or casadi.MX of shape (d, 1)
         """
 
+    def symbolic_diag(self, z: Any) -> Any:
+        """``k(z, z)`` for a CasADi column ``z`` (d, 1): a (1, 1) expression.
+
+        Needed by the symbolic form of an embedding's fallback to its prior (the data support
+        divides by it). The default raises; stationary kernels return their constant.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} defines no symbolic_diag(z) (the kernel's k(z, z) on a CasADi column), which the "
+            "symbolic form of the fallback to the prior needs: define it, or fit the embedding with fallback=False"
+        )
+
     # -- hyperparameters and constructor parameters ------------------------------------------
 
     @property

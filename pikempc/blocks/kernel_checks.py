@@ -33,6 +33,8 @@ def check_kernel(kernel: Kernel, n_dim: int, rng: Rng = 0) -> None:
     * :meth:`~Kernel.symbolic` on an SX and on an MX column equals the numeric kernel
       (relative 1e-12, absolute 1e-14), and its Jacobian in ``z`` (``casadi.jacobian``)
       equals central finite differences of the numeric kernel (relative 1e-5, absolute 1e-8);
+    * :meth:`~Kernel.symbolic_diag`, where the kernel defines it, equals :meth:`~Kernel.diag`
+      (relative 1e-12, absolute 1e-14);
     * ``with_hyperparameters(**{h.name: h.value for h in hyperparameters})`` returns a new
       kernel of the same type with equal hyperparameters and Gram;
     * ``type(kernel)(**kernel.get_params())`` rebuilds a kernel with an equal Gram.
@@ -125,6 +127,12 @@ def _check_symbolic(kernel: Kernel, a: np.ndarray, b: np.ndarray, sym: Any, name
             [(kernel(a, (point + _FD_STEP * e)[None]) - kernel(a, (point - _FD_STEP * e)[None]))[:, 0] / (2 * _FD_STEP) for e in np.eye(d)]
         )
         _close(f"{name}: the symbolic({kind}) Jacobian against central finite differences at z={point}", jac, fd, 1e-5, 1e-8)
+    try:
+        diag = ca.Function("kernel_diag", [z], [kernel.symbolic_diag(z)])
+    except NotImplementedError:
+        return
+    for point in b[:2]:
+        _close(f"{name}: symbolic_diag({kind}) against diag at z={point}", np.asarray(diag(point).full()).ravel(), kernel.diag(point[None]), 1e-12, 1e-14)
 
 
 def _check_rebuilds(kernel: Kernel, a: np.ndarray, gram: np.ndarray, name: str) -> None:

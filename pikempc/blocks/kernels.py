@@ -99,6 +99,10 @@ class GaussianKernel(Kernel):
         self.length_scales(a.shape[1])  # the same dimension check as evaluate
         return np.ones(a.shape[0])
 
+    def symbolic_diag(self, z: Any) -> Any:
+        """``k(z, z) = 1``."""
+        return ca.DM.ones(1, 1)
+
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
         """Column ``k(centres_i, z)``, shape (n_centres, 1), for a CasADi column ``z`` (d, 1).
 
@@ -270,6 +274,10 @@ class ProductKernel(Kernel):
         return self.first.evaluate_diag(a[:, :s]) * self.second.evaluate_diag(a[:, s:])
 
     # -- symbolic ------------------------------------------------------------------------------
+
+    def symbolic_diag(self, z: Any) -> Any:
+        """The product of the factors' ``k(z, z)`` on the split rows of ``z``."""
+        return self.first.symbolic_diag(z[: self.split]) * self.second.symbolic_diag(z[self.split :])
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
         """Column ``k(centres_i, z)``, shape (n_centres, 1), for a CasADi column ``z`` (d, 1).

@@ -13,13 +13,14 @@ from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative,
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
 from ..tools.costs import Cost, NumericCost, as_cost
 from .embedded_cost import EmbeddedCost
+from .fallback import check_fallback, with_fallback
 from .prior import as_prior
 from .representation import EmptyRepresentation, ExactRepresentation
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
-from .tuning import check_kernel_dimensions, describe_selection, resolve_length_scales, select_hyperparameters
+from .tuning import check_kernel_dimensions, describe_selection, feature_scale, resolve_length_scales, select_hyperparameters
 
-__all__ = ["KernelEmbedding", "symbolic_features", "symbolic_mean"]
+__all__ = ["KernelEmbedding"]
 
 #: How a cost is embedded (see ``KernelEmbedding(form=...)``).
 FORMS = ("paper", "residual")
@@ -77,6 +78,13 @@ class KernelEmbedding:
         ``c(f~) + sum_i beta_i [c(f~ + r_i) - c(f~)]`` with ``r_i = y_i - f~_i`` and
         ``beta = W K``. Both give the same mean prediction; without a prior both are the
         data-driven embedding.
+    fallback : {"auto", True, False}, default "auto"
+        Shrink the correction to the prior by the data support ``s(x, u)`` (in [0, 1], 1 near
+        the samples, 0 far from them; :mod:`pikempc.embedding.fallback`), so that the embedding
+        falls back to its prior where there is no data: every embedded quantity is the prior
+        term plus ``s`` times the correction. ``"auto"``: when the support needs at most
+        ``AUTO_MAX_RANK`` (50) landmarks (a kernel narrower than that already vanishes away from
+        the samples); True: always; False: never (the paper's estimator). Only with a prior.
 
     Attributes
     ----------
@@ -94,6 +102,8 @@ class KernelEmbedding:
     kernel_ : Kernel
         The joint kernel on ``[x, u] / feature_scale_``.
     feature_scale_ : ndarray of shape (n_states + n_inputs,)
+    fallback_rank_ : int or None
+        The number of landmarks of the support that shrinks the correction; None: no shrinkage.
     selection_ : HyperparameterSelection, LeaveOneOutResult or None
         The leave-one-out selection: a :class:`~pikempc.HyperparameterSelection` from the
         automatic length-scale search, a :class:`~pikempc.LeaveOneOutResult` from the exhaustive
@@ -113,6 +123,7 @@ class KernelEmbedding:
         form: str = "residual",
         length_scales: str | None = None,
         selection_subsample: int | None = SUBSAMPLE,
+        fallback: bool | str = "auto",
     ) -> None:
         self.prior = prior
         self.kernel = kernel
@@ -124,12 +135,15 @@ class KernelEmbedding:
         self.form = form
         self.length_scales = length_scales
         self.selection_subsample = selection_subsample
+        self.fallback = fallback
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
         text = f"KernelEmbedding({kind}, kernel={self.kernel!r}, regularization={self.regularization!r}, form={self.form!r}"
         if getattr(self, "selection_", None) is not None:
             text += ", selected: " + describe_selection(self.regularization_, self.kernel_)
+        if getattr(self, "fallback_rank_", None) is not None:
+            text += f", falls back to the prior by the data support ({self.fallback_rank_} landmarks)"
         return text + ")"
 
     # ------------------------------------------------------------------------------ fit
@@ -155,6 +169,7 @@ class KernelEmbedding:
         lam = self._check_regularization()
         if self.form not in FORMS:
             raise ValidationError(f"form: expected one of {list(FORMS)}, got {self.form!r}")
+        check_fallback(self.fallback)
         X = as_samples(X, "X")
         M = X.shape[0]
         U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
@@ -169,7 +184,7 @@ class KernelEmbedding:
         self.prior_ = prior
         self.form_ = self.form if prior is not None else "paper"
         self.X_, self.U_, self.Y_, self.prior_Y_ = X, U, Y, (prior_Y if prior is not None else None)
-        self.feature_scale_ = _feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
+        self.feature_scale_ = feature_scale(np.hstack([X, U])) if self.standardize else np.ones(X.shape[1] + U.shape[1])
         self.Z_ = np.hstack([X, U]) / self.feature_scale_
         kernels = self._base_kernels()
         check_kernel_dimensions(kernels, self.n_states_, self.n_inputs_)
@@ -186,9 +201,10 @@ class KernelEmbedding:
             lam = 1.0  # no samples: lambda plays no role, the embedding is the prior
         self.kernel_ = joint
         self.regularization_ = float(lam)
-        self.representation_ = (
-            ExactRepresentation(self.kernel_, self.Z_, self.feature_scale_, self.regularization_) if M else EmptyRepresentation()
+        self.representation_ = EmptyRepresentation() if not M else with_fallback(
+            ExactRepresentation(self.kernel_, self.Z_, self.feature_scale_, self.regularization_), self.fallback if prior is not None else False
         )
+        self.fallback_rank_ = getattr(self.representation_, "fallback_rank", None)
         self.coef_ = self.representation_.solve(targets)
         return self
 
@@ -401,20 +417,3 @@ class KernelEmbedding:
         _ = embedded.function
         return embedded
 
-
-def symbolic_features(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
-    """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``."""
-    return embedding.symbolic_features(x, u)
-
-
-def symbolic_mean(embedding: KernelEmbedding, x: Any, u: Any = None) -> Any:
-    """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
-    return embedding.symbolic_mean(x, u)
-
-
-def _feature_scale(Z: np.ndarray) -> np.ndarray:
-    # the standard deviation of Z / max|Z|, scaled back: no overflow for inputs of any magnitude
-    peak = np.max(np.abs(Z), axis=0, initial=0.0)
-    peak = np.where(peak > 0, peak, 1.0)
-    scale = peak * (Z / peak).std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
-    return np.where(scale > 0, scale, 1.0)

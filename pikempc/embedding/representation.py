@@ -78,15 +78,25 @@ class ActionFeatures:
     r"""``R(x)_{ij} = k(x_i, x)\, l(u_i, a_j)`` over a fixed action set, with ``L(U, A)`` computed once.
 
     :meth:`contract` gives ``R(x)^T a`` (shape (P,)) in O(n_features P) without forming ``R``.
+    With a ``shrinkage`` (a callable of the state giving one factor per action, shape (P,)),
+    every action's features are multiplied by its factor (see :mod:`pikempc.embedding.fallback`).
     """
 
-    def __init__(self, state_kernel: Kernel | None, state_centres: np.ndarray, state_scale: np.ndarray, input_gram: np.ndarray) -> None:
+    def __init__(
+        self, state_kernel: Kernel | None, state_centres: np.ndarray, state_scale: np.ndarray, input_gram: np.ndarray,
+        shrinkage: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         self._state_kernel = state_kernel
         self._state_centres = state_centres
         self._state_scale = state_scale
         #: ``L(U, A)``, shape (n_features, P).
         self.input_gram = input_gram
         self._input_gram_t = np.ascontiguousarray(input_gram.T)  # (P, n_features): the matrix products below read rows
+        self.shrinkage = shrinkage
+
+    def shrunk(self, shrinkage: Callable[[np.ndarray], np.ndarray]) -> "ActionFeatures":
+        """These features with every action's multiplied by ``shrinkage(x)`` (shape (P,))."""
+        return ActionFeatures(self._state_kernel, self._state_centres, self._state_scale, self.input_gram, shrinkage)
 
     def _state_column(self, x: np.ndarray) -> np.ndarray:
         return self._state_kernel.evaluate((x / self._state_scale)[None, :], self._state_centres)[0]
@@ -98,14 +108,17 @@ class ActionFeatures:
             return np.zeros((self.input_gram.shape[1],) + weights.shape[1:])
         k = self._state_column(x)
         if weights.ndim == 1:
-            return (weights * k) @ self.input_gram
-        return self._input_gram_t @ (k[:, None] * weights)
+            out = (weights * k) @ self.input_gram
+            return out if self.shrinkage is None else out * self.shrinkage(x)
+        out = self._input_gram_t @ (k[:, None] * weights)
+        return out if self.shrinkage is None else out * self.shrinkage(x)[:, None]
 
     def matrix(self, x: np.ndarray) -> np.ndarray:
         """``R(x)^T``: the feature rows of the P actions at state ``x``, shape (P, n_features)."""
         if self._state_kernel is None:
             return np.zeros((self.input_gram.shape[1], 0))
-        return self._input_gram_t * self._state_column(x)
+        out = self._input_gram_t * self._state_column(x)
+        return out if self.shrinkage is None else out * self.shrinkage(x)[:, None]
 
 
 class ExactRepresentation(Representation):

@@ -22,7 +22,7 @@ from ..blocks.kernels import Kernel
 from .search import DEFAULT_REGULARIZATION_GRID, search_hyperparameters
 from .selection import Coordinate, HyperparameterSelection, LeaveOneOutResult, length_scale_coordinates, select_by_loo
 
-__all__ = ["LENGTH_SCALE_MODES", "resolve_length_scales", "select_hyperparameters", "describe_selection", "check_kernel_dimensions"]
+__all__ = ["LENGTH_SCALE_MODES", "resolve_length_scales", "select_hyperparameters", "describe_selection", "check_kernel_dimensions", "feature_scale"]
 
 LENGTH_SCALE_MODES = ("fixed", "shared", "separate", "per_dimension")
 
@@ -161,3 +161,12 @@ def check_kernel_dimensions(kernels: tuple[Kernel, Kernel], n_states: int, n_inp
                     f"{name}: {kernel!r} has {value.shape[0]} per-dimension {h.name} entries, but it acts on the "
                     f"{d} {what}{default}: give {d} entries or a scalar"
                 )
+
+
+def feature_scale(Z: np.ndarray) -> np.ndarray:
+    """Per-column standard deviation of ``Z`` (1 where it is 0): the scaling of ``standardize=True``."""
+    # the standard deviation of Z / max|Z|, scaled back: no overflow for inputs of any magnitude
+    peak = np.max(np.abs(Z), axis=0, initial=0.0)
+    peak = np.where(peak > 0, peak, 1.0)
+    scale = peak * (Z / peak).std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
+    return np.where(scale > 0, scale, 1.0)

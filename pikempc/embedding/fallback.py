@@ -1,0 +1,192 @@
+r"""Falling back to the prior away from the data: the correction shrunk by the data support.
+
+A physics-informed embedding is its prior plus a correction ``a^T K(x, u)``. A kernel wide enough
+to fit the residuals well (as leave-one-out often selects) also extrapolates that correction far
+outside the data, where it can be worse than no correction at all. :class:`FallbackRepresentation`
+multiplies every feature vector by the data support ``s(z)`` in [0, 1]: every embedded quantity
+becomes ``prior term + s(z) (correction)``, i.e. the embedded residual distribution mixed with a
+point mass at zero residual (the prior) in the proportion ``1 - s(z)``. Near the samples
+``s = 1`` to within :data:`TOLERANCE`; far from them ``s -> 0``.
+
+The support is computed on landmarks (:class:`LandmarkSupport`): the pivots of a greedy pivoted
+Cholesky factorisation of the Gram matrix (:func:`pivoted_cholesky`, which never forms it), stopped when the largest residual diagonal falls below
+:data:`TOLERANCE` times the largest ``k(z, z)``. With ``r`` landmarks a query costs O(r^2) (not
+O(M^2)), an action set O(r^2 P) per step, a symbolic evaluation r kernel terms and an r x r
+quadratic form.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ..blocks.kernels import Kernel, ProductKernel
+from .representation import ActionFeatures, ExactRepresentation, Representation
+
+from ..base.errors import ValidationError
+
+__all__ = ["TOLERANCE", "AUTO_MAX_RANK", "LandmarkSupport", "FallbackRepresentation", "check_fallback", "with_fallback"]
+
+#: The pivoted Cholesky stops when every residual diagonal of the Gram is below this fraction of
+#: its largest diagonal: the landmark support is then within about this of the exact one.
+TOLERANCE = 1e-4
+#: ``fallback="auto"`` shrinks only when at most this many landmarks reach :data:`TOLERANCE`.
+#: A kernel that needs more is narrow against the spread of the samples: its correction already
+#: vanishes within a few length scales of them, and the fallback would only cost time.
+AUTO_MAX_RANK = 50
+
+
+def check_fallback(fallback: Any) -> None:
+    """Raise ValidationError unless ``fallback`` is ``"auto"``, True or False."""
+    if not (isinstance(fallback, bool) or (isinstance(fallback, str) and fallback == "auto")):
+        raise ValidationError(f"fallback: expected 'auto', True or False, got {fallback!r}")
+
+
+def with_fallback(base: ExactRepresentation, fallback: bool | str) -> Representation:
+    """``base`` shrunk by its landmark support as ``fallback`` asks (``"auto"``: at most :data:`AUTO_MAX_RANK` landmarks), else ``base``."""
+    if fallback is False:
+        return base
+    support = LandmarkSupport.fit(base.kernel, base.centres, base.regularization, max_rank=AUTO_MAX_RANK if fallback == "auto" else None)
+    return base if support is None else FallbackRepresentation(base, support, base.feature_scale)
+
+
+class LandmarkSupport:
+    r"""The data support ``K^T (G + lambda I)^{-1} K / k(z, z)`` on r landmark samples (Nystroem).
+
+    With the landmarks ``p``, ``L = chol(G_pp)`` and ``F = G_{:p} L^{-T}`` (so that
+    ``G ~ F F^T``), ``s(z) = k_p(z)^T A k_p(z) / k(z, z)`` with
+    ``A = L^{-T} F^T F (F^T F + lambda I)^{-1} L^{-1}``: the exact support of the rank-r
+    (Nystroem) kernel, in [0, 1) and within about :data:`TOLERANCE` of the exact support.
+    Build with :meth:`fit`.
+    """
+
+    def __init__(self, kernel: Kernel, landmarks: np.ndarray, quadratic: np.ndarray) -> None:
+        self.kernel, self.landmarks, self.quadratic = kernel, landmarks, quadratic
+
+    @classmethod
+    def fit(cls, kernel: Kernel, centres: np.ndarray, regularization: float, max_rank: int | None = None) -> "LandmarkSupport | None":
+        """The landmark support of scaled samples ``centres`` (M, d), or None if it needs more than ``max_rank`` landmarks."""
+        factor, landmarks = pivoted_cholesky(kernel, centres, TOLERANCE, centres.shape[0] if max_rank is None else max_rank + 1)
+        if max_rank is not None and landmarks.size > max_rank:
+            return None
+        chol = factor[landmarks, :]  # lower triangular: chol(G_pp)
+        eigval, eigvec = np.linalg.eigh(factor.T @ factor)
+        eigval = np.clip(eigval, 0.0, None)
+        shrink = np.divide(eigval, eigval + regularization, out=np.zeros_like(eigval), where=eigval > 0)
+        root = scipy.linalg.solve_triangular(chol, eigvec, lower=True, trans="T")  # L^{-T} Q
+        quadratic = (root * shrink) @ root.T
+        return cls(kernel, np.ascontiguousarray(centres[landmarks]), 0.5 * (quadratic + quadratic.T))
+
+    @property
+    def rank(self) -> int:
+        """The number of landmarks r."""
+        return int(self.landmarks.shape[0])
+
+    def values(self, Zs: np.ndarray) -> np.ndarray:
+        """The support at scaled queries ``Zs`` (n, d): shape (n,), in [0, 1]."""
+        Kp = self.kernel.evaluate(Zs, self.landmarks)
+        explained = np.einsum("ij,ij->i", Kp @ self.quadratic, Kp)
+        prior = self.kernel.evaluate_diag(Zs)
+        return np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
+
+    def symbolic(self, zs: Any) -> Any:
+        """The support at a scaled CasADi column ``zs`` (d, 1): a (1, 1) expression."""
+        kp = self.kernel.symbolic(self.landmarks, zs)
+        return ca.bilin(ca.DM(self.quadratic), kp, kp) / self.kernel.symbolic_diag(zs)
+
+    def at_actions(self, n_states: int, state_scale: np.ndarray, actions_scaled: np.ndarray) -> "ActionSupport":
+        """The support over a fixed action set (scaled actions (P, n_inputs)), for a product kernel."""
+        kernel = self.kernel
+        if not isinstance(kernel, ProductKernel):
+            raise TypeError(f"action features need a product of a state and an input kernel, got {kernel!r}")
+        input_gram = kernel.second.evaluate(self.landmarks[:, n_states:], actions_scaled)
+        return ActionSupport(kernel.first, self.landmarks[:, :n_states], state_scale, input_gram, kernel.second.evaluate_diag(actions_scaled), self.quadratic)
+
+
+def pivoted_cholesky(kernel: Kernel, centres: np.ndarray, tolerance: float, max_rank: int) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy pivoted Cholesky ``G ~ F F^T`` of the Gram of ``centres`` without forming it: ``(F, pivots)``.
+
+    Stops when every residual diagonal is at most ``tolerance`` times the largest ``k(z, z)``, or
+    after ``max_rank`` pivots (at least one). O(M r (r + d)) time, O(M r) memory; ``F[pivots]``
+    is the lower-triangular Cholesky factor of the pivots' Gram.
+    """
+    residual = np.array(kernel.evaluate_diag(centres), dtype=np.float64)
+    floor = tolerance * float(np.max(residual, initial=0.0))
+    factor = np.zeros((centres.shape[0], max(1, min(max_rank, centres.shape[0]))))
+    pivots: list[int] = []
+    for k in range(factor.shape[1]):
+        i = int(np.argmax(residual))
+        if k and residual[i] <= floor:
+            break
+        column = kernel.evaluate(centres, centres[i : i + 1])[:, 0] - factor[:, :k] @ factor[i, :k]
+        factor[:, k] = column / np.sqrt(residual[i])
+        residual -= factor[:, k] ** 2
+        residual[i] = 0.0
+        pivots.append(i)
+    return factor[:, : len(pivots)], np.array(pivots, dtype=np.intp)
+
+
+class ActionSupport:
+    """The support of the P actions at a state: ``q_j = k(x_p, x) l(u_p, a_j)``, ``s_j = q_j^T A q_j / k``, O(r^2 P)."""
+
+    def __init__(self, state_kernel: Kernel, state_landmarks: np.ndarray, state_scale: np.ndarray, input_gram: np.ndarray, input_diag: np.ndarray, quadratic: np.ndarray) -> None:
+        self._state_kernel, self._state_landmarks, self._state_scale = state_kernel, np.ascontiguousarray(state_landmarks), state_scale
+        self._input_gram, self._input_diag, self._quadratic = input_gram, input_diag, quadratic
+        self._memo: list[Any] = [None, None]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """The support of every action at state ``x`` (n_states,): shape (P,) (memoised for the last state)."""
+        memo = self._memo
+        if memo[0] is not None and np.array_equal(memo[0], x):
+            return memo[1]
+        xs = (x / self._state_scale)[None, :]
+        q = self._state_kernel.evaluate(xs, self._state_landmarks)[0][:, None] * self._input_gram  # (r, P)
+        explained = np.einsum("ij,ij->j", self._quadratic @ q, q)
+        prior = self._state_kernel.evaluate_diag(xs)[0] * self._input_diag
+        s = np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
+        memo[0], memo[1] = np.array(x, dtype=np.float64), s
+        return s
+
+
+class FallbackRepresentation(Representation):
+    """A representation whose features are shrunk by the landmark support: ``K(z) s(z)``.
+
+    Solves, sample weights of given features, the prior variance and the (exact) support are
+    the wrapped representation's.
+    """
+
+    def __init__(self, base: Representation, support: LandmarkSupport, feature_scale: np.ndarray) -> None:
+        self.base, self.landmark_support, self.feature_scale = base, support, feature_scale
+        self.n_features = base.n_features
+        #: The number of landmarks (reported as ``KernelEmbedding.fallback_rank_``).
+        self.fallback_rank = support.rank
+
+    def shrinkage(self, Z: np.ndarray) -> np.ndarray:
+        """The factor ``s(z)`` of every row of raw queries ``Z`` (n, d): shape (n,)."""
+        return self.landmark_support.values(Z / self.feature_scale)
+
+    def features(self, Z: np.ndarray) -> np.ndarray:
+        return self.base.features(Z) * self.shrinkage(Z)[:, None]
+
+    def symbolic_features(self, z: Any) -> Any:
+        return self.base.symbolic_features(z) * self.landmark_support.symbolic(z / ca.DM(self.feature_scale))
+
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        return self.base.solve(values)
+
+    def sample_weights(self, features: np.ndarray) -> np.ndarray:
+        return self.base.sample_weights(features)
+
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        return self.base.prior_variance(Z)
+
+    def support(self, Z: np.ndarray) -> np.ndarray:
+        return self.base.support(Z)
+
+    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
+        scale = self.feature_scale
+        shrinkage = self.landmark_support.at_actions(n_states, scale[:n_states], actions / scale[n_states:])
+        return self.base.action_features(n_states, actions).shrunk(shrinkage)
