@@ -1,22 +1,27 @@
-"""Issue 9, item 3: does PIKE fall back to its prior away from the data, and does shrinking by the support help?
+"""Issue 9, item 3: does PIKE fall back to its prior away from the data?
 
 A damped pendulum ``theta'' = -g/l sin(theta) - b theta' + u`` (g = 9.81, l = 1, b = 0.5),
 dt = 0.05, RK4 (``pk.discretize``). Two wrong priors: g = 7 (with the true damping), and no
 damping (b = 0, true g). Data: M samples with states uniform in a disc of radius R around the
 origin, inputs uniform in [-1, 1], next states with Gaussian noise (std 1e-3); R = 0.25 and
-R = 1 (see CASES). The embedding uses ``regularization="loo"`` over lambda (default grid) and the
-shared length scale over ``logspace(-1, 1, 9)`` (0.1 .. 10), with and without ``standardize``.
+R = 1, with and without ``standardize``.
+
+Embeddings, all with ``regularization="loo"``:
+
+* ``pike``: the library default (lambda and the state and input length scales selected, the
+  correction shrunk by the data support: ``fallback="auto"``);
+* ``pike_no_fallback``: the same selection with ``fallback=False``;
+* ``pike_shared``, ``pike_shared_no_fallback``: one length scale shared by both kernels over the
+  user grid ``logspace(-1, 1, 9)`` (0.1 .. 10; the setting of the issue's measurement), with and
+  without the fallback.
 
 Queries: held-out samples of the data distribution ("inside"), and states at 1, 3 and 6 data
 radii from the data centre (random directions in the (theta, omega) plane, inputs uniform in
 [-1, 1]). Error: ``|prediction - F(x, u)|`` against the noise-free true step, averaged over the
-queries. Reported per radius: the errors of the prior and of PIKE (``predict``), and of the
-correction shrunk by the support, ``f~ + s^p (predict - f~)``, computed here without any library
-change: p = 1 and 2 with the embedding's own support, and p = 1 with the support of the same data
-at a fixed length scale of 1 or 2 data standard deviations (instead of the LOO one); their
-ratios to the prior's error, and the support values.
+queries; reported as ratios to the prior's error, with the data support. The criterion (issue
+9): the default's error at most 1.1x the prior's at 3 and 6 data radii, on every seed.
 
-``--quick``: 2 seeds, M = 200 (about 15 s). Default: 5 seeds, M = 400 (about 7 min on 2 cores).
+``--quick``: 2 seeds, M = 200 (about 15 s). Default: 5 seeds, M = 400 (about 1.5 min on 2 cores).
 
 Usage::
 
@@ -42,12 +47,11 @@ G_TRUE, LENGTH, DAMPING, DT = 9.81, 1.0, 0.5, 0.05
 PRIORS = {"wrong_g": {"g": 7.0, "b": DAMPING}, "no_damping": {"g": G_TRUE, "b": 0.0}}
 #: (data radius R of the state disc, standardize): a small region where the residual is nearly
 #: linear, and a wide one (where the LOO length scale extrapolates the correction far out)
-CASES = ((0.25, True), (1.0, True), (1.0, False))
+CASES = ((0.25, False), (1.0, False), (0.25, True), (1.0, True))
 U_MAX = 1.0
 NOISE = 1e-3
 LENGTH_SCALES = np.logspace(-1, 1, 9)
 RADII = (1.0, 3.0, 6.0)
-SHRINK_POWERS = (1, 2)
 
 
 def pendulum(g: float, b: float) -> pk.DiscreteModel:
@@ -72,30 +76,27 @@ def errors(true: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return np.linalg.norm(pred - true, axis=1)
 
 
-def evaluate(
-    emb: pk.KernelEmbedding, fixed: dict[float, pk.KernelEmbedding], prior: pk.DiscreteModel, plant: pk.DiscreteModel, X: np.ndarray, U: np.ndarray
-) -> dict:
-    """Mean errors (prior, PIKE, shrunk) and the support at the queries ``(X, U)``.
+#: The embeddings compared (keyword arguments of KernelEmbedding besides the prior).
+VARIANTS = {
+    "pike": {},
+    "pike_no_fallback": {"fallback": False},
+    "pike_shared": {"kernel": pk.GaussianKernel(1.0), "length_scale_grid": LENGTH_SCALES},
+    "pike_shared_no_fallback": {"kernel": pk.GaussianKernel(1.0), "length_scale_grid": LENGTH_SCALES, "fallback": False},
+}
+CRITERION = 1.1  # the default's error over the prior's, at 3 and 6 data radii
 
-    ``fixed`` maps a fixed length scale (in data standard deviations) to an embedding of the same
-    data at that scale: only its support is used, for the ``shrink_s_fixed<ell>`` variants.
-    """
-    true, f_prior, f_pike = plant(X, U), prior(X, U), emb.predict(X, U)
-    s = emb.support(X, U)
-    e_prior = errors(true, f_prior).mean()
-    out = {
+
+def evaluate(embs: dict[str, pk.KernelEmbedding], prior: pk.DiscreteModel, plant: pk.DiscreteModel, X: np.ndarray, U: np.ndarray) -> dict:
+    """Mean errors of the prior and of every embedding, their ratios to the prior's, and the support at ``(X, U)``."""
+    true = plant(X, U)
+    e_prior = float(errors(true, prior(X, U)).mean())
+    err = {name: float(errors(true, emb.predict(X, U)).mean()) for name, emb in embs.items()}
+    s = embs["pike"].support(X, U)
+    return {
         "support": {"mean": float(s.mean()), "min": float(s.min()), "max": float(s.max())},
-        "error": {"prior": float(e_prior), "pike": float(errors(true, f_pike).mean())},
+        "error": {"prior": e_prior, **err},
+        "ratio_to_prior": {name: v / e_prior for name, v in err.items()},
     }
-    for p in SHRINK_POWERS:
-        name = "shrink_s" if p == 1 else f"shrink_s{p}"
-        out["error"][name] = float(errors(true, f_prior + (s**p)[:, None] * (f_pike - f_prior)).mean())
-    for ell, other in fixed.items():
-        s_fixed = other.support(X, U)
-        out[f"support_fixed{ell:g}"] = {"mean": float(s_fixed.mean()), "min": float(s_fixed.min()), "max": float(s_fixed.max())}
-        out["error"][f"shrink_s_fixed{ell:g}"] = float(errors(true, f_prior + s_fixed[:, None] * (f_pike - f_prior)).mean())
-    out["ratio_to_prior"] = {k: v / e_prior for k, v in out["error"].items() if k != "prior"}
-    return out
 
 
 def one_seed(case: dict, M: int, n_queries: int, n_curve: int, seed: int) -> dict:
@@ -104,39 +105,31 @@ def one_seed(case: dict, M: int, n_queries: int, n_curve: int, seed: int) -> dic
     plant, prior = pendulum(G_TRUE, DAMPING), pendulum(**PRIORS[case["prior"]])
     X, U = disc(M, R, rng), rng.uniform(-U_MAX, U_MAX, (M, 1))
     Y = plant(X, U) + NOISE * rng.normal(size=X.shape)
-    start = time.perf_counter()
-    emb = pk.KernelEmbedding(
-        prior, kernel=pk.GaussianKernel(1.0), standardize=case["standardize"], regularization="loo", length_scale_grid=LENGTH_SCALES
-    ).fit(X, U, Y)
-    fit_time = time.perf_counter() - start
-    lam = max(emb.regularization_, 1e-6)
-    fixed = {ell: pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(ell), standardize=True, regularization=lam).fit(X, U, Y) for ell in FIXED_SCALES}
+    embs, fit_time = {}, {}
+    for name, kw in VARIANTS.items():
+        start = time.perf_counter()
+        embs[name] = pk.KernelEmbedding(prior, standardize=case["standardize"], regularization="loo", **kw).fit(X, U, Y)
+        fit_time[name] = time.perf_counter() - start
     queries = {"inside": (disc(n_queries, R, rng), rng.uniform(-U_MAX, U_MAX, (n_queries, 1)))}
     for r in RADII:
         queries[f"{r:g}R"] = (ring(n_queries, r * R, rng), rng.uniform(-U_MAX, U_MAX, (n_queries, 1)))
     result = {
         "seed": seed,
-        "length_scale": float(emb.selection_.length_scale),
-        "regularization": float(emb.regularization_),
+        "selected": {name: repr(emb) for name, emb in embs.items()},
+        "fallback_rank": {name: emb.fallback_rank_ for name, emb in embs.items()},
         "fit_time_s": fit_time,
-        "queries": {name: evaluate(emb, fixed, prior, plant, Xq, Uq) for name, (Xq, Uq) in queries.items()},
+        "queries": {name: evaluate(embs, prior, plant, Xq, Uq) for name, (Xq, Uq) in queries.items()},
     }
     # the support and the error ratios along the radius, for the figure
     rs = np.linspace(0.25, 8.0, n_curve)  # from R/4: at the centre itself the wrong-g prior is exact (sin 0 = 0)
-    curve: dict = {"r_over_R": rs.tolist(), "support": [], **{k: [] for k in CURVES}}
+    curve: dict = {"r_over_R": rs.tolist(), "support": [], **{k: [] for k in VARIANTS}}
     for r in rs:
-        Xq, Uq = ring(n_queries, r * R, rng), rng.uniform(-U_MAX, U_MAX, (n_queries, 1))
-        ev = evaluate(emb, fixed, prior, plant, Xq, Uq)
+        ev = evaluate(embs, prior, plant, ring(n_queries, r * R, rng), rng.uniform(-U_MAX, U_MAX, (n_queries, 1)))
         curve["support"].append(ev["support"]["mean"])
-        for k in CURVES:
+        for k in VARIANTS:
             curve[k].append(ev["ratio_to_prior"][k])
     result["curve"] = curve
     return result
-
-
-#: Length scales (in data standard deviations, standardize=True) of the fixed-scale supports.
-FIXED_SCALES = (1.0, 2.0)
-CURVES = ("pike", "shrink_s", "shrink_s2") + tuple(f"shrink_s_fixed{ell:g}" for ell in FIXED_SCALES)
 
 
 def _stats(v: list[float]) -> dict:
@@ -145,19 +138,15 @@ def _stats(v: list[float]) -> dict:
 
 
 def summary(runs: list[dict]) -> dict:
-    """Median, min and max over the seeds of every ratio and support, per query set."""
-    out: dict = {
-        "length_scale": _stats([r["length_scale"] for r in runs]),
-        "regularization": _stats([r["regularization"] for r in runs]),
-    }
+    """Median, min and max over the seeds of every ratio and of the support, per query set; the criterion."""
+    out: dict = {}
     for q in runs[0]["queries"]:
-        entry = {f"ratio_{k}": _stats([r["queries"][q]["ratio_to_prior"][k] for r in runs]) for k in runs[0]["queries"][q]["ratio_to_prior"]}
+        entry = {f"ratio_{k}": _stats([r["queries"][q]["ratio_to_prior"][k] for r in runs]) for k in VARIANTS}
         entry["support_mean"] = _stats([r["queries"][q]["support"]["mean"] for r in runs])
-        for ell in FIXED_SCALES:
-            entry[f"support_fixed{ell:g}_mean"] = _stats([r["queries"][q][f"support_fixed{ell:g}"]["mean"] for r in runs])
         entry["prior_error"] = _stats([r["queries"][q]["error"]["prior"] for r in runs])
-        entry["pike_error"] = _stats([r["queries"][q]["error"]["pike"] for r in runs])
         out[q] = entry
+    worst = max(out[f"{r:g}R"]["ratio_pike"]["max"] for r in RADII if r >= 3)
+    out["criterion"] = {"worst_ratio_at_3_to_6R": worst, "bound": CRITERION, "holds": bool(worst <= CRITERION)}
     return out
 
 
@@ -169,14 +158,14 @@ def figure(cases: list[dict], path: Path) -> None:
     for ax, case in zip(axes.ravel(), cases):
         runs = case["runs"]
         r_over_R = runs[0]["curve"]["r_over_R"]
-        for k, style in zip(CURVES, ("-", "--", ":", "-.", (0, (5, 1, 1, 1)))):
+        for k, style in zip(VARIANTS, ("-", "--", ":", "-.")):
             ax.semilogy(r_over_R, np.median([r["curve"][k] for r in runs], axis=0), ls=style, label=f"{k} / prior")
         ax.axhline(1.0, color="0.5", lw=0.8)
         ax.set_xlabel("distance from the data centre / data radius R")
         ax.set_ylabel("error ratio to the prior")
         ax.set_title(f"{case['prior']}, R = {case['data_radius']:g}, standardize={case['standardize']}", fontsize="small")
         twin = ax.twinx()
-        twin.plot(r_over_R, np.median([r["curve"]["support"] for r in runs], axis=0), "k-", lw=0.8, alpha=0.6, label="support s (LOO scale)")
+        twin.plot(r_over_R, np.median([r["curve"]["support"] for r in runs], axis=0), "k-", lw=0.8, alpha=0.6, label="data support s (pike)")
         twin.set_ylim(0, 1.05)
         twin.set_ylabel("data support s")
         h1, l1 = ax.get_legend_handles_labels()
@@ -206,12 +195,10 @@ def main(argv: list[str] | None = None) -> int:
     doc = {
         "setting": {
             "true": {"g": G_TRUE, "l": LENGTH, "b": DAMPING}, "dt": DT, "method": "rk4", "M": M,
-            "u_range": [-U_MAX, U_MAX], "noise_std": NOISE, "length_scale_grid": LENGTH_SCALES.tolist(),
-            "regularization": "loo (default lambda grid)", "seeds": n_seeds, "queries_per_set": n_queries,
+            "u_range": [-U_MAX, U_MAX], "noise_std": NOISE, "shared_length_scale_grid": LENGTH_SCALES.tolist(),
+            "variants": {k: {n: (v.tolist() if isinstance(v, np.ndarray) else repr(v)) for n, v in kw.items()} for k, kw in VARIANTS.items()},
+            "seeds": n_seeds, "queries_per_set": n_queries,
             "error": "mean |prediction - F_true(x, u)| over the queries; ratios are to the prior's mean error",
-            "shrink": "f~ + s^p (predict - f~), p = 1 (shrink_s), 2 (shrink_s2); shrink_s_fixed<ell>: p = 1 with the support "
-            "of the same data at a fixed length scale of ell data standard deviations (standardize=True, lambda = max(LOO lambda, "
-            "1e-6)), not the LOO one",
         },
         "cases": cases,
     }
@@ -220,14 +207,13 @@ def main(argv: list[str] | None = None) -> int:
     for case in cases:
         sm = case["summary"]
         print(f"prior {case['prior']}, R = {case['data_radius']:g}, standardize={case['standardize']}: "
-              f"LOO length scale {sm['length_scale']['median']:.3g}, lambda {sm['regularization']['median']:.1e}")
-        print(f"  {'queries':8s} {'s':>6s} " + " ".join(f"{'s_fix' + format(ell, 'g'):>6s}" for ell in FIXED_SCALES) + " "
-              + " ".join(f"{k.replace('shrink_', '') + '/prior':>24s}" for k in CURVES))
+              f"criterion (pike <= {CRITERION} x prior at 3-6 R) {'holds' if sm['criterion']['holds'] else 'FAILS'} "
+              f"(worst {sm['criterion']['worst_ratio_at_3_to_6R']:.3g})")
+        print(f"  {'queries':8s} {'s':>6s} " + " ".join(f"{k + '/prior':>30s}" for k in VARIANTS))
         for q in ("inside",) + tuple(f"{r:g}R" for r in RADII):
             e = sm[q]
-            cells = [f"{e['ratio_' + k]['median']:.3g} [{e['ratio_' + k]['min']:.3g}, {e['ratio_' + k]['max']:.3g}]" for k in CURVES]
-            fixed = " ".join(f"{e[f'support_fixed{ell:g}_mean']['median']:6.3f}" for ell in FIXED_SCALES)
-            print(f"  {q:8s} {e['support_mean']['median']:6.3f} {fixed} " + " ".join(f"{c:>24s}" for c in cells))
+            cells = [f"{e['ratio_' + k]['median']:.3g} [{e['ratio_' + k]['min']:.3g}, {e['ratio_' + k]['max']:.3g}]" for k in VARIANTS]
+            print(f"  {q:8s} {e['support_mean']['median']:6.3f} " + " ".join(f"{c:>30s}" for c in cells))
     return 0
 
 

@@ -7,11 +7,14 @@ Runs (``method``, M, sigma), in ``runs``:
   pike (500, 0.75, the residual form, ``FORM``), pike_paper_form (500, 0.75, the paper's form,
   PAPER.md section 6), data_driven (500 and 5000, sigma 0.75 and 3), prior (no data),
   oracle (true model at its mean disturbance, no data), pike_continuous (500, 0.75, IPOPT,
-  residual form).
+  residual form), pike_auto (500, the library's defaults: ``KernelEmbedding(prior,
+  regularization="loo")`` selects lambda and the state and input length scales, and falls back
+  to the prior away from the data).
 
 A variant whose data region covers the target path (x1 in [-1.2, 5.2], x2 in [-1.2, 1.2], x3 in
 [-pi, pi]; its own data sample per seed), in ``wide_data_region.runs``: pike and pike_paper_form
-(500, 0.75) and data_driven (5000, sigma 3), same target, x0 and disturbance sequences.
+(500, 0.75), pike_auto (500) and data_driven (5000, sigma 3), same target, x0 and disturbance
+sequences.
 
 lambda is selected by leave-one-out on each embedding's mean regression targets (Y for the
 data-driven embedding, Y - F~ for PIKE); for M > 1000 the selection uses the first 1000
@@ -82,7 +85,7 @@ class RunSpec:
 
     @property
     def label(self) -> str:
-        names = {"pike": "PIKE", "pike_paper_form": "PIKE paper form", "data_driven": "data-driven", "prior": "prior only", "oracle": "oracle", "pike_continuous": "PIKE continuous-u"}
+        names = {"pike": "PIKE", "pike_paper_form": "PIKE paper form", "data_driven": "data-driven", "prior": "prior only", "oracle": "oracle", "pike_continuous": "PIKE continuous-u", "pike_auto": "PIKE library defaults"}
         extra = f" M={self.M}" if self.M else ""
         extra += f" $\\sigma$={self.sigma:g}" if self.method == "data_driven" else ""
         extra += " (wide data region)" if self.wide else ""
@@ -106,10 +109,12 @@ RUNS = (
     RunSpec("oracle", 0),
     RunSpec("pike_continuous", 500, 0.75),
     RunSpec("pike_paper_form", 500, 0.75),
+    RunSpec("pike_auto", 500),
 )
 WIDE_RUNS = (
     RunSpec("pike", 500, 0.75, wide=True),
     RunSpec("pike_paper_form", 500, 0.75, wide=True),
+    RunSpec("pike_auto", 500, wide=True),
     RunSpec("data_driven", 5000, 3.0, wide=True),
 )
 
@@ -117,7 +122,8 @@ WIDE_RUNS = (
 def embedding(spec: RunSpec, regularization: float | str) -> pk.KernelEmbedding:
     # without a prior both forms are the data-driven embedding (the library reports form_ "paper")
     prior, form = (PRIOR, spec.form) if spec.method.startswith("pike") else (None, "paper")
-    return pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(spec.sigma), regularization=regularization, form=form)
+    kernel = None if spec.sigma is None else pk.GaussianKernel(spec.sigma)  # None: the length scales are selected too
+    return pk.KernelEmbedding(prior, kernel=kernel, regularization=regularization, form=form)
 
 
 def select_lambda(spec: RunSpec, data: pk.TransitionData) -> tuple[float, float]:
@@ -170,11 +176,14 @@ def run(args: argparse.Namespace) -> dict:
             sample = wide if spec.wide else data
             key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma, spec.wide)
             lam, loo_time = (None, 0.0)
-            if spec.M:
+            if spec.sigma is None:
+                lam = "loo"  # selected inside the fit, with the length scales (timed as part of it)
+            elif spec.M:
                 if key not in lams:
                     lams[key] = select_lambda(spec, sample)
                 lam, loo_time = lams[key]
             ctrl, fit_time = build_controller(spec, sample, lam)
+            lam = ctrl.embedding.regularization_ if lam == "loo" else lam
             res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
             per_step = res.tracking_errors()
             E = float(per_step.sum())

@@ -24,13 +24,13 @@ def test_example_quick_writes_the_contract(tmp_path):
     data = json.loads((tmp_path / "unicycle_tracking.json").read_text())
     assert (tmp_path / "unicycle_tracking.png").stat().st_size > 0
     methods = {run["method"] for run in data["runs"]}
-    assert methods == {"pike", "pike_paper_form", "data_driven", "prior", "oracle", "pike_continuous"}
+    assert methods == {"pike", "pike_paper_form", "data_driven", "prior", "oracle", "pike_continuous", "pike_auto"}
     assert {(r["method"], r["M"]) for r in data["runs"]} >= {("pike", 500), ("pike_paper_form", 500), ("data_driven", 500), ("data_driven", 5000), ("pike_continuous", 500)}
     forms = {r["method"]: r["form"] for r in data["runs"]}
     assert forms["pike_paper_form"] == "paper" and forms["pike"] != "paper" and forms["prior"] is None
     wide = data["wide_data_region"]
     assert wide["data_region"]["high"][0] == 5.2
-    assert {(r["method"], r["M"], r["sigma"]) for r in wide["runs"]} == {("pike", 500, 0.75), ("pike_paper_form", 500, 0.75), ("data_driven", 5000, 3.0)}
+    assert {(r["method"], r["M"], r["sigma"]) for r in wide["runs"]} == {("pike", 500, 0.75), ("pike_paper_form", 500, 0.75), ("pike_auto", 500, None), ("data_driven", 5000, 3.0)}
     # the wide region covers the whole target path
     assert all(r["tracking_error_outside_data_region"]["steps"] == 0 for r in wide["runs"])
     for run in data["runs"] + wide["runs"]:
