@@ -4,7 +4,9 @@ Prints, each as the median over repetitions:
 
 1. one action-set control step at M = 500, P = 210 (PIKE, quadratic fast path), also with
    the JIT-compiled prior (1b), as the LP with two chance constraints (1c), and in the
-   residual form (1d, against the paper form in the same runs; 1e the residual LP);
+   residual form (1d, against the paper form in the same runs; 1e the residual LP), and with
+   the library's defaults (1f: selected hyperparameters and the fallback to the prior, against
+   fallback=False in the same runs);
 2. a whole 60-step closed-loop run at M = 500 including the fit (fixed lambda) and the
    controller's precomputation, for PIKE and for the data-driven embedding;
 3. the same for the data-driven embedding at M = 5000, with the Gram / Cholesky breakdown;
@@ -143,6 +145,23 @@ def main(args: argparse.Namespace) -> dict:
     )
     out["lp_step_M500_P210_two_chance_constraints_residual_form"] = {"median_ms": _ms(steps)}
     print(f"[1e] residual-form LP step with two chance constraints (indicators: O(M^2 P) per step): median {np.median(steps) * 1e3:.3f} ms")
+
+    # 1f. the library's defaults (lambda and length scales by LOO, the fallback to the prior) against fallback=False, interleaved
+    auto = pk.KernelEmbedding(prior, regularization="loo").fit(data.X[:500], data.U[:500], data.Y[:500])
+    plain = pk.KernelEmbedding(prior, kernel=auto.kernel_.first, input_kernel=auto.kernel_.second, regularization=auto.regularization_, fallback=False)
+    plain.fit(data.X[:500], data.U[:500], data.Y[:500])
+    pair = {name: pk.ActionSetController(e, actions=uc.action_set(), cost=pk.TrackingCost([0, 1])) for name, e in (("fallback", auto), ("no_fallback", plain))}
+    paired = {name: [] for name in pair}
+    for r in range(reps):
+        for name, c in pair.items():
+            paired[name].append(pk.simulate(uc.true_model(), c, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=r).step_times)
+    fb_ms, plain_ms = (_ms(np.concatenate(paired[k])) for k in ("fallback", "no_fallback"))
+    out["action_set_step_M500_P210_library_defaults"] = {
+        "median_ms": fb_ms, "no_fallback_median_ms": plain_ms, "ratio_to_no_fallback": fb_ms / plain_ms,
+        "fallback_landmarks": auto.fallback_rank_, "embedding": repr(auto),
+    }
+    print(f"[1f] library defaults (LOO hyperparameters, fallback on {auto.fallback_rank_} landmarks): median {fb_ms:.3f} ms, "
+          f"fallback=False {plain_ms:.3f} ms in the same runs (ratio {fb_ms / plain_ms:.2f})")
 
     # 2. whole 60-step run including the fit
     for name, p in (("PIKE", prior), ("data-driven", None)):

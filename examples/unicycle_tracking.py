@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> dict:
             sample = wide if spec.wide else data
             key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma, spec.wide)
             lam, loo_time = (None, 0.0)
-            if spec.sigma is None:
+            if spec.method == "pike_auto":
                 lam = "loo"  # selected inside the fit, with the length scales (timed as part of it)
             elif spec.M:
                 if key not in lams:
