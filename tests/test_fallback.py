@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import pikempc as pk
-from pikempc.embedding.fallback import TOLERANCE, pivoted_cholesky
+from pikempc.embedding.fallback import TOLERANCE
+from pikempc.embedding.landmarks import pivoted_cholesky
 from pikempc.models import unicycle as uc
 
 G_TRUE, DAMPING, DT = 9.81, 0.5, 0.05

@@ -9,16 +9,19 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import NotFittedError, ShapeError, ValidationError
-from ..base.validation import as_samples, check_kwargs_empty, check_nonnegative, input_sequence
+from ..base.validation import as_samples, check_kwargs_empty, input_sequence
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
 from ..tools.costs import Cost, NumericCost, as_cost
 from .embedded_cost import EmbeddedCost
-from .fallback import check_fallback, with_fallback
+from .build import build_representation, check_rank, is_low_rank
+from .fallback import check_fallback
 from .prior import as_prior
-from .representation import EmptyRepresentation, ExactRepresentation
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
-from .tuning import check_kernel_dimensions, describe_selection, feature_scale, resolve_length_scales, select_hyperparameters
+from .tuning import (
+    check_kernel_dimensions, check_regularization, describe_selection, feature_scale, resolve_length_scales, select_hyperparameters,
+    with_shared_length_scale,
+)
 
 __all__ = ["KernelEmbedding"]
 
@@ -85,12 +88,16 @@ class KernelEmbedding:
         term plus ``s`` times the correction. ``"auto"``: when the support needs at most
         ``AUTO_MAX_RANK`` (50) landmarks (a kernel narrower than that already vanishes away from
         the samples); True: always; False: never (the paper's estimator). Only with a prior.
+    rank : int or None, default None
+        None: the exact embedding (O(M^3) fit, O(M) per query). An int r < M: the low-rank
+        (Nystroem) embedding on r landmark samples (:mod:`pikempc.embedding.low_rank`): O(M r^2)
+        fit, O(M d + r^2) memory, O(r) per query. r >= M gives the exact embedding.
 
     Attributes
     ----------
     n_samples_ : int
     n_features_ : int
-        Length of the feature vector ``K(x, u)`` (``n_samples_`` for this exact embedding).
+        Length of the feature vector ``K(x, u)``: ``n_samples_`` (exact) or the number of landmarks (low rank).
     representation_ : Representation
         The feature space (features, symbolic features, solves); consumers size by ``n_features_``.
     form_ : str
@@ -124,6 +131,7 @@ class KernelEmbedding:
         length_scales: str | None = None,
         selection_subsample: int | None = SUBSAMPLE,
         fallback: bool | str = "auto",
+        rank: int | None = None,
     ) -> None:
         self.prior = prior
         self.kernel = kernel
@@ -136,6 +144,7 @@ class KernelEmbedding:
         self.length_scales = length_scales
         self.selection_subsample = selection_subsample
         self.fallback = fallback
+        self.rank = rank
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
@@ -166,10 +175,11 @@ class KernelEmbedding:
         if Y is None:
             raise TypeError("KernelEmbedding.fit() missing the targets Y: call fit(X, U, Y) or fit(X, Y=Y)")
         prior = as_prior(self.prior)
-        lam = self._check_regularization()
+        lam = check_regularization(self.regularization)
         if self.form not in FORMS:
             raise ValidationError(f"form: expected one of {list(FORMS)}, got {self.form!r}")
         check_fallback(self.fallback)
+        rank = check_rank(self.rank)
         X = as_samples(X, "X")
         M = X.shape[0]
         U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
@@ -194,26 +204,18 @@ class KernelEmbedding:
         mode = resolve_length_scales(self.length_scales, self.length_scale_grid, given, self.regularization)
         if lam == "loo" and M == 1:
             raise ValidationError("regularization='loo': leave-one-out needs at least 2 samples, got 1; give lambda explicitly")
-        if lam == "loo" and M > 1:
+        low_rank = is_low_rank(rank, M)
+        if lam == "loo" and M > 1 and not (low_rank and mode == "fixed"):
             self.selection_, joint = self._select(joint, targets, mode)
-            lam = self.selection_.regularization
-        elif lam == "loo":
-            lam = 1.0  # no samples: lambda plays no role, the embedding is the prior
+            lam = "loo" if low_rank else self.selection_.regularization  # low rank: lambda on its own system
         self.kernel_ = joint
-        self.regularization_ = float(lam)
-        self.representation_ = EmptyRepresentation() if not M else with_fallback(
-            ExactRepresentation(self.kernel_, self.Z_, self.feature_scale_, self.regularization_), self.fallback if prior is not None else False
+        self.representation_, self.selection_, self.regularization_ = build_representation(
+            joint, self.Z_, self.feature_scale_, lam, rank=rank, fallback=self.fallback if prior is not None else False,
+            targets=targets, selection=self.selection_, regularization_grid=self.regularization_grid,
         )
         self.fallback_rank_ = getattr(self.representation_, "fallback_rank", None)
         self.coef_ = self.representation_.solve(targets)
         return self
-
-    def _check_regularization(self) -> float | str:
-        if isinstance(self.regularization, str):
-            if self.regularization != "loo":
-                raise ValidationError(f"regularization: expected a number >= 0 or 'loo', got {self.regularization!r}")
-            return "loo"
-        return check_nonnegative(self.regularization, "regularization")
 
     def _base_kernels(self) -> tuple[Kernel, Kernel]:
         kernel = GaussianKernel(1.0) if self.kernel is None else self.kernel
@@ -223,24 +225,11 @@ class KernelEmbedding:
                 raise TypeError(f"{name}: expected a pikempc Kernel, got {type(k).__name__}")
         return kernel, input_kernel
 
-    def _with_length_scale(self, joint: Kernel, ell: float) -> Kernel:
-        """The joint kernel with its declared ``length_scale`` hyperparameter(s) set to ``ell``."""
-        scales = [h for h in joint.hyperparameters if h.name.split("__")[-1] == "length_scale"]
-        if not scales:
-            raise TypeError(f"length_scale_grid: searching length scales needs a kernel that declares a length_scale hyperparameter, got {joint!r}")
-        if self.input_kernel is not None or any(np.ndim(h.value) for h in scales):
-            raise ValidationError(
-                "length_scale_grid: a searched length scale replaces the scalar length scale shared by the state "
-                "and input kernels; got a separate input_kernel or per-dimension length scales, which the search "
-                "would discard (use standardize=True for per-dimension scaling, or leave length_scale_grid=None)"
-            )
-        return joint.with_hyperparameters(length_scale=ell)
-
     def _select(self, joint: Kernel, targets: np.ndarray, mode: str) -> tuple[HyperparameterSelection | LeaveOneOutResult, Kernel]:
         """The leave-one-out selection and the joint kernel with the selected length scales."""
         return select_hyperparameters(
             joint, self.Z_, targets, mode=mode, regularization_grid=self.regularization_grid,
-            length_scale_grid=self.length_scale_grid, subsample=self.selection_subsample, shared=self._with_length_scale,
+            length_scale_grid=self.length_scale_grid, subsample=self.selection_subsample, shared=lambda joint, ell: with_shared_length_scale(joint, ell, self.input_kernel is not None),
         )
 
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:

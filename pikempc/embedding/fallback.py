@@ -17,14 +17,18 @@ quadratic form.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 import scipy.linalg
 
 from ..blocks.kernels import Kernel, ProductKernel
+from .landmarks import pivoted_cholesky, sample_pool
 from .representation import ActionFeatures, ExactRepresentation, Representation
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .low_rank import LowRankRepresentation
 
 from ..base.errors import ValidationError
 
@@ -37,6 +41,9 @@ TOLERANCE = 1e-4
 #: A kernel that needs more is narrow against the spread of the samples: its correction already
 #: vanishes within a few length scales of them, and the fallback would only cost time.
 AUTO_MAX_RANK = 50
+#: The support is computed on at most this many samples (a random subset of more: a lower,
+#: so more cautious, support away from dense data).
+SUPPORT_POOL = 20000
 
 
 def check_fallback(fallback: Any) -> None:
@@ -45,11 +52,12 @@ def check_fallback(fallback: Any) -> None:
         raise ValidationError(f"fallback: expected 'auto', True or False, got {fallback!r}")
 
 
-def with_fallback(base: ExactRepresentation, fallback: bool | str) -> Representation:
+def with_fallback(base: "ExactRepresentation | LowRankRepresentation", fallback: bool | str) -> Representation:
     """``base`` shrunk by its landmark support as ``fallback`` asks (``"auto"``: at most :data:`AUTO_MAX_RANK` landmarks), else ``base``."""
     if fallback is False:
         return base
-    support = LandmarkSupport.fit(base.kernel, base.centres, base.regularization, max_rank=AUTO_MAX_RANK if fallback == "auto" else None)
+    centres = base.samples[sample_pool(base.samples.shape[0], SUPPORT_POOL)]
+    support = LandmarkSupport.fit(base.kernel, centres, base.regularization, max_rank=AUTO_MAX_RANK if fallback == "auto" else None)
     return base if support is None else FallbackRepresentation(base, support, base.feature_scale)
 
 
@@ -104,29 +112,6 @@ class LandmarkSupport:
             raise TypeError(f"action features need a product of a state and an input kernel, got {kernel!r}")
         input_gram = kernel.second.evaluate(self.landmarks[:, n_states:], actions_scaled)
         return ActionSupport(kernel.first, self.landmarks[:, :n_states], state_scale, input_gram, kernel.second.evaluate_diag(actions_scaled), self.quadratic)
-
-
-def pivoted_cholesky(kernel: Kernel, centres: np.ndarray, tolerance: float, max_rank: int) -> tuple[np.ndarray, np.ndarray]:
-    """Greedy pivoted Cholesky ``G ~ F F^T`` of the Gram of ``centres`` without forming it: ``(F, pivots)``.
-
-    Stops when every residual diagonal is at most ``tolerance`` times the largest ``k(z, z)``, or
-    after ``max_rank`` pivots (at least one). O(M r (r + d)) time, O(M r) memory; ``F[pivots]``
-    is the lower-triangular Cholesky factor of the pivots' Gram.
-    """
-    residual = np.array(kernel.evaluate_diag(centres), dtype=np.float64)
-    floor = tolerance * float(np.max(residual, initial=0.0))
-    factor = np.zeros((centres.shape[0], max(1, min(max_rank, centres.shape[0]))))
-    pivots: list[int] = []
-    for k in range(factor.shape[1]):
-        i = int(np.argmax(residual))
-        if k and residual[i] <= floor:
-            break
-        column = kernel.evaluate(centres, centres[i : i + 1])[:, 0] - factor[:, :k] @ factor[i, :k]
-        factor[:, k] = column / np.sqrt(residual[i])
-        residual -= factor[:, k] ** 2
-        residual[i] = 0.0
-        pivots.append(i)
-    return factor[:, : len(pivots)], np.array(pivots, dtype=np.intp)
 
 
 class ActionSupport:

@@ -22,7 +22,7 @@ from ..base.errors import NonFiniteError, SingularGramError
 from ..blocks.kernels import Kernel, ProductKernel
 from .selection import LeaveOneOutResult, select_by_loo
 
-__all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures"]
+__all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite"]
 
 
 class Representation(ABC):
@@ -137,6 +137,7 @@ class ExactRepresentation(Representation):
 
     def __init__(self, kernel: Kernel, centres: np.ndarray, feature_scale: np.ndarray, regularization: float) -> None:
         self.kernel, self.centres, self.feature_scale = kernel, centres, feature_scale
+        self.samples = centres  # the scaled sample inputs (here also the centres of the features)
         self.regularization = float(regularization)
         self.n_features = int(centres.shape[0])
         self.cholesky = self._factor()
@@ -145,7 +146,7 @@ class ExactRepresentation(Representation):
         M, lam = self.n_features, self.regularization
         with np.errstate(over="ignore", invalid="ignore"):
             gram = self.kernel.gram(self.centres)
-        _check_finite(gram, "Gram matrix", self.centres * self.feature_scale, self.kernel)
+        check_finite(gram, "Gram matrix", self.centres * self.feature_scale, self.kernel)
         gram.flat[:: M + 1] += lam
         try:
             # gram.T is the same (symmetric) matrix in Fortran order: LAPACK factors it in place
@@ -171,7 +172,7 @@ class ExactRepresentation(Representation):
     def features(self, Z: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):
             features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
-        _check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
+        check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
         return features
 
     def symbolic_features(self, z: Any) -> Any:
@@ -187,12 +188,7 @@ class ExactRepresentation(Representation):
         return self.solve(features.T).T
 
     def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
-        kernel = self.kernel
-        if not isinstance(kernel, ProductKernel):
-            raise TypeError(f"action features need a product of a state and an input kernel, got {kernel!r}")
-        scale = self.feature_scale
-        input_gram = kernel.second(self.centres[:, n_states:], actions / scale[n_states:])
-        return ActionFeatures(kernel.first, np.ascontiguousarray(self.centres[:, :n_states]), scale[:n_states], input_gram)
+        return product_action_features(self.kernel, self.centres, self.feature_scale, n_states, actions)
 
 
 class EmptyRepresentation(Representation):
@@ -219,7 +215,15 @@ class EmptyRepresentation(Representation):
         return ActionFeatures(None, np.zeros((0, n_states)), np.ones(n_states), np.zeros((0, actions.shape[0])))
 
 
-def _check_finite(values: np.ndarray, what: str, Z: np.ndarray, kernel: Kernel) -> None:
+def product_action_features(kernel: Kernel, centres: np.ndarray, scale: np.ndarray, n_states: int, actions: np.ndarray) -> ActionFeatures:
+    """The :class:`ActionFeatures` of a product kernel with scaled ``centres`` (n_features, d) over raw ``actions`` (P, n_inputs)."""
+    if not isinstance(kernel, ProductKernel):
+        raise TypeError(f"action features need a product of a state and an input kernel, got {kernel!r}")
+    input_gram = kernel.second(centres[:, n_states:], actions / scale[n_states:])
+    return ActionFeatures(kernel.first, np.ascontiguousarray(centres[:, :n_states]), scale[:n_states], input_gram)
+
+
+def check_finite(values: np.ndarray, what: str, Z: np.ndarray, kernel: Kernel) -> None:
     """Raise NonFiniteError (overflow, e.g. inputs of magnitude 1e160) unless every entry is finite."""
     if np.all(np.isfinite(values)):
         return

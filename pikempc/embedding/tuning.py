@@ -17,12 +17,13 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import SelectionAtGridEdgeWarning, ValidationError
-from ..base.validation import as_int, check_positive
+from ..base.validation import as_int, check_nonnegative, check_positive
 from ..blocks.kernels import Kernel
 from .search import DEFAULT_REGULARIZATION_GRID, search_hyperparameters
 from .selection import Coordinate, HyperparameterSelection, LeaveOneOutResult, length_scale_coordinates, select_by_loo
 
-__all__ = ["LENGTH_SCALE_MODES", "resolve_length_scales", "select_hyperparameters", "describe_selection", "check_kernel_dimensions", "feature_scale"]
+__all__ = ["LENGTH_SCALE_MODES", "resolve_length_scales", "select_hyperparameters", "describe_selection", "check_kernel_dimensions", "feature_scale",
+           "check_regularization", "with_shared_length_scale"]
 
 LENGTH_SCALE_MODES = ("fixed", "shared", "separate", "per_dimension")
 
@@ -170,3 +171,26 @@ def feature_scale(Z: np.ndarray) -> np.ndarray:
     peak = np.where(peak > 0, peak, 1.0)
     scale = peak * (Z / peak).std(axis=0) if Z.shape[0] > 1 else np.ones(Z.shape[1])
     return np.where(scale > 0, scale, 1.0)
+
+
+def check_regularization(regularization: Any) -> float | str:
+    """The estimator's ``regularization``: a number >= 0 or ``"loo"``, else a ValidationError."""
+    if isinstance(regularization, str):
+        if regularization != "loo":
+            raise ValidationError(f"regularization: expected a number >= 0 or 'loo', got {regularization!r}")
+        return "loo"
+    return check_nonnegative(regularization, "regularization")
+
+
+def with_shared_length_scale(joint: Kernel, ell: float, separate_input_kernel: bool) -> Kernel:
+    """The joint kernel with its declared ``length_scale`` hyperparameter(s) set to ``ell`` (a shared grid point)."""
+    scales = [h for h in joint.hyperparameters if h.name.split("__")[-1] == "length_scale"]
+    if not scales:
+        raise TypeError(f"length_scale_grid: searching length scales needs a kernel that declares a length_scale hyperparameter, got {joint!r}")
+    if separate_input_kernel or any(np.ndim(h.value) for h in scales):
+        raise ValidationError(
+            "length_scale_grid: a searched length scale replaces the scalar length scale shared by the state "
+            "and input kernels; got a separate input_kernel or per-dimension length scales, which the search "
+            "would discard (use standardize=True for per-dimension scaling, or leave length_scale_grid=None)"
+        )
+    return joint.with_hyperparameters(length_scale=ell)

@@ -1,0 +1,165 @@
+r"""A low-rank representation of the embedding on r landmark samples (Nystroem, subset of regressors).
+
+With landmarks ``z_p`` (r of the M samples), features ``phi(z) = k(z_p, z)`` and
+``K_pp = V diag(e) V^T`` (eigenvalues below ``1e-10 max e`` dropped), ``T = V diag(e)^{-1/2}`` and
+``B = K_Mp T`` (M x r'), so that ``G ~ B B^T`` (the Nystroem approximation of the Gram matrix).
+The regularised regression on this kernel has the feature weights
+
+.. math:: a(v) = T\,(B^\top B + \lambda I)^{-1} B^\top v
+
+for values ``v`` on the samples, and the sample weights ``beta(z) = B (B^T B + lambda I)^{-1} T^T phi(z)``;
+every embedded quantity stays ``a^T phi(z)``. The fit accumulates ``B^T B`` block by block
+(:data:`~pikempc.embedding.landmarks.CHUNK_ROWS` rows), so it takes O(M r^2) time and O(M d + r^2)
+memory: no M x r matrix is kept. A query costs O(r) (features) and a solve O(M r).
+
+Landmarks: greedy pivoted Cholesky (:func:`~pikempc.embedding.landmarks.pivoted_cholesky`) on a
+random pool of at most ``POOL_FACTOR r`` samples, so that they spread over the data where the
+kernel needs them; it stops early (fewer than r landmarks) when the pool's Gram is reproduced
+to ``1e-10``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ..blocks.kernels import Kernel
+from .landmarks import CHUNK_ROWS, pivoted_cholesky, sample_pool
+from .representation import ActionFeatures, Representation, check_finite, product_action_features
+
+__all__ = ["LowRankRepresentation", "low_rank_loo", "POOL_FACTOR"]
+
+#: Landmarks are chosen among at most this many times r random samples.
+POOL_FACTOR = 4
+_EXACT_TOLERANCE = 1e-10
+
+
+def _blocks(n: int) -> Iterator[slice]:
+    for start in range(0, n, CHUNK_ROWS):
+        yield slice(start, min(start + CHUNK_ROWS, n))
+
+
+def _whitening(kernel: Kernel, landmarks: np.ndarray) -> np.ndarray:
+    """``T = V diag(e)^{-1/2}`` of ``K_pp = V diag(e) V^T`` on the kept eigenvalues: shape (r, r')."""
+    e, V = scipy.linalg.eigh(kernel.gram(landmarks), check_finite=False, driver="evd")
+    keep = e > 1e-10 * max(float(e[-1]), 0.0)
+    return V[:, keep] / np.sqrt(e[keep])
+
+
+def _normal_equations(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, T: np.ndarray, targets: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``B^T B`` and ``B^T targets`` with ``B = k(samples, landmarks) T``, accumulated block by block."""
+    gram = np.zeros((T.shape[1], T.shape[1]))
+    cross = None if targets is None else np.zeros((T.shape[1], targets.shape[1]))
+    for rows in _blocks(samples.shape[0]):
+        B = kernel.evaluate(samples[rows], landmarks) @ T
+        gram += B.T @ B
+        if cross is not None:
+            cross += B.T @ targets[rows]
+    return 0.5 * (gram + gram.T), cross
+
+
+class LowRankRepresentation(Representation):
+    """The regularised regression on the Nystroem kernel of r landmarks (module notes).
+
+    Build with :meth:`fit`. ``samples`` are the scaled sample inputs (M, d), ``landmarks`` the
+    rows of them that carry the features.
+    """
+
+    def __init__(self, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, landmarks: np.ndarray) -> None:
+        self.kernel, self.samples, self.feature_scale = kernel, samples, feature_scale
+        self.regularization = float(regularization)
+        self.landmark_rows = landmarks
+        self.centres = np.ascontiguousarray(samples[landmarks])
+        self.n_features = int(landmarks.shape[0])
+        self.whitening = _whitening(kernel, self.centres)
+        gram, _ = _normal_equations(kernel, samples, self.centres, self.whitening, None)
+        self.normal_gram = gram  # B^T B
+        check_finite(gram, "low-rank normal equations B^T B", samples * feature_scale, kernel)
+        self.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
+
+    @classmethod
+    def fit(cls, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, rank: int) -> "LowRankRepresentation":
+        """Choose at most ``rank`` landmarks by pivoted Cholesky on a pool of ``POOL_FACTOR rank`` samples, and fit."""
+        pool = sample_pool(samples.shape[0], POOL_FACTOR * rank)
+        _, pivots = pivoted_cholesky(kernel, samples[pool], _EXACT_TOLERANCE, rank)
+        return cls(kernel, samples, feature_scale, regularization, np.sort(pool[pivots]))
+
+    # -- the Representation interface -------------------------------------------------------
+    def features(self, Z: np.ndarray) -> np.ndarray:
+        with np.errstate(over="ignore", invalid="ignore"):
+            features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
+        check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
+        return features
+
+    def symbolic_features(self, z: Any) -> Any:
+        return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
+
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        return self.kernel.evaluate_diag(Z / self.feature_scale)
+
+    def _cross(self, values: np.ndarray) -> np.ndarray:
+        """``T^T K_pM values`` (r', k) for values on the samples (M, k), block by block."""
+        out = np.zeros((self.whitening.shape[1], values.shape[1]))
+        for rows in _blocks(self.samples.shape[0]):
+            out += self.whitening.T @ (self.kernel.evaluate(self.centres, self.samples[rows]) @ values[rows])
+        return out
+
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        column = values.ndim == 1
+        v = values[:, None] if column else values
+        weights = self.whitening @ scipy.linalg.cho_solve(self.cholesky, self._cross(v), check_finite=False)
+        return weights[:, 0] if column else weights
+
+    def sample_weights(self, features: np.ndarray) -> np.ndarray:
+        inner = scipy.linalg.cho_solve(self.cholesky, self.whitening.T @ features.T, check_finite=False)  # (r', n)
+        out = np.empty((features.shape[0], self.samples.shape[0]))
+        for rows in _blocks(self.samples.shape[0]):
+            out[:, rows] = (self.kernel.evaluate(self.samples[rows], self.centres) @ (self.whitening @ inner)).T
+        return out
+
+    def support_quadratic(self) -> np.ndarray:
+        """``Q = T [I - lambda (B^T B + lambda I)^{-1}] T^T``: the support is ``phi^T Q phi / k(z, z)`` (r, r)."""
+        inverse = scipy.linalg.cho_solve(self.cholesky, np.eye(self.whitening.shape[1]), check_finite=False)
+        middle = np.eye(inverse.shape[0]) - self.regularization * inverse
+        Q = self.whitening @ middle @ self.whitening.T
+        return 0.5 * (Q + Q.T)
+
+    def support(self, Z: np.ndarray) -> np.ndarray:
+        """The exact support of the low-rank regression (its posterior variance on the Nystroem kernel)."""
+        phi = self.features(Z)
+        explained = np.einsum("ij,ij->i", phi @ self.support_quadratic(), phi)
+        prior = self.prior_variance(Z)
+        return np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
+
+    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
+        return product_action_features(self.kernel, self.centres, self.feature_scale, n_states, actions)
+
+
+def low_rank_loo(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, regularizations: np.ndarray) -> np.ndarray:
+    r"""Mean squared leave-one-out error over lambda of the regression on the Nystroem kernel of ``landmarks``.
+
+    The smoother is ``H = B (B^T B + lambda I)^{-1} B^T`` (module notes); with ``B^T B = W diag(s) W^T``
+    and ``U = B W diag(s)^{-1/2}``, ``diag(I - H) = 1 - (U * U) h`` and the residuals are
+    ``T - U (h * U^T T)``, ``h = s / (s + lambda)``. Two passes over the samples in blocks:
+    O(M r^2) time, O(r^2 + CHUNK_ROWS r) memory besides the data. Same normalisation as
+    :func:`~pikempc.loo_errors`.
+    """
+    T = _whitening(kernel, landmarks)
+    gram, cross = _normal_equations(kernel, samples, landmarks, T, targets)
+    s, W = scipy.linalg.eigh(gram, check_finite=False, driver="evd")
+    keep = s > 1e-10 * max(float(s[-1]), 0.0)
+    s, rotate = s[keep], T @ (W[:, keep] / np.sqrt(s[keep]))  # U = k(samples, landmarks) @ rotate
+    h = s[:, None] / (s[:, None] + np.asarray(regularizations, dtype=np.float64)[None, :])  # (r'', n_lambdas)
+    projected = (W[:, keep] / np.sqrt(s)).T @ cross  # U^T targets, (r'', n_outputs)
+    total = np.zeros(h.shape[1])
+    for rows in _blocks(samples.shape[0]):
+        U = kernel.evaluate(samples[rows], landmarks) @ rotate
+        leverage = 1.0 - (U * U) @ h  # (c, n_lambdas)
+        for k in range(h.shape[1]):
+            residuals = targets[rows] - U @ (h[:, k : k + 1] * projected)
+            total[k] += np.sum(np.sum(residuals**2, axis=1) / leverage[:, k] ** 2)
+    return total / targets.size
