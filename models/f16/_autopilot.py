@@ -7,6 +7,8 @@ and are part of the closed-loop right-hand side (:func:`autopilot_commands`).
 
 from __future__ import annotations
 
+from functools import lru_cache
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -21,6 +23,12 @@ __all__ = ["MODES", "mode_code", "mode_indicators", "autopilot_commands", "advan
 MODES: tuple[str, ...] = ("standby", "roll", "pull", "waiting")
 """Mode names; a mode is stored as its index in this tuple."""
 STANDBY, ROLL, PULL, WAITING = range(4)
+
+
+@lru_cache(maxsize=1)
+def _gcas() -> MappingProxyType:
+    """The JSON ``gcas_autopilot`` parameters, parsed once (read-only): the mode logic runs at every tick."""
+    return MappingProxyType(load_data()["gcas_autopilot"])
 
 
 def mode_code(mode: str | int) -> int:
@@ -80,7 +88,7 @@ def advance_modes(
     -------
     (modes, t_pull) : new arrays of shapes (n,) and (n,)
     """
-    ap = load_data()["gcas_autopilot"]
+    ap = _gcas()
     modes = np.asarray(modes).copy()
     t_pull = np.asarray(t_pull, dtype=float).copy()
     x = np.asarray(x, dtype=float)
