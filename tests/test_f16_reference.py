@@ -6,7 +6,9 @@ Integrators used here:
 - closed loop: :func:`pikempc.models.f16.simulate_accurate`, scipy DOP853 at rtol = atol = 1e-11, restarted
   at every 1/30 s sample (accumulated sample times) with the GCAS mode logic evaluated there;
 - the production batched simulator, fixed-step RK4 with dt = 1/300 s (ten steps per autopilot
-  sample), is checked with a looser bound (RK4 loses order where the saturations switch).
+  sample), is checked with a looser bound (RK4 loses order where the saturations switch);
+- at the production step dt = 0.01 both schedules of its mode logic are reported: step-aligned
+  (``mode_ticks="step"``, the default) and exact 1/30 s ticks (``mode_ticks="exact"``).
 
 Errors are normalised per state by its range over the reference run, with the range floored at 1e-3
 so that states that stay constant up to round-off (e.g. beta in the trim run) are compared to 1e-9
@@ -102,3 +104,40 @@ def test_batched_rk4_matches_reference_and_switch_times():
             assert np.max(_normalised_error(res.states[i, :n], states)) <= 2e-4
             want = man["mode_switches_[t,from,to]"]
             np.testing.assert_allclose([t for t, _, _ in res.mode_switches[i]], [t for t, _, _ in want], atol=1e-6)
+
+
+def _errors_at_dt(sim, dt):
+    """Max normalised state error per closed-loop run (at the reference samples on the step grid)
+    and the largest mode-switch time error, for the batched simulator ``sim``."""
+    cols = list(f16.STATE_NAMES) + ["int_e_Nz", "int_e_ps", "int_e_Ny_r"]
+    errs, switch_errs = [], []
+    for name in CLOSED:
+        man, ref, _ = _load(name)
+        states = np.column_stack([ref[c] for c in cols])
+        j = np.round(ref["t"] / dt).astype(int)
+        on = np.abs(j * dt - ref["t"]) < 1e-9  # every third sample at dt = 0.01
+        res = sim.simulate([man["x0_13"]], int(j[-1]), init_mode=man["init_mode"])
+        errs.append(np.max(_normalised_error(res.states[0, j[on]], states[on])))
+        want = man["mode_switches_[t,from,to]"]
+        assert [(a, b) for _, a, b in res.mode_switches[0]] == [(a, b) for _, a, b in want]
+        switch_errs.append(max(abs(g[0] - w[0]) for g, w in zip(res.mode_switches[0], want)))
+    return np.array(errs), max(switch_errs)
+
+
+def test_exact_mode_ticks_beat_step_aligned_at_dt_001():
+    """At dt = 0.01 the step-aligned mode logic (``mode_ticks="step"``, the default) runs at 0.04,
+    0.07, 0.10 s ... instead of the ticks 1/30, 2/30, 3/30 s: switches move by up to a whole tick.
+
+    Measured (max normalised state error per run b, b2, c1, c2, c3; largest switch-time error):
+    step  [0.0215, 0.0973, 0.0106, 0.00015, 0.100], 0.0333 s;
+    exact [4e-5, 6e-5, 4e-5, 1.6e-4, 4e-5], 3.3e-7 s (the manifest's 6-decimal rounding).
+    In run c2 every switch is at a multiple of 0.1 s, where both agree; there the split steps cost
+    a little RK4 accuracy (1.64e-4 against 1.52e-4), so only the maximum over the runs is compared.
+    """
+    step, step_switch = _errors_at_dt(f16.ClosedLoopSimulator(dt=0.01, mode_ticks="step"), 0.01)
+    exact, exact_switch = _errors_at_dt(f16.ClosedLoopSimulator(dt=0.01, mode_ticks="exact"), 0.01)
+    print(f"\nmax normalised error at dt = 0.01: step {np.round(step, 5)} (switches off by up to "
+          f"{step_switch:.4f} s), exact {np.round(exact, 5)} (switches off by up to {exact_switch:.1e} s)")
+    assert exact.max() < step.max() and np.all(exact <= np.maximum(step, 2e-4))
+    assert exact.max() <= 5e-4 and exact_switch <= 1e-6
+    assert step.max() > 1e-2 and step_switch > 1e-2  # the timing error the exact ticks remove

@@ -7,7 +7,8 @@ the four prior readings of the spec (``"tables"``, ``"gravity"``, ``"tables+grav
 ``"literal"``) differ only in the parameter vector :func:`plant_parameters`. Closed loop:
 :func:`closed_loop_function` (plant + LQR + GCAS command law), also as a ``pikempc.ContinuousModel``
 with the mode and the gains as parameters (:func:`closed_loop_model`); simulated in batches by
-:class:`ClosedLoopSimulator` (fixed-step RK4 of ``pikempc.discretize``) or accurately by
+:class:`ClosedLoopSimulator` (fixed-step RK4 of ``pikempc.discretize``, the mode logic on the
+step grid or on the exact 1/30 s ticks, :func:`tick_schedule`) or accurately by
 :func:`simulate_accurate` (adaptive, for validation).
 """
 
@@ -22,6 +23,7 @@ from ._plant import PARAM_NAMES, READINGS, outputs_function, plant_function, pla
 from ._models import CLOSED_LOOP_PARAM_NAMES, CLOSED_LOOP_STATE_NAMES, closed_loop_model, plant_model
 from ._simulate import INVALID_REASONS, VALIDITY_LIMITS, ClosedLoopResult, ClosedLoopSimulator, validity_bits
 from ._tables import INPUT_NAMES, STATE_NAMES, build_tables, edge_rule_interp, load_data
+from ._ticks import MODE_TICKS, tick_schedule
 
 __all__ = [
     "STATE_NAMES",
@@ -49,6 +51,8 @@ __all__ = [
     "advance_modes",
     "wrap_angle",
     "ClosedLoopSimulator",
+    "MODE_TICKS",
+    "tick_schedule",
     "TrimPoint",
     "Linearization",
     "trim_wings_level",

@@ -27,7 +27,7 @@ from ._tables import _load_cached, load_data
 __all__ = ["TrajectoryDataset", "sample_initial_conditions", "add_observation_noise", "generate_dataset",
            "dataset_cache_dir", "box_indices"]
 
-_CACHE_VERSION = 2  # 2: the validity reasons 16, 32, 64 also drop runs
+_CACHE_VERSION = 3  # 2: the validity reasons 16, 32, 64 also drop runs; 3: segment-chunked RK4, mode_ticks
 
 
 def box_indices() -> list[int]:
@@ -193,7 +193,8 @@ def generate_dataset(
     progress : bool
         Progress bar and messages on stderr.
     simulator : ClosedLoopSimulator, optional
-        Reuse a simulator (must have the same ``dt`` and gains).
+        Reuse a simulator (must have the same ``dt`` and gains); its ``mode_ticks`` is part of
+        the cache key.
 
     Returns
     -------
@@ -206,6 +207,7 @@ def generate_dataset(
         "params": pp.tolist(), "K": gains.K.tolist(), "alpha_eq": gains.alpha_eq, "u_eq": gains.u_eq.tolist(),
         "init_mode": init_mode, "seed": int(rng) if isinstance(rng, (int, np.integer)) else None,
         "data_sha": hashlib.sha256(_load_cached().encode()).hexdigest()[:16],
+        "mode_ticks": simulator.mode_ticks if simulator is not None else "step",
     }
     path = None
     if cache_dir is not False and settings["seed"] is not None:

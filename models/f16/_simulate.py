@@ -1,10 +1,11 @@
 """Batched closed-loop simulation of the F-16 (plant + LQR + GCAS) with a fixed-step RK4.
 
-Many trajectories are stepped together: one compiled CasADi RK4 step (the ``DiscreteModel.function``
-of ``pikempc.discretize(closed_loop_model(), dt, method="rk4", substeps=k)``), ``map``-ped over the
-batch, is called once per time step; the GCAS mode logic runs in numpy between steps at the
-autopilot's own 30 Hz clock (spec section 10 and PAPER.md 5.2: it is evaluated at the first
-simulation step at or after each 1/30 s tick and the mode is held in between).
+Many trajectories are stepped together. The GCAS mode logic runs in numpy at the autopilot's own
+30 Hz clock (spec section 10 and PAPER.md 5.2) and the mode is held in between: the steps between
+two evaluations (a segment of :func:`tick_schedule`) are integrated in one call of a compiled
+CasADi chain of RK4 steps (:class:`Chunk` of :func:`scaled_step`, i.e. ``pikempc.discretize`` of
+the closed loop), ``map``-ped over the batch. With ``mode_ticks="step"`` the logic runs at the first
+step at or after each 1/30 s tick; with ``"exact"`` the step is split at the tick.
 """
 
 from __future__ import annotations
@@ -17,14 +18,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-import pikempc as pk
 from pikempc import NonFiniteError, ShapeError, ValidationError
 
-from ._autopilot import MODES, advance_modes, mode_code, mode_indicators
+from ._autopilot import MODES, PULL, ROLL, advance_modes, mode_code, mode_indicators
+from ._chunk import Chunk, scaled_step
 from ._compile import compiled
 from ._controller import LqrGains, closed_loop_function, closed_loop_parameters, reference_gains
-from ._models import closed_loop_model
 from ._plant import PARAM_NAMES, plant_parameters
+from ._ticks import MODE_TICKS, Segment, tick_schedule
 
 N_PLANT_PARAMS = len(PARAM_NAMES)
 
@@ -127,7 +128,8 @@ class ClosedLoopResult:
     states : array of shape (n_traj, n_records, 16)
         Plant state and the three LQR integrator states.
     modes : int array of shape (n_traj, n_records)
-        GCAS mode in force from each record to the next (indices into ``MODES``).
+        GCAS mode in force from each record on (indices into ``MODES``): to the next record, unless
+        (``mode_ticks="exact"``) the mode logic switches at a tick inside a step.
     status : int array of shape (n_traj,)
         0 if the trajectory stayed valid, else an OR of the bits of :data:`INVALID_REASONS`.
     first_invalid_time : array of shape (n_traj,)
@@ -170,7 +172,7 @@ class ClosedLoopSimulator:
     dt : float
         Simulation step, s (default 0.01). RK4 with ``substeps`` sub-steps per step.
     substeps : int
-        RK4 sub-steps per simulation step (the mode is held over the whole step).
+        RK4 sub-steps per simulation step (or per part of a step split at a tick).
     gains : LqrGains, optional
         Controller; the JSON reference gains when omitted.
     mode_period : float
@@ -183,6 +185,12 @@ class ClosedLoopSimulator:
         the fastest on 2 cores: CasADi starts threads on every call, which costs more than it saves.
     vt_range : (float, float)
         Airspeed band (ft/s) outside which a trajectory is flagged as invalid and frozen.
+    mode_ticks : {"step", "exact"}
+        When the mode logic runs (:func:`tick_schedule`). ``"step"`` (default): at the first step
+        boundary at or after each tick (at dt = 0.01 the ticks 1/30, 2/30 s land on 0.04, 0.07
+        s). ``"exact"``: at the tick itself, as in the references and
+        :func:`pikempc.models.f16.simulate_accurate`; a step containing a tick is split there
+        into two RK4 steps (at dt = 0.01, 12 RK4 steps per 0.1 s instead of 10).
     """
 
     def __init__(
@@ -194,6 +202,7 @@ class ClosedLoopSimulator:
         compile: bool = True,
         n_threads: int = 1,
         vt_range: tuple[float, float] = (50.0, 2500.0),
+        mode_ticks: str = "step",
     ) -> None:
         if not (isinstance(dt, (int, float)) and dt > 0):
             raise ValidationError(f"dt: expected a positive number, got {dt!r}")
@@ -201,25 +210,37 @@ class ClosedLoopSimulator:
             raise ValidationError(f"substeps: expected a positive int, got {substeps!r}")
         if gains is not None and not isinstance(gains, LqrGains):
             raise TypeError(f"gains: expected LqrGains or None, got {type(gains).__name__}")
+        if mode_ticks not in MODE_TICKS:
+            raise ValidationError(f"mode_ticks: expected one of {MODE_TICKS}, got {mode_ticks!r}")
+        if not (isinstance(mode_period, (int, float)) and mode_period > 0):
+            raise ValidationError(f"mode_period: expected a positive number, got {mode_period!r}")
         self.dt, self.substeps, self.mode_period = float(dt), substeps, float(mode_period)
+        self.mode_ticks = mode_ticks
         self.gains = gains if gains is not None else reference_gains()
         self.compile, self.n_threads, self.vt_range = compile, int(n_threads), tuple(vt_range)
         self._step = self._build_step()
-        self._mapped: dict[int, ca.Function] = {}
+        self._chunks: dict[tuple[int, int], Chunk] = {}
+        self._schedules: dict[int, list[Segment]] = {}
 
     def _build_step(self) -> ca.Function:
-        """``x_next = step(x, u, p)`` of ``pikempc.discretize(closed_loop_model(), dt, "rk4", substeps)``.
+        """``x_next = step(x, u, p)`` of :func:`scaled_step` (RK4 over a step of length ``p[0]``).
 
-        ``u`` is empty (the closed loop is autonomous) and ``p`` stacks the mode indicators and
-        the closed-loop parameters (:data:`CLOSED_LOOP_PARAM_NAMES`); compiled to C when asked.
+        ``u`` is empty (the closed loop is autonomous) and ``p`` stacks the step length, the mode
+        indicators and the closed-loop parameters; compiled to C when asked.
         """
-        model = pk.discretize(closed_loop_model(), self.dt, method="rk4", substeps=self.substeps)
-        return compiled(model.function) if self.compile else model.function
+        step = scaled_step(self.substeps)
+        return compiled(step) if self.compile else step
 
-    def _mapped_step(self, n: int) -> ca.Function:
-        if n not in self._mapped:
-            self._mapped[n] = self._step.map(n, "thread", self.n_threads) if self.n_threads > 1 else self._step.map(n)
-        return self._mapped[n]
+    def _chunk(self, n: int, m: int) -> Chunk:
+        if (n, m) not in self._chunks:
+            self._chunks[(n, m)] = Chunk(self._step, n, m, self.n_threads)
+        return self._chunks[(n, m)]
+
+    def schedule(self, n_steps: int) -> list[Segment]:
+        """The segments of a run of ``n_steps`` steps (:func:`tick_schedule`, cached)."""
+        if n_steps not in self._schedules:
+            self._schedules[n_steps] = tick_schedule(self.dt, n_steps, self.mode_period, self.mode_ticks)
+        return self._schedules[n_steps]
 
     def parameters(self, params: Any, n: int) -> np.ndarray:
         """Closed-loop parameter matrix of shape (N_CL_PARAMS, n).
@@ -279,72 +300,81 @@ class ClosedLoopSimulator:
         n = x.shape[0]
         if x.shape[1] == 13:
             x = np.hstack([x, np.zeros((n, 3))])
-        xt = np.ascontiguousarray(x.T)  # (16, n): CasADi columns are trajectories
-        pmat = self.parameters(params, n)
-        step = self._mapped_step(n)
-        no_input = np.zeros((0, n))
+        x = np.ascontiguousarray(x)  # (n, 16): rows are trajectories
+        pmodes = self.parameters(params, n)
+        p = np.zeros((n, 2 + pmodes.shape[0]))  # mode indicators, then the closed-loop parameters
+        p[:, 2:] = pmodes.T
 
         modes = np.full(n, mode_code(init_mode), dtype=int)
         t_pull = np.full(n, np.nan)
         switches: list[list[tuple[float, str, str]]] = [[] for _ in range(n)]
-        status = np.zeros(n, dtype=int)
         first_bad = np.full(n, np.nan)
-        frozen = self._leaves_validity(xt, status)
+        status = validity_bits(x.T, self.vt_range)
+        frozen = status != 0
         first_bad[frozen] = 0.0
 
         n_rec = n_steps // record_every + 1
         rec_x = np.empty((n, n_rec, 16))
         rec_m = np.empty((n, n_rec), dtype=int)
         rec_t = np.empty(n_rec)
-        tick_next = 0.0
         bar = ProgressBar(n_steps, progress if isinstance(progress, str) else "f16 closed loop", bool(progress))
-
-        for j in range(n_steps + 1):
-            tj = j * self.dt
-            while tj >= tick_next - 1e-9:  # GCAS logic at the first step at/after each tick
-                t_logic = tick_next if abs(tj - tick_next) < 1e-9 else tj
-                new_modes, t_pull = advance_modes(modes, t_pull, t_logic, xt.T)
+        t_node, j_node = 0.0, 0
+        for seg in self.schedule(int(n_steps)):
+            for t_logic in seg.events:
+                new_modes, t_pull = advance_modes(modes, t_pull, t_logic, x)
                 for i in np.flatnonzero(new_modes != modes):
                     switches[i].append((t_logic, MODES[modes[i]], MODES[new_modes[i]]))
                 modes = new_modes
-                tick_next = tick_next + self.mode_period
-            self._check(xt, status, first_bad, tj)
-            if j % record_every == 0:
-                k = j // record_every
-                rec_x[:, k, :], rec_m[:, k], rec_t[k] = xt.T, modes, tj
-            if j == n_steps:
-                break
-            x_new = step(xt, no_input, np.vstack([mode_indicators(modes), pmat])).full()
-            bad = self._leaves_validity(x_new, status, frozen)
-            if np.any(bad):
-                first_bad[bad & np.isnan(first_bad)] = tj + self.dt
-                frozen |= bad
-            if np.any(frozen):
-                x_new[:, frozen] = xt[:, frozen]
-            xt = x_new
-            bar.update(j + 1)
+            m = seg.h.size
+            if m:
+                p[:, 0], p[:, 1] = modes == ROLL, modes == PULL
+                nodes = np.concatenate([x[None], self._chunk(n, m)(x, p, seg.h)])  # (m + 1, n, 16)
+            else:
+                nodes = x[None]
+            times, grid = np.append(t_node, seg.t_end), np.append(j_node, seg.grid)
+            self._settle(nodes, times, status, first_bad, frozen)
+            at = np.flatnonzero((grid[:max(m, 1)] >= 0) & (grid[:max(m, 1)] % record_every == 0))
+            if at.size:
+                k = grid[at] // record_every
+                rec_x[:, k], rec_m[:, k], rec_t[k] = nodes[at].transpose(1, 0, 2), modes[:, None], grid[at] * self.dt
+            x, t_node, j_node = nodes[-1], times[-1], grid[-1]
+            bar.update(max(int(j_node), 0))
         return ClosedLoopResult(
             t=rec_t, states=rec_x, modes=rec_m, status=status, first_invalid_time=first_bad,
             mode_switches=switches, wall_time_s=time.perf_counter() - t_start,
         )
 
-    def _leaves_validity(self, x: np.ndarray, status: np.ndarray, frozen: np.ndarray | None = None) -> np.ndarray:
-        """Mark (in ``status``) and return the columns of ``x`` that newly leave the model's validity.
+    def _settle(self, nodes: np.ndarray, times: np.ndarray, status: np.ndarray, first_bad: np.ndarray,
+                frozen: np.ndarray) -> None:
+        """Flag and freeze (in place) the states ``nodes`` (m + 1, n, 16) of a segment at ``times``.
 
-        Columns already ``frozen`` are skipped (their step result is discarded anyway).
+        The end nodes ``nodes[1:]`` are checked against the model's validity: a trajectory that
+        leaves it (or had left it before, ``frozen``) repeats its last valid state from there on.
+        Then the altitude (below zero: flagged, not frozen) is checked at the nodes but the last,
+        which starts the next segment (at all nodes if there is only one, the final node).
         """
-        bits = validity_bits(x, self.vt_range)
-        if frozen is not None:
-            bits[frozen] = 0
-        status |= bits
-        return bits != 0
-
-    def _check(self, xt: np.ndarray, status: np.ndarray, first_bad: np.ndarray, t: float) -> None:
-        low = xt[11] < 0
-        hit = low & ((status & 2) == 0)
+        m = nodes.shape[0] - 1
+        n = nodes.shape[1]
+        cand = np.full(n, np.inf)
+        if m:
+            nodes[1:, frozen] = nodes[0, frozen]
+            bits = validity_bits(nodes[1:].reshape(m * n, -1).T, self.vt_range).reshape(m, n)
+            bits[:, frozen] = 0
+            new = np.flatnonzero(np.any(bits != 0, axis=0))
+            if new.size:
+                first = np.argmax(bits[:, new] != 0, axis=0)  # first bad end node, index into nodes[1:]
+                status[new] |= bits[first, new]
+                for i, k in zip(new, first):
+                    nodes[k + 1:, i] = nodes[k, i]
+                frozen[new] = True
+                cand[new] = times[first + 1]
+        low = nodes[:max(m, 1), :, 11] < 0
+        hit = np.any(low, axis=0) & ((status & 2) == 0)
         if np.any(hit):
             status[hit] |= 2
-            first_bad[hit & np.isnan(first_bad)] = t
+            cand[hit] = np.minimum(cand[hit], times[np.argmax(low[:, hit], axis=0)])
+        set_now = np.isnan(first_bad) & np.isfinite(cand)
+        first_bad[set_now] = cand[set_now]
 
     def signals(self, result: ClosedLoopResult, params: Any = "true") -> dict[str, np.ndarray]:
         """Applied inputs, autopilot outputs and controller signals along recorded trajectories.
