@@ -30,8 +30,9 @@ class Segment:
     Attributes
     ----------
     events : tuple of float
-        Times passed to the mode logic at the segment's start node (evaluated in order; empty
-        only for the first segment if no tick is at t = 0, which never happens with ticks from 0).
+        Times passed to the mode logic at the segment's start node, evaluated in order (several
+        if ``dt > period`` in ``"step"`` mode); empty only for the last segment when no tick
+        falls on the final node.
     h : array of shape (m,)
         Lengths of the sub-steps, s (``dt`` exactly between two step boundaries); m = 0 for the
         last segment, which only holds the final node.
