@@ -105,11 +105,18 @@ class ContinuousController(ControllerBase):
             self.embedded_cost = values.embedding.embed(as_cost(cost, self.n_reference))
             self.embedded_cost.check_same(values.embedded)
         self._seeder = ActionSeeder(values)
+        self._nlp_options = self._backend.options("one_step", solver_options, jit=jit)
+        self._build_nlp()
+
+    def _build_nlp(self) -> None:
+        """The NLP over u of the embedded cost on the embedding's current data (again after an update)."""
+        self.embedded_cost.sync()
         x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
         reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", self.embedded_cost.n_weights)
         J = self.embedded_cost.function(x, u, reference, a)
         nlp = {"x": u, "p": ca.vertcat(x, reference, a), "f": J}
-        self.nlp = self._backend.build("continuous_u", nlp, self._backend.options("one_step", solver_options, jit=jit))
+        self.nlp = self._backend.build("continuous_u", nlp, self._nlp_options)
+        self._nlp_version = self.embedded_cost.embedding.data_version_
 
     @property
     def embedding(self) -> KernelEmbedding | None:
@@ -122,6 +129,8 @@ class ContinuousController(ControllerBase):
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
+        if self._nlp_version != self.embedded_cost.embedding.data_version_:
+            self._build_nlp()  # the embedding was updated: its data are constants of the NLP
         weights = self.embedded_cost.weights_at(reference)
         order, J_actions = self._seeder.best(x, reference, weights, self.n_starts)
         n_usable = int(np.count_nonzero(np.isfinite(J_actions)))

@@ -41,7 +41,7 @@ class ActionBasis:
 
     def __init__(self, embedding: "KernelEmbedding", actions: np.ndarray, jit: bool = False) -> None:
         self.embedding, self.actions, self.jit = embedding, actions, bool(jit)
-        self.features = embedding.representation_.action_features(embedding.n_states_, actions)
+        self._features, self._version = embedding.representation_.action_features(embedding.n_states_, actions), embedding.data_version_
         #: The user's prior object, the key of the batched-function cache (None for a numeric callable).
         self.prior_owner = embedding.prior if isinstance(embedding.prior, (DiscreteModel, ca.Function)) else None
         self._build()
@@ -60,6 +60,14 @@ class ActionBasis:
                 self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out, finite=False)
         #: The last state and its prior next states (a step's cost and constraints need them once).
         self._memo: list[Any] = [None, None]
+
+    @property
+    def features(self) -> Any:
+        """The :class:`~pikempc.embedding.representation.ActionFeatures` of the embedding's current data (rebuilt after an update, O(n_features P))."""
+        if self._version != self.embedding.data_version_:
+            self._features = self.embedding.representation_.action_features(self.embedding.n_states_, self.actions)
+            self._version = self.embedding.data_version_
+        return self._features
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: v for k, v in vars(self).items() if k not in ("_at_actions", "_memo")}

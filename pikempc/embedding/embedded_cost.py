@@ -73,14 +73,27 @@ class EmbeddedCost:
         self.embedding, self.cost = embedding, cost
         self.n_reference = cost.n_reference
         self.form = embedding.form_
-        self.n_weights = embedding.representation_.n_features if self.form == "paper" else 0
         cost.check_on(embedding.Y_)
+        self._forget()
+
+    def _forget(self) -> None:
+        """Drop everything solved from the samples (after :meth:`KernelEmbedding.update`)."""
+        emb = self.embedding
+        self._version = emb.data_version_
+        self.n_weights = emb.representation_.n_features if self.form == "paper" else 0
         self._fixed: np.ndarray | None = None
         self._basis: np.ndarray | None = None
         self._spread_basis: np.ndarray | None = None
         self._moments: np.ndarray | None = None
         self._R: np.ndarray | None = None
         self._function: ca.Function | None = None
+
+    def sync(self) -> bool:
+        """Catch up with the embedding's updates: True (and the solved parts dropped) if it changed since."""
+        if self._version == self.embedding.data_version_:
+            return False
+        self._forget()
+        return True
 
     def __repr__(self) -> str:
         return f"EmbeddedCost({self.cost!r}, n_weights={self.n_weights})"
@@ -101,6 +114,7 @@ class EmbeddedCost:
 
     def weights_at(self, reference: np.ndarray) -> np.ndarray:
         """:meth:`weights` for an already validated reference (hot path of the controllers)."""
+        self.sync()
         if self.form == "residual":
             return _NO_WEIGHTS
         if self.n_reference == 0:
@@ -180,6 +194,7 @@ class EmbeddedCost:
         ``v``); ``features()`` gives their feature rows (n, n_features) (any other cost needs
         ``beta = W K``, O(n_features^2) per query).
         """
+        self.sync()
         emb = self.embedding
         base = self.cost.values(prior, reference, finite=finite)
         if not emb.representation_.n_features:
@@ -199,6 +214,7 @@ class EmbeddedCost:
     # ----------------------------------------------------------------- values
     def __call__(self, X: Any, U: Any = None, reference: Any = None) -> np.ndarray:
         """Numeric ``J`` for every row of X (and U), array of shape (n,)."""
+        self.sync()
         emb = self.embedding
         X, U = emb._inputs(X, U)
         r = self._reference(reference)
@@ -216,6 +232,7 @@ class EmbeddedCost:
         ``terms`` reuses ``(K(x, u), f~(x, u))`` from :meth:`KernelEmbedding.symbolic_terms`,
         so that an NLP needing them for several expressions builds each once.
         """
+        self.sync()
         features, prior = self.embedding.symbolic_terms(x, u) if terms is None else terms
         if self.form == "residual":
             return self._residual_expression(features, prior, reference)
@@ -255,6 +272,7 @@ class EmbeddedCost:
     @property
     def function(self) -> ca.Function:
         """``(x, u, reference, weights) -> J``, built once."""
+        self.sync()
         if self._function is None:
             emb = self.embedding
             x, u = ca.SX.sym("x", emb.n_states_), ca.SX.sym("u", emb.n_inputs_)

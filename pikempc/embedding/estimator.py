@@ -15,9 +15,12 @@ from ..tools.costs import Cost, NumericCost, as_cost
 from .embedded_cost import EmbeddedCost
 from .build import build_representation, check_rank, is_low_rank
 from .fallback import check_fallback
+from .online import check_max_samples, window
+from .online import update as online_update
 from .prior import as_prior
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
+from .symbolic import SymbolicForms
 from .tuning import (
     check_kernel_dimensions, check_regularization, describe_selection, feature_scale, resolve_length_scales, select_hyperparameters,
     with_shared_length_scale,
@@ -29,7 +32,7 @@ __all__ = ["KernelEmbedding"]
 FORMS = ("paper", "residual")
 
 
-class KernelEmbedding:
+class KernelEmbedding(SymbolicForms):
     r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
 
     With samples :math:`(x_i, u_i, y_i)`, prior :math:`\tilde f`, Gram matrix
@@ -92,6 +95,9 @@ class KernelEmbedding:
         None: the exact embedding (O(M^3) fit, O(M) per query). An int r < M: the low-rank
         (Nystroem) embedding on r landmark samples (:mod:`pikempc.embedding.low_rank`): O(M r^2)
         fit, O(M d + r^2) memory, O(r) per query. r >= M gives the exact embedding.
+    max_samples : int or None, default None
+        A window: ``fit`` keeps the last ``max_samples`` samples, :meth:`update` forgets the oldest
+        beyond it. None: every sample is kept.
 
     Attributes
     ----------
@@ -132,6 +138,7 @@ class KernelEmbedding:
         selection_subsample: int | None = SUBSAMPLE,
         fallback: bool | str = "auto",
         rank: int | None = None,
+        max_samples: int | None = None,
     ) -> None:
         self.prior = prior
         self.kernel = kernel
@@ -145,6 +152,7 @@ class KernelEmbedding:
         self.selection_subsample = selection_subsample
         self.fallback = fallback
         self.rank = rank
+        self.max_samples = max_samples
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
@@ -181,9 +189,11 @@ class KernelEmbedding:
         check_fallback(self.fallback)
         rank = check_rank(self.rank)
         X = as_samples(X, "X")
+        U = np.zeros((X.shape[0], 0)) if U is None else as_samples(U, "U", n_samples=X.shape[0])
+        Y = as_samples(Y, "Y", n_samples=X.shape[0])
+        drop = window(X.shape[0], check_max_samples(self.max_samples))
+        X, U, Y = X[drop:], U[drop:], Y[drop:]
         M = X.shape[0]
-        U = np.zeros((M, 0)) if U is None else as_samples(U, "U", n_samples=M)
-        Y = as_samples(Y, "Y", n_samples=M)
         if prior is not None:
             prior.check_dimensions(X.shape[1], U.shape[1])
         prior_Y = prior(X, U, Y.shape[1], targets="Y") if (prior is not None and M) else np.zeros_like(Y)
@@ -215,6 +225,16 @@ class KernelEmbedding:
         )
         self.fallback_rank_ = getattr(self.representation_, "fallback_rank", None)
         self.coef_ = self.representation_.solve(targets)
+        self.data_version_ = 0
+        return self
+
+    def update(self, X: Any, U: Any = None, Y: Any = None) -> "KernelEmbedding":
+        """Append transitions without refitting (hyperparameters kept; :mod:`pikempc.embedding.online`); returns self.
+
+        Controllers built on this embedding use the new data from their next step on
+        (``data_version_`` counts the updates). A rejected update leaves the embedding unchanged.
+        """
+        online_update(self, X, U, Y)
         return self
 
     def _base_kernels(self) -> tuple[Kernel, Kernel]:
@@ -365,34 +385,6 @@ class KernelEmbedding:
         for u in input_sequence(inputs, x.shape[0], self.n_inputs_, n_steps):
             traj.append(self.predict(traj[-1], u))
         return np.stack(traj, axis=1)
-
-    @property
-    def has_symbolic_form(self) -> bool:
-        """True when the symbolic forms exist: no prior, or a DiscreteModel / casadi.Function prior."""
-        self.check_fitted()
-        return self.prior_ is None or self.prior_.has_symbolic
-
-    def symbolic_terms(self, x: Any, u: Any = None) -> tuple[Any, Any]:
-        """``(K(x, u), f~(x, u))`` on CasADi columns: the features (n_features, 1) and the prior (None without one).
-
-        Every symbolic embedded quantity is built from these two terms; an NLP that needs several
-        of them builds the terms once and passes them on.
-        """
-        prior = None if self.prior_ is None else self.prior_.symbolic(x, u if u is not None else ca.DM(0, 1))
-        return self.symbolic_features(x, u), prior
-
-    def symbolic_features(self, x: Any, u: Any = None) -> Any:
-        """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``."""
-        self.check_fitted()
-        return self.representation_.symbolic_features(x if self.n_inputs_ == 0 else ca.vertcat(x, u))
-
-    def symbolic_mean(self, x: Any, u: Any = None, terms: tuple[Any, Any] | None = None) -> Any:
-        """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
-        features, prior = self.symbolic_terms(x, u) if terms is None else terms
-        if self.representation_.n_features:
-            mean = ca.mtimes(ca.DM(self.coef_).T, features)
-            return mean if prior is None else prior + mean
-        return prior if prior is not None else ca.DM.zeros(self.n_outputs_, 1)
 
     def embedded_cost(self, cost: Any, n_params: int = 0) -> EmbeddedCost:
         """The embedded cost of a CasADi cost ``cost(y, reference)`` with ``n_params`` reference entries.

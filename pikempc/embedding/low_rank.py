@@ -20,6 +20,7 @@ to ``1e-10``.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterator
 from typing import Any
 
@@ -87,6 +88,24 @@ class LowRankRepresentation(Representation):
         pool = sample_pool(samples.shape[0], POOL_FACTOR * rank)
         _, pivots = pivoted_cholesky(kernel, samples[pool], _EXACT_TOLERANCE, rank)
         return cls(kernel, samples, feature_scale, regularization, np.sort(pool[pivots]))
+
+    def extended(self, Z: np.ndarray, drop: int = 0) -> "LowRankRepresentation":
+        """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
+
+        The landmarks stay; ``B^T B`` gains the new rows' and loses the dropped ones' terms
+        (O((n + drop) r^2)), and only its r x r factor is recomputed.
+        """
+        scaled = Z / self.feature_scale
+        added, _ = _normal_equations(self.kernel, scaled, self.centres, self.whitening, None)
+        check_finite(added, "low-rank normal equations of the new samples", Z, self.kernel)
+        gram = self.normal_gram + added
+        if drop:
+            gram = gram - _normal_equations(self.kernel, self.samples[:drop], self.centres, self.whitening, None)[0]
+        out = copy.copy(self)
+        out.samples = np.vstack([self.samples[drop:], scaled])
+        out.normal_gram = gram
+        out.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
+        return out
 
     # -- the Representation interface -------------------------------------------------------
     def features(self, Z: np.ndarray) -> np.ndarray:

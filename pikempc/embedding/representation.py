@@ -10,6 +10,7 @@ prior). Consumers size everything by :attr:`Representation.n_features`.
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -20,6 +21,7 @@ import scipy.linalg
 
 from ..base.errors import NonFiniteError, SingularGramError
 from ..blocks.kernels import Kernel, ProductKernel
+from .cholesky import append_rows, drop_leading
 from .selection import LeaveOneOutResult, select_by_loo
 
 __all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite"]
@@ -158,6 +160,31 @@ class ExactRepresentation(Representation):
                 f"regularization={lam:g} ({M} samples, kernel {self.kernel!r}); try "
                 f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
             ) from None
+
+    def extended(self, Z: np.ndarray, drop: int = 0) -> "ExactRepresentation":
+        """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
+
+        The Cholesky factor is downdated (O(drop M^2)) and extended (O(M^2 n)), not recomputed.
+        """
+        scaled = Z / self.feature_scale
+        L, centres = np.tril(self.cholesky[0]), self.centres
+        if drop:
+            L, centres = drop_leading(L, drop), centres[drop:]
+        with np.errstate(over="ignore", invalid="ignore"):
+            cross, corner = self.kernel.evaluate(centres, scaled), self.kernel.gram(scaled)
+        check_finite(cross, "kernel values of the new samples", Z, self.kernel)
+        corner.flat[:: corner.shape[0] + 1] += self.regularization
+        try:
+            factor = append_rows(L, cross, corner)
+        except np.linalg.LinAlgError:
+            raise SingularGramError(
+                f"update: the regularised Gram matrix with the new samples is not numerically positive definite "
+                f"(regularization={self.regularization:g}; duplicate samples?)"
+            ) from None
+        out = copy.copy(self)
+        out.centres = out.samples = np.vstack([centres, scaled])
+        out.n_features, out.cholesky = int(out.centres.shape[0]), (factor, True)
+        return out
 
     @staticmethod
     def leave_one_out(

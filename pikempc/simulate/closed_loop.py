@@ -47,6 +47,8 @@ class SimulationResult:
         The data support ``embedding.support(states[k], inputs[k])`` in [0, 1] of each step
         when the controller exposes an ``embedding`` (computed once after the run, outside the
         step timing), else None.
+    update_times : ndarray of shape (n_steps,) or None
+        With ``simulate(..., learn=True)``: the seconds of each embedding update after a step.
     """
 
     time: np.ndarray
@@ -61,6 +63,7 @@ class SimulationResult:
     parameters: np.ndarray
     infos: tuple[StepInfo, ...]
     support: np.ndarray | None = None
+    update_times: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -129,6 +132,7 @@ def simulate(
     rng: Rng = None,
     stage_cost: Callable[[np.ndarray, np.ndarray], float] | None = None,
     t0: float = 0.0,
+    learn: bool = False,
     **kwargs: Any,
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` for ``n_steps`` steps from ``x0``.
@@ -153,6 +157,11 @@ def simulate(
     stage_cost : callable, optional
         ``stage_cost(x_next, reference_row) -> float`` recorded in ``stage_costs``.
     t0 : float
+    learn : bool, default False
+        Feed every observed transition ``(x_k, u_k, x_{k+1})`` to the controller's embedding
+        (:meth:`~pikempc.KernelEmbedding.update`) after the step, so that it learns while it
+        runs; the seconds of each update are in ``update_times``. The embedding is changed in
+        place. The recorded support is that of the final embedding.
 
     Returns
     -------
@@ -173,6 +182,9 @@ def simulate(
     refs = _reference_rows(reference, n_steps, n_ref, 1 if horizon is None else int(horizon))
     gen = np.random.default_rng(rng)
     params = _parameters(disturbance, plant, n_steps)
+    learner = getattr(controller, "embedding", None) if learn else None
+    if learn and learner is None:
+        raise TypeError(f"learn=True: expected a controller on a KernelEmbedding (with an .embedding), got {type(controller).__name__}")
     if hasattr(controller, "reset"):
         controller.reset()
 
@@ -180,6 +192,7 @@ def simulate(
     states[0] = x
     inputs = np.empty((n_steps, plant.n_inputs))
     step_times = np.empty(n_steps)
+    update_times = np.zeros(n_steps) if learner is not None else None
     costs = np.empty(n_steps)
     used_params = np.empty((n_steps, plant.n_parameters))
     stage = None if stage_cost is None else np.empty(n_steps)
@@ -206,6 +219,10 @@ def simulate(
         infos.append(out.info)
         if stage is not None:
             stage[k] = float(stage_cost(states[k + 1], refs[k]))
+        if update_times is not None:
+            start = time.perf_counter()
+            learner.update(states[k], u if u.size else None, states[k + 1])
+            update_times[k] = time.perf_counter() - start
     embedding = getattr(controller, "embedding", None)
     support = None if embedding is None else _support(embedding, states[:-1], inputs)
     dt = 1.0 if plant.dt is None else plant.dt
@@ -222,6 +239,7 @@ def simulate(
         parameters=used_params,
         infos=tuple(infos),
         support=support,
+        update_times=update_times,
     )
 
 

@@ -1,0 +1,124 @@
+"""Online updates, ``KernelEmbedding.update`` (issue 11, item 2): update = refit, windows, controllers, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pikempc as pk
+from pikempc.models import unicycle as uc
+
+KW = dict(kernel=pk.GaussianKernel(2.0), input_kernel=pk.GaussianKernel(10.0), regularization=1e-3)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return uc.sample_data(160, rng=3, current=-0.5)
+
+
+def _emb(**kw):
+    return pk.KernelEmbedding(uc.prior_model(), **{**KW, **kw})
+
+
+def _queries(data):
+    return data.X[::7] + 0.05, data.U[::7]
+
+
+@pytest.mark.parametrize("extra", [{"fallback": False}, {}, {"rank": 40, "fallback": False}, {"rank": 40}, {"form": "paper"}])
+def test_update_equals_refit(data, extra):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb(**extra).fit(X[:100], U[:100], Y[:100])
+    if "rank" in extra:  # the landmarks are chosen at the fit; the refit uses the same ones
+        landmarks = emb.representation_.base.centres if hasattr(emb.representation_, "base") else emb.representation_.centres
+    for lo, hi in ((100, 101), (101, 130), (130, 160)):
+        emb.update(X[lo:hi], U[lo:hi], Y[lo:hi])
+    assert emb.n_samples_ == 160 and emb.data_version_ == 3
+    Xq, Uq = _queries(data)
+    if "rank" in extra:
+        ref = _emb(**extra).fit(X, U, Y)
+        base = getattr(ref.representation_, "base", ref.representation_)
+        from pikempc.embedding.low_rank import LowRankRepresentation
+        rows = np.array([int(np.flatnonzero(np.all(np.isclose(ref.Z_, c), axis=1))[0]) for c in landmarks])
+        fixed = LowRankRepresentation(ref.kernel_, ref.Z_, ref.feature_scale_, ref.regularization_, rows)
+        np.testing.assert_allclose(emb.representation_.solve(emb.Y_ - emb.prior_Y_), fixed.solve(ref.Y_ - ref.prior_Y_), rtol=1e-8, atol=1e-10)
+        assert isinstance(base, LowRankRepresentation)
+        return
+    ref = _emb(**extra).fit(X, U, Y)
+    np.testing.assert_allclose(emb.predict(Xq, Uq), ref.predict(Xq, Uq), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(emb.support(Xq, Uq), ref.support(Xq, Uq), rtol=1e-8, atol=1e-10)
+    cost = pk.TrackingCost([0, 1])
+    np.testing.assert_allclose(emb.embed(cost)(Xq, Uq, [0.2, 0.1]), ref.embed(cost)(Xq, Uq, [0.2, 0.1]), rtol=1e-8, atol=1e-10)
+
+
+def test_a_window_equals_a_fit_on_the_last_samples(data):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb(fallback=False, max_samples=60).fit(X[:50], U[:50], Y[:50])
+    for lo in range(50, 160, 22):
+        emb.update(X[lo : lo + 22], U[lo : lo + 22], Y[lo : lo + 22])
+    assert emb.n_samples_ == 60
+    np.testing.assert_array_equal(emb.X_, X[100:160])
+    ref = _emb(fallback=False).fit(X[100:], U[100:], Y[100:])
+    Xq, Uq = _queries(data)
+    np.testing.assert_allclose(emb.predict(Xq, Uq), ref.predict(Xq, Uq), rtol=1e-7, atol=1e-9)
+    assert _emb(max_samples=30).fit(X, U, Y).n_samples_ == 30
+
+
+def test_updates_from_no_data_and_past_the_rank(data):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb(rank=50).fit(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 3)))
+    np.testing.assert_array_equal(emb.predict(X[:3], U[:3]), uc.prior_model()(X[:3], U[:3]))
+    emb.update(X[:30], U[:30], Y[:30])
+    assert emb.n_features_ == 30  # exact while it has at most rank samples
+    emb.update(X[30:], U[30:], Y[30:])
+    assert emb.n_features_ == 50 and emb.n_samples_ == 160
+
+
+def test_controllers_see_the_update(data):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb().fit(X[:40], U[:40], Y[:40])
+    cost = pk.TrackingCost([0, 1])
+    ctrl = pk.ActionSetController(emb, actions=uc.action_set((4, 7)), cost=cost)
+    cont = pk.ContinuousController(ctrl, box=uc.INPUT_BOX)
+    x, r = np.array([0.1, 0.0, 0.5]), np.array([0.3, 0.2])
+    ctrl.step(x, 0, r), cont.step(x, 0, r)
+    emb.update(X[40:], U[40:], Y[40:])
+    fresh = pk.ActionSetController(_emb().fit(X, U, Y), actions=uc.action_set((4, 7)), cost=cost)
+    np.testing.assert_allclose(ctrl.action_costs(x, r), fresh.action_costs(x, r), rtol=1e-8, atol=1e-10)
+    step = cont.step(x, 0, r)
+    assert step.info.cost == pytest.approx(emb.embed(cost)(x[None], step.u[None], r)[0], rel=1e-8)
+
+
+def test_simulate_learns_online(data):
+    emb = _emb().fit(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 3)))
+    ctrl = pk.ActionSetController(emb, actions=uc.action_set((4, 7)), cost=pk.TrackingCost([0, 1]))
+    ref = uc.target(12)
+    res = pk.simulate(uc.true_model(current=-0.5), ctrl, uc.X0, 12, reference=ref, disturbance=uc.disturbance, rng=0, learn=True)
+    assert emb.n_samples_ == 12 and res.update_times.shape == (12,) and np.all(res.update_times > 0)
+    np.testing.assert_allclose(emb.X_, res.states[:-1])
+    np.testing.assert_allclose(emb.Y_, res.states[1:])
+    with pytest.raises(TypeError, match="learn=True: expected a controller on a KernelEmbedding"):
+        pk.simulate(uc.true_model(), pk.greedy_controller(uc.prior_model(), actions=uc.action_set((3, 3)), cost=pk.TrackingCost([0, 1])),
+                    uc.X0, 2, reference=ref, learn=True)
+
+
+def test_rejected_updates_leave_the_embedding_unchanged(data):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb().fit(X[:50], U[:50], Y[:50])
+    before = emb.predict(X[:5], U[:5]).copy()
+    state = (emb.n_samples_, emb.data_version_, emb.representation_)
+    bad = [
+        ((X[50:52, :2], U[50:52], Y[50:52]), pk.ShapeError, "X"),
+        ((X[50:52], U[50:52], Y[50:52, :2]), pk.ShapeError, "Y"),
+        ((X[50:52], None, Y[50:52]), pk.ShapeError, "U: expected inputs"),
+        ((np.array([[np.nan, 0.0, 0.0]]), U[:1], Y[:1]), pk.ValidationError, "X"),
+        ((X[:1], U[:1], np.array([[np.inf, 0.0, 0.0]])), pk.ValidationError, "Y"),
+    ]
+    for args, exc, match in bad:
+        with pytest.raises(exc, match=match):
+            emb.update(*args)
+        assert (emb.n_samples_, emb.data_version_, emb.representation_) == state
+    np.testing.assert_array_equal(emb.predict(X[:5], U[:5]), before)
+    with pytest.raises(pk.NotFittedError):
+        _emb().update(X[:2], U[:2], Y[:2])
+    with pytest.raises(pk.ValidationError, match="max_samples"):
+        _emb(max_samples=0).fit(X, U, Y)
