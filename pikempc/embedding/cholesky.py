@@ -1,40 +1,119 @@
-"""Updates of a lower Cholesky factor: append samples, forget the oldest ones (no refactorisation)."""
+"""A lower Cholesky factor that grows in place: append samples, forget the oldest ones, solve.
+
+:class:`CholeskyFactor` starts from LAPACK's factor of a fit (solved by ``cho_solve``). The first
+append copies it once into a row-major buffer with spare capacity; later appends write only the
+new rows (O(M^2 n) for n samples, no copy of the factor), and solves run blocked on views of the
+buffer. Forgetting the oldest k samples is k rank-one updates of the trailing block (O(k M^2)),
+into a new buffer. A factor never changes the rows another factor object sees: appending from a
+factor that is not the newest of its buffer copies the buffer first.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
 
-__all__ = ["append_rows", "drop_leading"]
+__all__ = ["CholeskyFactor"]
+
+_BLOCK = 256
+_GROWTH = 1.5
 
 
-def append_rows(L: np.ndarray, cross: np.ndarray, corner: np.ndarray) -> np.ndarray:
-    """The factor of ``[[A, C], [C^T, D]]`` from ``L = chol(A)`` (M, M), ``C`` (M, n) and ``D`` (n, n).
+class _Buffer:
+    """A (cap, cap) row-major array and how many of its rows are written."""
 
-    O(M^2 n + n^3): ``L21 = (L^{-1} C)^T``, ``L22 = chol(D - L21 L21^T)``. Raises
-    ``numpy.linalg.LinAlgError`` when the extended matrix is not positive definite.
-    """
-    M, n = cross.shape
-    out = np.zeros((M + n, M + n), order="F")
-    out[:M, :M] = L
-    if M:
-        lower_left = scipy.linalg.solve_triangular(L, cross, lower=True, check_finite=False).T
-        out[M:, :M] = lower_left
-        corner = corner - lower_left @ lower_left.T
-    out[M:, M:] = np.linalg.cholesky(corner)
-    return out
+    def __init__(self, capacity: int) -> None:
+        self.array = np.zeros((capacity, capacity))
+        self.rows = 0
 
 
-def drop_leading(L: np.ndarray, k: int) -> np.ndarray:
-    """The factor of ``A[k:, k:]`` from ``L = chol(A)``: ``L22 L22^T + L21 L21^T`` by k rank-one updates, O(k M^2)."""
-    factor = np.array(L[k:, k:], order="F")
-    for column in np.asarray(L[k:, :k]).T:
-        _rank_one_update(factor, column.copy())
-    return factor
+class CholeskyFactor:
+    """``L`` with ``L L^T = A`` (lower), for solves with A and appends of rows and columns to A."""
+
+    def __init__(self, lapack: tuple[np.ndarray, bool] | None = None, buffer: _Buffer | None = None, size: int = 0) -> None:
+        self._lapack, self._buffer = lapack, buffer
+        self.size = int(lapack[0].shape[0]) if lapack is not None else int(size)
+
+    @classmethod
+    def from_lapack(cls, factor: tuple[np.ndarray, bool]) -> "CholeskyFactor":
+        """Wrap ``scipy.linalg.cho_factor(A, lower=True)``'s result (its upper triangle is ignored)."""
+        return cls(lapack=factor)
+
+    def lower(self) -> np.ndarray:
+        """The factor ``L`` (size, size): a view of the buffer, or LAPACK's array (upper triangle unspecified)."""
+        if self._lapack is not None:
+            return self._lapack[0]
+        return self._buffer.array[: self.size, : self.size]
+
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        """``A^{-1} values`` for values (size,) or (size, k)."""
+        if self._lapack is not None:
+            return scipy.linalg.cho_solve(self._lapack, values, check_finite=False)
+        L, x = self.lower(), np.array(values, dtype=np.float64)
+        blocks = [(s, min(s + _BLOCK, self.size)) for s in range(0, self.size, _BLOCK)]
+        for s, e in blocks:  # L y = b, block rows (views of the buffer: no copy of L)
+            if s:
+                x[s:e] -= L[s:e, :s] @ x[:s]
+            x[s:e] = scipy.linalg.solve_triangular(L[s:e, s:e], x[s:e], lower=True, check_finite=False)
+        for s, e in reversed(blocks):  # L^T x = y
+            if e < self.size:
+                x[s:e] -= L[e:, s:e].T @ x[e:]
+            x[s:e] = scipy.linalg.solve_triangular(L[s:e, s:e], x[s:e], lower=True, trans="T", check_finite=False)
+        return x
+
+    def _writable(self, n: int) -> _Buffer:
+        """A buffer holding this factor in its first ``size`` rows with room for ``n`` more, owned by the result."""
+        buffer = self._buffer
+        if buffer is not None and buffer.rows == self.size and buffer.array.shape[0] >= self.size + n:
+            return buffer
+        capacity = max(int(_GROWTH * (self.size + n)), self.size + n, 8)
+        fresh = _Buffer(capacity)
+        fresh.array[: self.size, : self.size] = self.lower()  # the upper triangle is never read
+        fresh.rows = self.size
+        return fresh
+
+    def appended(self, cross: np.ndarray, corner: np.ndarray) -> "CholeskyFactor":
+        """The factor of ``[[A, C], [C^T, D]]`` for ``C`` (size, n) and ``D`` (n, n).
+
+        ``L21 = (L^{-1} C)^T``, ``L22 = chol(D - L21 L21^T)``. Raises
+        ``numpy.linalg.LinAlgError`` (and changes nothing) when that is not positive definite.
+        """
+        m, n = cross.shape
+        lower_left = self._forward(cross).T if m else np.zeros((n, 0))
+        corner_factor = np.linalg.cholesky(corner - lower_left @ lower_left.T)
+        buffer = self._writable(n)
+        buffer.array[m : m + n, :m] = lower_left
+        buffer.array[m : m + n, m : m + n] = corner_factor
+        buffer.rows = m + n
+        return CholeskyFactor(buffer=buffer, size=m + n)
+
+    def _forward(self, B: np.ndarray) -> np.ndarray:
+        """``L^{-1} B`` for B (size, k)."""
+        if self._lapack is not None:
+            return scipy.linalg.solve_triangular(self._lapack[0], B, lower=True, check_finite=False)
+        L, x = self.lower(), np.array(B, dtype=np.float64)
+        for s in range(0, self.size, _BLOCK):
+            e = min(s + _BLOCK, self.size)
+            if s:
+                x[s:e] -= L[s:e, :s] @ x[:s]
+            x[s:e] = scipy.linalg.solve_triangular(L[s:e, s:e], x[s:e], lower=True, check_finite=False)
+        return x
+
+    def without_leading(self, k: int) -> "CholeskyFactor":
+        """The factor of ``A[k:, k:]``: ``L22 L22^T + L21 L21^T`` by k rank-one updates, O(k M^2), in a new buffer."""
+        L = self.lower()
+        m = self.size - k
+        buffer = _Buffer(max(int(_GROWTH * m), m, 8))
+        block = buffer.array[:m, :m]
+        block[...] = L[k:, k:]  # the upper triangle is never read
+        for column in np.asarray(L[k:, :k]).T:
+            _rank_one_update(block, column.copy())
+        buffer.rows = m
+        return CholeskyFactor(buffer=buffer, size=m)
 
 
 def _rank_one_update(L: np.ndarray, x: np.ndarray) -> None:
-    """In place: ``L`` becomes the factor of ``L L^T + x x^T`` (the standard Givens-like sweep)."""
+    """In place: ``L`` becomes the factor of ``L L^T + x x^T``."""
     for j in range(L.shape[0]):
         r = np.hypot(L[j, j], x[j])
         c, s = r / L[j, j], x[j] / L[j, j]

@@ -21,7 +21,7 @@ import scipy.linalg
 
 from ..base.errors import NonFiniteError, SingularGramError
 from ..blocks.kernels import Kernel, ProductKernel
-from .cholesky import append_rows, drop_leading
+from .cholesky import CholeskyFactor
 from .selection import LeaveOneOutResult, select_by_loo
 
 __all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite"]
@@ -142,7 +142,7 @@ class ExactRepresentation(Representation):
         self.samples = centres  # the scaled sample inputs (here also the centres of the features)
         self.regularization = float(regularization)
         self.n_features = int(centres.shape[0])
-        self.cholesky = self._factor()
+        self.cholesky = CholeskyFactor.from_lapack(self._factor())
 
     def _factor(self) -> tuple[np.ndarray, bool]:
         M, lam = self.n_features, self.regularization
@@ -164,18 +164,18 @@ class ExactRepresentation(Representation):
     def extended(self, Z: np.ndarray, drop: int = 0) -> "ExactRepresentation":
         """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
 
-        The Cholesky factor is downdated (O(drop M^2)) and extended (O(M^2 n)), not recomputed.
+        The Cholesky factor is downdated (O(drop M^2)) and extended in place (O(M^2 n)), not recomputed.
         """
         scaled = Z / self.feature_scale
-        L, centres = np.tril(self.cholesky[0]), self.centres
+        factor, centres = self.cholesky, self.centres
         if drop:
-            L, centres = drop_leading(L, drop), centres[drop:]
+            factor, centres = factor.without_leading(drop), centres[drop:]
         with np.errstate(over="ignore", invalid="ignore"):
             cross, corner = self.kernel.evaluate(centres, scaled), self.kernel.gram(scaled)
         check_finite(cross, "kernel values of the new samples", Z, self.kernel)
         corner.flat[:: corner.shape[0] + 1] += self.regularization
         try:
-            factor = append_rows(L, cross, corner)
+            factor = factor.appended(cross, corner)
         except np.linalg.LinAlgError:
             raise SingularGramError(
                 f"update: the regularised Gram matrix with the new samples is not numerically positive definite "
@@ -183,7 +183,7 @@ class ExactRepresentation(Representation):
             ) from None
         out = copy.copy(self)
         out.centres = out.samples = np.vstack([centres, scaled])
-        out.n_features, out.cholesky = int(out.centres.shape[0]), (factor, True)
+        out.n_features, out.cholesky = int(out.centres.shape[0]), factor
         return out
 
     @staticmethod
@@ -209,7 +209,7 @@ class ExactRepresentation(Representation):
         return self.kernel.evaluate_diag(Z / self.feature_scale)
 
     def solve(self, values: np.ndarray) -> np.ndarray:
-        return scipy.linalg.cho_solve(self.cholesky, values, check_finite=False)
+        return self.cholesky.solve(values)
 
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         return self.solve(features.T).T
