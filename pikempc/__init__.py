@@ -26,7 +26,8 @@ reference
 box
     An :class:`InputBox` of input bounds; an :class:`ActionSet` is a finite set of inputs inside one.
 solver
-    A numerical backend (``"ipopt"``, ``"sqpmethod"``, the LP's ``"highs"``), looked up in the one
+    A numerical backend (``"ipopt"``, ``"sqpmethod"``, the MPC's ``"rti"`` and ``"fatrop"``, the
+    LP's ``"highs"``), looked up in the one
     registry :mod:`pikempc.control.solvers`.
 """
 
@@ -45,7 +46,7 @@ from .embedding import EmbeddedCost, HyperparameterSelection, KernelEmbedding, L
 from .tools import Cost, DiscreteModel, NumericCost, TrackingCost, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ChanceConstraint, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate, tracking_errors
-from .mpc import MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, state_box
+from .mpc import Linearization, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, linearize, state_box
 
 __version__ = "0.1.0"
 
@@ -106,4 +107,6 @@ __all__ = [
     "StateConstraint",
     "state_box",
     "disk",
+    "linearize",
+    "Linearization",
 ]

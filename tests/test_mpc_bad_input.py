@@ -87,7 +87,7 @@ def test_other_arguments(model):
         ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, steps="last")
     with pytest.raises(pk.ValidationError, match=r"penalty: expected a positive"):
         StateConstraint(lambda x: x[0], soft=True, penalty=-1.0)
-    with pytest.raises(pk.ValidationError, match=r"solver: expected one of \['ipopt', 'sqpmethod'\], got 'snopt'"):
+    with pytest.raises(pk.ValidationError, match=r"solver: expected one of \['auto', 'ipopt', 'sqpmethod', 'fatrop', 'rti'\], got 'snopt'"):
         MPCController(MPCProblem(model, horizon=2, stage_cost=stage, n_reference=2), solver="snopt")
     with pytest.raises(pk.ValidationError, match=r"u_init: expected an input inside"):
         MPCController(MPCProblem(model, horizon=2, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX), u_init=[5.0, 0.0])

@@ -68,6 +68,7 @@ def test_horizon_one_matches_continuous_controller(paper_embedding):
     continuous = ContinuousController(ActionSetController(embedding, actions=uc.action_set(), cost=cost), box=uc.INPUT_BOX)
     mpc = MPCController(
         MPCProblem(embedding, horizon=1, stage_cost=cost, input_box=uc.INPUT_BOX),
+        solver="ipopt",
         warm_start=False,
         actions=uc.action_set(),
         solver_options={"ipopt.tol": 1e-8},
@@ -86,8 +87,8 @@ def test_warm_start_reduces_iterations(embedding):
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
     problem = MPCProblem(embedding, horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX)
     kw = dict(x0=uc.X0, n_steps=20, reference=uc.target(20), disturbance=uc.disturbance, rng=2)
-    warm = simulate(uc.true_model(), MPCController(problem, warm_start=True, warm_solver_options={}), **kw)
-    cold = simulate(uc.true_model(), MPCController(problem, warm_start=False), **kw)
+    warm = simulate(uc.true_model(), MPCController(problem, solver="ipopt", warm_start=True, warm_solver_options={}), **kw)
+    cold = simulate(uc.true_model(), MPCController(problem, solver="ipopt", warm_start=False), **kw)
     its_warm = sum(i.iterations for i in warm.infos)
     its_cold = sum(i.iterations for i in cold.infos)
     assert its_warm < 0.9 * its_cold, (its_warm, its_cold)
@@ -113,7 +114,7 @@ def test_warm_start_options_apply_only_to_warm_solves(embedding):
     """WARM_START_IPOPT (mu_init = 1e-6, warm_start_init_point) only where previous duals exist."""
     stage = lambda x, u, r: ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))  # noqa: E731
     problem = MPCProblem(embedding, horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(20))
-    warm, cold = MPCController(problem), MPCController(problem, warm_start=False)
+    warm, cold = MPCController(problem, solver="ipopt"), MPCController(problem, solver="ipopt", warm_start=False)
     # the first step of a run is a cold solve: the same options, so the same iterations and input
     a, b = warm.step(uc.X0, 0), cold.step(uc.X0, 0)
     assert a.info.iterations == b.info.iterations
@@ -130,7 +131,7 @@ def test_warm_start_options_apply_only_to_warm_solves(embedding):
     assert warm.step(x, 4).info.status == "optimal"
     assert log == [("warm", True), ("warm", True), ("cold", False), ("warm", True)]
     # without warm-start options there is one instance
-    assert MPCController(problem, warm_solver_options={}).transcription.warm_solver is None
+    assert MPCController(problem, solver="ipopt", warm_solver_options={}).transcription.warm_solver is None
 
 
 def test_plan_is_consistent_with_the_mean_prediction(embedding):

@@ -34,7 +34,7 @@ def _force_failure(ctrl):
 
 
 def test_failure_uses_the_shifted_previous_plan():
-    ctrl = MPCController(problem())
+    ctrl = MPCController(problem(), solver="ipopt")
     model = uc.true_model()
     x = uc.X0.copy()
     first = ctrl.step(x, 0)
@@ -54,7 +54,7 @@ def test_failure_uses_the_shifted_previous_plan():
 
 
 def test_real_ipopt_failure_on_the_first_step_falls_back_to_u_init():
-    ctrl = MPCController(problem(), solver_options={"ipopt.max_iter": 1}, u_init=[0.5, 1.0])
+    ctrl = MPCController(problem(), solver="ipopt", solver_options={"ipopt.max_iter": 1}, u_init=[0.5, 1.0])
     step = ctrl.step(uc.X0, 0)
     assert step.info.status == "solver_failed" and step.info.fallback
     assert step.info.solver_status == "Maximum_Iterations_Exceeded"
@@ -63,7 +63,7 @@ def test_real_ipopt_failure_on_the_first_step_falls_back_to_u_init():
 
 
 def test_fallback_plan_is_predicted_from_the_measured_state():
-    ctrl = MPCController(problem())
+    ctrl = MPCController(problem(), solver="ipopt")
     model = uc.true_model()
     first = ctrl.step(uc.X0, 0)
     x = model(uc.X0, first.u)[0] + np.array([0.05, -0.05, 0.1])  # a disturbed measurement
@@ -81,7 +81,7 @@ def test_fallback_recomputes_the_slacks_of_the_plan_it_uses():
     pb = MPCProblem(
         uc.true_model(), horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(30), state_constraints=[soft]
     )
-    ctrl = MPCController(pb)
+    ctrl = MPCController(pb, solver="ipopt")
     model = uc.true_model()
     first = ctrl.step(uc.X0, 0)
     assert first.info.status == "optimal" and first.info.max_slack > 0.02
@@ -105,7 +105,7 @@ def test_non_finite_first_step_weights_are_a_reported_failure():
     pb = MPCProblem(
         emb, horizon=3, stage_cost=lambda x, u, r: ca.sumsqr(x[:2] - r[:2]) / r[2] + 1e-3 * ca.sumsqr(u), n_reference=3, input_box=uc.INPUT_BOX
     )
-    ctrl = MPCController(pb)
+    ctrl = MPCController(pb, solver="ipopt")
     first = ctrl.step(uc.X0, 0, np.tile([1.0, 0.5, 1.0], (3, 1)))
     assert first.info.status == "optimal"
     second = ctrl.step(uc.X0, 1, np.tile([1.0, 0.5, 0.0], (3, 1)))

@@ -61,7 +61,7 @@ def controller():
         input_rate=RATE,
         state_constraints=[state_box([-np.inf, -np.inf, -np.inf], [np.inf, X2_MAX, np.inf])],
     )
-    return model, MPCController(problem, solver_options={"ipopt.tol": 1e-10})
+    return model, MPCController(problem, solver="ipopt", solver_options={"ipopt.tol": 1e-10})
 
 
 def test_first_step_matches_opti(controller):
@@ -98,7 +98,7 @@ def test_sqpmethod_matches_ipopt():
     model = uc.true_model()
     problem = MPCProblem(model, horizon=3, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX)
     ref = uc.target(3) + 0.05
-    a = MPCController(problem, solver_options={"ipopt.tol": 1e-10}).step(uc.X0, 0, ref)
+    a = MPCController(problem, solver="ipopt", solver_options={"ipopt.tol": 1e-10}).step(uc.X0, 0, ref)
     b = MPCController(problem, solver="sqpmethod", solver_options={"tol_du": 1e-10, "tol_pr": 1e-10}).step(uc.X0, 0, ref)
     assert a.info.status == "optimal" and b.info.status == "optimal", (a.info.solver_status, b.info.solver_status)
     np.testing.assert_allclose(b.info.predicted_inputs, a.info.predicted_inputs, atol=1e-5)

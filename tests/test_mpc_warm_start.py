@@ -108,8 +108,8 @@ def test_full_shift_needs_no_more_iterations_than_the_partial_one(embedding):
     one more step); asserted loosely."""
     problem = _problem(embedding, soft_chance=False)
     kw = dict(x0=X0, n_steps=20, reference=np.repeat(GOAL, 20, axis=0), disturbance=uc.disturbance, rng=4)
-    full = simulate(uc.true_model(), MPCController(problem), **kw)
-    partial = simulate(uc.true_model(), _partial_shift(MPCController(problem)), **kw)
+    full = simulate(uc.true_model(), MPCController(problem, solver="ipopt"), **kw)
+    partial = simulate(uc.true_model(), _partial_shift(MPCController(problem, solver="ipopt")), **kw)
     its_full, its_partial = (sum(i.iterations for i in r.infos) for r in (full, partial))
     assert sum(full.fallback) <= sum(partial.fallback)
     assert its_full <= its_partial, (its_full, its_partial)

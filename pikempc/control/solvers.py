@@ -9,10 +9,13 @@ Every other module asks this one: no solver name is compared and no ``stats()`` 
   from a previous primal-dual point) and the JIT options. :meth:`NLPBackend.build` constructs
   the ``nlpsol`` (a :class:`~pikempc.SolverError` on failure) and :meth:`NLPBackend.solve` calls
   it and reads the result into one :class:`SolverOutcome`.
+* **MPC solvers** (:data:`MPC_SOLVERS`, :func:`mpc_backend`): the NLP backends, ``"fatrop"``
+  (a stage-wise nlpsol, MPC only) and the real-time iteration ``"rti"`` (:class:`RTIScheme`: one
+  QP per step on a **QP backend**, :data:`QP_SOLVERS`, CasADi ``conic`` plugins).
 * **LP backends** (:data:`LP_BACKENDS`): classes of :class:`LinearProgram`, each built once for a
   size and then solved with new numbers, returning an :class:`LPOutcome`.
 
-A new backend (fatrop, an RTI scheme, another LP code) is one new entry in ``_NLP`` or ``_LP``.
+A new backend is one new entry in ``_NLP``, ``_MPC_NLP``, ``_QP`` or ``_LP``.
 
 >>> backend = nlp_backend("ipopt")                                              # doctest: +SKIP
 >>> solver = backend.build("demo", nlp, backend.options("mpc", {"ipopt.max_iter": 50}))  # doctest: +SKIP
@@ -28,51 +31,21 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_numpy
 from ..base.errors import SolverError, ValidationError
 from .protocol import INFEASIBLE, OPTIMAL, SOLVER_FAILED
+from .solver_types import LinearProgram, LPOutcome, ScipyLP, SolverOutcome, flat, return_status
 
 _Array = np.ndarray
 
-__all__ = ["SolverOutcome", "NLPBackend", "NLP_SOLVERS", "WARM_START_IPOPT", "nlp_backend", "quiet_nlp_options",
+__all__ = ["SolverOutcome", "NLPBackend", "NLP_SOLVERS", "WARM_START_IPOPT", "WARM_START_FATROP", "nlp_backend",
+           "quiet_nlp_options", "QPBackend", "QP_SOLVERS", "qp_backend", "RTIScheme", "MPC_SOLVERS", "mpc_backend", "AUTO", "default_mpc_solver",
            "LPOutcome", "LinearProgram", "HighsLP", "ScipyLP", "LP_BACKENDS", "lp_backend"]
 
 
 # ================================================================================== NLP backends
-@dataclass(frozen=True, eq=False)
-class SolverOutcome:
-    """What one NLP solve returned.
-
-    Attributes
-    ----------
-    success : bool
-        The solver's own verdict (``stats()["success"]``); False when it raised.
-    status : str
-        The solver's return status, or ``"exception: <text>"`` when it raised.
-    iterations : int
-        The solver's iteration count (0 when it raised).
-    x, lam_x, lam_g : ndarray of shape (n_x,), (n_x,), (n_g,) or None
-        Primal solution and multipliers of the bounds and constraints (None when it raised).
-    f : ndarray of shape (1,) or None
-        The objective at ``x`` (None when it raised).
-    """
-
-    success: bool
-    status: str
-    iterations: int
-    x: np.ndarray | None = None
-    lam_x: np.ndarray | None = None
-    lam_g: np.ndarray | None = None
-    f: np.ndarray | None = None
-
-
 def _jit_options() -> dict[str, Any]:
     """CasADi JIT: compile the NLP's functions with the system C compiler (fresh dict per call)."""
     return {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
-
-
-def _flat(value: Any) -> np.ndarray | None:
-    return None if value is None else to_numpy(value).ravel()
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,12 +62,16 @@ class NLPBackend:
         Options per purpose (``"one_step"``, ``"mpc"``).
     warm_start : dict
         Options of solves that start from a previous primal-dual point (empty: none).
+    stagewise : bool
+        The plugin needs the NLP in stage order with the manual structure options
+        (``structure_detection``, ``N``, ``nx``, ``nu``, ``ng``; :mod:`pikempc.mpc.stages`).
     """
 
     name: str
     quiet: Mapping[str, Any]
     tuning: Mapping[str, Mapping[str, Any]]
     warm_start: Mapping[str, Any] = field(default_factory=dict)
+    stagewise: bool = False
 
     def options(self, purpose: str | None = None, extra: Mapping[str, Any] | None = None, jit: bool = False) -> dict[str, Any]:
         """The ``nlpsol`` options: quiet, then JIT, then the tuning of ``purpose``, then ``extra``.
@@ -150,12 +127,12 @@ class NLPBackend:
             return SolverOutcome(False, f"exception: {exc}", 0)
         return SolverOutcome(
             success=bool(stats.get("success", False)),
-            status=str(stats.get("return_status", "")),
+            status=return_status(stats),
             iterations=int(stats.get("iter_count", 0)),
-            x=_flat(sol.get("x")),
-            lam_x=_flat(sol.get("lam_x")),
-            lam_g=_flat(sol.get("lam_g")),
-            f=_flat(sol.get("f")),
+            x=flat(sol.get("x")),
+            lam_x=flat(sol.get("lam_x")),
+            lam_g=flat(sol.get("lam_g")),
+            f=flat(sol.get("f")),
         )
 
 
@@ -211,54 +188,141 @@ def quiet_nlp_options(solver: str, extra: Mapping[str, Any] | None = None, jit: 
     return nlp_backend(solver).options(None, extra, jit=jit)
 
 
-# =================================================================================== LP backends
+#: fatrop's options of the warm solves: a small initial barrier and bound push (fatrop has no
+#: ``warm_start_init_point``; it starts from the given primal point and multipliers).
+WARM_START_FATROP: dict[str, Any] = {"fatrop.mu_init": 1e-6, "fatrop.bound_push": 1e-9}
+
+#: MPC-only NLP backends: fatrop needs the stage structure that only the MPC NLP has.
+_MPC_NLP: dict[str, NLPBackend] = {
+    "fatrop": NLPBackend(
+        "fatrop",
+        quiet={"fatrop.print_level": 0, "print_time": False},
+        tuning={"mpc": {"fatrop.tol": 1e-6, "fatrop.max_iter": 200, "expand": True}},
+        warm_start=WARM_START_FATROP,
+        stagewise=True,
+    ),
+}
+
+
+# ==================================================================================== QP backends
 @dataclass(frozen=True, eq=False)
-class LPOutcome:
-    """What one LP solve returned.
-
-    Attributes
-    ----------
-    status : str
-        ``"optimal"``, ``"infeasible"`` or ``"solver_failed"``.
-    x : ndarray of shape (n_x,) or None
-        The solution (None unless ``status == "optimal"``).
-    message : str
-        The solver's own status text.
-    """
-
-    status: str
-    x: np.ndarray | None
-    message: str
-
-
-class LinearProgram:
-    r"""An LP of a fixed size, built once: :math:`\min c^\top x` s.t. :math:`A_{eq} x = b_{eq}`,
-    :math:`A_{ub} x \le b_{ub}`, :math:`0 \le x \le ub`.
+class QPBackend:
+    """One CasADi ``conic`` plugin: its quiet options, its construction and its result.
 
     Parameters
     ----------
-    n_x, n_eq, n_ub : int
-        Numbers of variables, equality rows and inequality rows.
-    label : str
-        Name of the underlying solver object (where the backend has one).
-
-    Attributes
-    ----------
     name : str
-        The registry name of the backend.
+        The registry name, also the CasADi plugin name.
+    quiet : dict
+        Options that silence the plugin (``error_on_fail: False`` is added by :meth:`options`).
+    stagewise : bool
+        The plugin needs the QP in stage order (HPIPM); see :class:`NLPBackend`.
     """
 
-    name = ""
+    name: str
+    quiet: Mapping[str, Any]
+    stagewise: bool = False
 
-    def __init__(self, n_x: int, n_eq: int, n_ub: int, label: str = "lp") -> None:
-        self.n_x, self.n_eq, self.n_ub = int(n_x), int(n_eq), int(n_ub)
+    def options(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Quiet options, ``error_on_fail: False``, then ``extra``."""
+        return {**self.quiet, "error_on_fail": False, **(extra or {})}
 
-    def solve(self, c: _Array, A_eq: _Array, b_eq: _Array, A_ub: _Array, b_ub: _Array, ub: _Array | None = None) -> LPOutcome:
-        """Solve for costs ``c`` (n_x,), rows ``A_eq`` (n_eq, n_x), ``A_ub`` (n_ub, n_x) and their
-        right-hand sides; ``ub`` (n_x,) upper bounds (entries ``inf`` or 0), None: unbounded."""
-        raise NotImplementedError
+    def build(self, name: str, h: ca.Sparsity, a: ca.Sparsity, options: Mapping[str, Any]) -> ca.Function:
+        """``casadi.conic`` for Hessian sparsity ``h`` and constraint-Jacobian sparsity ``a``, or a SolverError."""
+        try:
+            return ca.conic(name, self.name, {"h": h, "a": a}, options)
+        except RuntimeError as exc:
+            raise SolverError(f"solver: cannot build CasADi conic {self.name!r} with options {dict(options)}: {exc}") from None
+
+    def solve(self, solver: Any, **inputs: Any) -> SolverOutcome:
+        """Call ``solver(**inputs)`` (h, g, a, lba, uba, lbx, ubx, ...); ``lam_g`` is the QP's ``lam_a``."""
+        try:
+            sol = solver(**inputs)
+            stats = solver.stats()
+        except RuntimeError as exc:
+            return SolverOutcome(False, f"exception: {exc}", 0)
+        return SolverOutcome(
+            success=bool(stats.get("success", False)),
+            status=return_status(stats),
+            iterations=int(stats.get("iter_count", 1)),
+            x=flat(sol.get("x")),
+            lam_x=flat(sol.get("lam_x")),
+            lam_g=flat(sol.get("lam_a")),
+            f=flat(sol.get("cost")),
+        )
 
 
+_QP: dict[str, QPBackend] = {
+    "qrqp": QPBackend("qrqp", {"print_iter": False, "print_header": False, "print_info": False}),
+    "osqp": QPBackend("osqp", {"osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8}}),
+    "hpipm": QPBackend("hpipm", {"hpipm": {"iter_max": 100}}, stagewise=True),
+}
+
+#: Names of the QP backends, in registry order.
+QP_SOLVERS: tuple[str, ...] = tuple(_QP)
+
+
+def qp_backend(name: str) -> QPBackend:
+    """The QP backend called ``name``, or a :class:`~pikempc.ValidationError` naming the choices."""
+    if name not in QP_SOLVERS:
+        raise ValidationError(f"qpsol: expected one of {list(QP_SOLVERS)}, got {name!r}")
+    return _QP[name]
+
+
+# ============================================================================ real-time iteration
+@dataclass(frozen=True, eq=False)
+class RTIScheme:
+    """The real-time iteration: one SQP step (one QP) per control step, and its defaults.
+
+    Parameters
+    ----------
+    name : str
+    qpsol : str
+        Default QP backend (:data:`QP_SOLVERS`).
+    fallback : str
+        Default NLP backend of the cold starts and of the steps whose QP fails.
+    convexify_margin : float
+        Smallest eigenvalue of each block of the QP Hessian (eigenvalue clipping).
+    iterations : int
+        SQP steps per control step (1: the real-time iteration proper; the default 2 keeps the
+        closed-loop tracking error within 5 % of IPOPT's, see :class:`~pikempc.MPCController`).
+    """
+
+    name: str = "rti"
+    qpsol: str = "qrqp"
+    fallback: str = "ipopt"
+    convexify_margin: float = 1e-7
+    iterations: int = 2
+
+
+_RTI = RTIScheme()
+
+#: Names the MPC controller accepts: the NLP backends, fatrop and the real-time iteration.
+MPC_SOLVERS: tuple[str, ...] = NLP_SOLVERS + tuple(_MPC_NLP) + (_RTI.name,)
+
+
+#: The MPC controller's default solver name: resolved by :func:`default_mpc_solver`.
+AUTO = "auto"
+
+
+def default_mpc_solver(nonlinear_inequalities: bool) -> str:
+    """``"auto"`` resolved: IPOPT when the problem has nonlinear inequality rows (state or chance
+    constraints: a fixed number of SQP steps does not make them hold), else the RTI."""
+    return _NLP["ipopt"].name if nonlinear_inequalities else _RTI.name
+
+
+def mpc_backend(name: str) -> NLPBackend | RTIScheme:
+    """The MPC solver called ``name`` (an NLPBackend or the RTIScheme), or a ValidationError naming the choices."""
+    if name in NLP_SOLVERS:
+        return _NLP[name]
+    if name in _MPC_NLP:
+        return _MPC_NLP[name]
+    if name == _RTI.name:
+        return _RTI
+    raise ValidationError(f"solver: expected one of {[AUTO, *MPC_SOLVERS]}, got {name!r}")
+
+
+# =================================================================================== LP backends
 class HighsLP(LinearProgram):
     """CasADi's ``highs`` conic plugin, built once (silent, ``error_on_fail: False``)."""
 
@@ -285,29 +349,6 @@ class HighsLP(LinearProgram):
         if not stats.get("success", False):
             return LPOutcome(INFEASIBLE if "infeasible" in message.lower() else SOLVER_FAILED, None, message)
         return LPOutcome(OPTIMAL, np.asarray(sol["x"]).ravel(), message)
-
-
-class ScipyLP(LinearProgram):
-    """``scipy.optimize.linprog`` with its HiGHS method (set up anew at each call)."""
-
-    name = "scipy"
-
-    def solve(self, c: _Array, A_eq: _Array, b_eq: _Array, A_ub: _Array, b_ub: _Array, ub: _Array | None = None) -> LPOutcome:
-        from scipy.optimize import linprog
-
-        bounds = (0.0, None) if ub is None else [(0.0, None if np.isposinf(u) else u) for u in ub]
-        res = linprog(
-            c,
-            A_ub=A_ub if self.n_ub else None,
-            b_ub=b_ub if self.n_ub else None,
-            A_eq=A_eq if self.n_eq else None,
-            b_eq=b_eq if self.n_eq else None,
-            bounds=bounds,
-            method="highs",
-        )
-        if res.status == 0:
-            return LPOutcome(OPTIMAL, res.x, str(res.message))
-        return LPOutcome(INFEASIBLE if res.status == 2 else SOLVER_FAILED, None, str(res.message))
 
 
 _LP: dict[str, type[LinearProgram]] = {"highs": HighsLP, "scipy": ScipyLP}

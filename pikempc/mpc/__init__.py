@@ -3,7 +3,7 @@
 :class:`MPCProblem` states the problem (prediction model, horizon, costs of (x, u, reference),
 input box and rate limits, state and chance constraints, a stored reference that shifts with
 the step index); :class:`MPCController` transcribes it once into a multiple-shooting CasADi NLP
-(IPOPT or sqpmethod) and implements the controller protocol of :mod:`pikempc.control`, so it runs
+(solved by the real-time iteration, IPOPT, sqpmethod or fatrop; :data:`MPC_SOLVERS`) and implements the controller protocol of :mod:`pikempc.control`, so it runs
 in :func:`pikempc.simulate`. The first predicted step uses the embedded expectation of the stage
 cost exactly; later steps propagate the embedding's mean (an approximation, see
 :mod:`pikempc.mpc.prediction`).
@@ -15,9 +15,10 @@ cost exactly; later steps propagate the embedding's mean (an approximation, see
 >>> step.u, step.info.predicted_states, step.info.status              # doctest: +SKIP
 """
 
-from ..control.solvers import NLP_SOLVERS, WARM_START_IPOPT
+from ..control.solvers import MPC_SOLVERS, NLP_SOLVERS, WARM_START_IPOPT
 from .constraints import DEFAULT_EPS, ChanceConstraint, StateConstraint, disk, state_box
 from .controller import MPCController
+from .linearize import Linearization, linearize, lqr_terminal_cost
 from .prediction import PredictionModel
 from .problem import MPCProblem
 from .result import MPCStepInfo
@@ -31,6 +32,10 @@ __all__ = [
     "PredictionModel",
     "Transcription",
     "NLP_SOLVERS",
+    "MPC_SOLVERS",
+    "Linearization",
+    "linearize",
+    "lqr_terminal_cost",
     "StateConstraint",
     "ChanceConstraint",
     "state_box",

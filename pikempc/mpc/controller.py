@@ -12,11 +12,12 @@ from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import make_action_values
 from ..control.seeding import ActionSeeder
 from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
-from ..control.solvers import WARM_START_IPOPT, SolverOutcome, nlp_backend
+from ..control.solvers import AUTO, WARM_START_IPOPT, SolverOutcome, default_mpc_solver
+from .engines import make_engine
 from ..embedding.estimator import KernelEmbedding
 from .problem import MPCProblem
 from .result import MPCStepInfo
-from .transcription import Transcription, column
+from .transcription import Transcription
 
 __all__ = ["MPCController", "WARM_START_IPOPT"]
 
@@ -31,9 +32,32 @@ class MPCController(ControllerBase):
     Parameters
     ----------
     problem : MPCProblem
-    solver : {"ipopt", "sqpmethod"}
+    solver : {"auto", "rti", "ipopt", "sqpmethod", "fatrop"}, default "auto"
+        ``"auto"``: ``"rti"``, or ``"ipopt"`` when the problem has state or chance constraints
+        (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
+        RTI violates hard state constraints and chance constraints that IPOPT keeps).
+        ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
+        solution and multipliers, ``iterations`` SQP steps (default 2), each one QP (default
+        ``qrqp``; ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Lagrangian Hessian
+        and linearised constraints. **Fallback:** the first step of a run (no previous solution),
+        every step with ``warm_start=False``, and any step whose QP fails is a full solve of the
+        ``fallback`` NLP backend (default IPOPT, warm-started where it can be; the step's
+        ``details["solver_fallback"]`` says so); if that fails too, the failure rule below.
+        ``"ipopt"``, ``"sqpmethod"``: a full ``nlpsol`` solve per step. ``"fatrop"``: the
+        structure-exploiting interior point on the NLP in stage order (:mod:`pikempc.mpc.stages`;
+        not with ``input_rate``, whose rows couple stages). **The default** is the fastest
+        configuration whose closed-loop tracking error stays within 5 % of IPOPT's (without state
+        or chance constraints), measured by
+        ``examples/benchmark_mpc.py`` (unicycle, M = 500, H = 10, 3 runs of 60 steps each, all
+        solvers in one run, load average 1.3 on 2 cores): median / p99 step IPOPT 15.9 / 99 ms,
+        fatrop 22.6 / 112 ms (error +1.9 %), RTI with one QP per step 2.1 / 60 ms (error
+        +9.3 %: too far), **RTI with two 3.8 / 75 ms (error +3.3 %, 4.2x faster than IPOPT)**,
+        RTI on HPIPM 2.5 / 101 ms (12 QP failures, error +8.7 %). The p99 includes the cold
+        first step of each run (an IPOPT solve); after it the RTI's p99 is 15 ms.
     solver_options : dict, optional
-        Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``.
+        Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
+        keys ``iterations``, ``qpsol``, ``qpsol_options``, ``fallback``, ``fallback_options``
+        and ``convexify_margin`` (:data:`pikempc.mpc.engines.RTI_OPTIONS`).
     warm_start : bool, default True
         Start each solve from the previous plan shifted by one step (its last input repeated,
         its last state extended by the mean prediction) and from its shifted multipliers.
@@ -51,7 +75,7 @@ class MPCController(ControllerBase):
     warm_solver_options : dict, optional
         Solver options of the warm solves only (those with a previous solution's multipliers);
         default the backend's warm-start options of :mod:`pikempc.control.solvers`
-        (:data:`WARM_START_IPOPT` with IPOPT, none with sqpmethod). ``solver_options``
+        (:data:`WARM_START_IPOPT` with IPOPT and as RTI's fallback, none with sqpmethod). ``solver_options``
         take precedence. ``{}``: warm solves use the same options as cold ones (then only the
         shifted start differs).
 
@@ -75,7 +99,7 @@ class MPCController(ControllerBase):
         self,
         problem: MPCProblem,
         *,
-        solver: str = "ipopt",
+        solver: str = AUTO,
         solver_options: dict[str, Any] | None = None,
         warm_start: bool = True,
         u_init: Any = None,
@@ -91,17 +115,14 @@ class MPCController(ControllerBase):
         self.horizon = self.reference_horizon = problem.horizon
         self.warm_start = bool(warm_start)
         start = time.perf_counter()
-        self._backend = backend = nlp_backend(solver)
-        if warm_solver_options is None:
-            warm_solver_options = backend.warm_start
-        warm_options = dict(warm_solver_options) if self.warm_start else {}
-        options = dict(solver_options or {})
+        nonlinear = bool(problem.state_constraints or problem.chance_constraints)
+        #: The solver name in use (``"auto"`` resolved).
+        self.solver = default_mpc_solver(nonlinear) if solver == AUTO else str(solver)
         self.transcription = tr = Transcription(problem)
-        # two nlpsol instances on one NLP graph, both built once: cold solves, and (with warm-start
-        # options) solves from a previous primal-dual point; the user's options take precedence
-        tr.solver = backend.build("mpc", tr.nlp, backend.options("mpc", options))
-        if warm_options:
-            tr.warm_solver = backend.build("mpc_warm", tr.nlp, backend.options("mpc", {**warm_options, **options}))
+        # the solver's engine, built once: for an nlpsol two instances on one NLP graph (cold solves,
+        # and with warm-start options solves from a previous primal-dual point), for "rti" its QP
+        # and its fallback nlpsol; the user's options take precedence
+        self._engine = make_engine(self.solver, tr, dict(solver_options or {}), warm_solver_options, self.warm_start)
         pred = problem.prediction
         #: The first-step embedded cost of the state part l(y, 0, r) (the embedding's EmbeddedCost), or None.
         self.embedded_cost = self.transcription.first_step
@@ -127,7 +148,7 @@ class MPCController(ControllerBase):
         self.reset()
 
     def __repr__(self) -> str:
-        return f"MPCController({self.problem!r}, solver={self._backend.name!r}, warm_start={self.warm_start})"
+        return f"MPCController({self.problem!r}, solver={self.solver!r}, warm_start={self.warm_start})"
 
     def reset(self) -> None:
         """Forget the previous plan and input (before a new closed-loop run)."""
@@ -195,11 +216,11 @@ class MPCController(ControllerBase):
             weights = None if self.embedded_cost is None else self.embedded_cost.weights_at(ref[0])
         except NonFiniteError as exc:  # the stage cost is not finite on the samples: no first-step cost
             weights, failure = np.zeros(tr.n_weights), f"weights: {exc}"
-        p = tr.parameters(x, ref, weights)
-        sol, success, solver_status, iterations = None, False, failure or "", 0
+        p = tr.parameters(x, ref, weights, self._u_prev)
+        sol, success, solver_status, iterations, solver_fallback = None, False, failure or "", 0, False
         if failure is None:
             sol = self._solve(x, ref, weights, p)
-            success, solver_status, iterations = sol.success, sol.status, sol.iterations
+            success, solver_status, iterations, solver_fallback = sol.success, sol.status, sol.iterations, sol.fallback
         if success and sol is not None and sol.x is not None:
             w = sol.x
             U, X, S = tr.unpack(w)
@@ -225,7 +246,7 @@ class MPCController(ControllerBase):
             cost=cost,
             solve_time=time.perf_counter() - start,
             fallback=fallback,
-            details={"iterations": iterations, "solver_status": solver_status},
+            details={"iterations": iterations, "solver_status": solver_status, "solver_fallback": solver_fallback},
             predicted_states=np.vstack([x[None, :], X]),
             predicted_inputs=U.copy(),
             iterations=iterations,
@@ -248,11 +269,9 @@ class MPCController(ControllerBase):
             if self._u_prev is not None:
                 lbg[tr.rate_first_index] = self._u_prev - self.problem.input_rate
                 ubg[tr.rate_first_index] = self._u_prev + self.problem.input_rate
-        duals = {} if self._duals is None else {"lam_x0": column(self._duals[0]), "lam_g0": column(self._duals[1])}
-        # the warm-start options only where there is a previous primal-dual point to start from
-        solver = tr.warm_solver if duals and tr.warm_solver is not None else tr.solver
-        args = {"x0": tr.pack(U0, X0, S0), "lbx": tr.lbw, "ubx": tr.ubw, "lbg": lbg, "ubg": ubg, "p": p}
-        return self._backend.solve(solver, **{k: column(v) for k, v in args.items()}, **duals)
+        # the warm-start options (and RTI's single QP) only where there is a previous primal-dual point
+        duals = {} if self._duals is None else {"lam_x0": self._duals[0], "lam_g0": self._duals[1]}
+        return self._engine.solve(x0=tr.pack(U0, X0, S0), lbx=tr.lbw, ubx=tr.ubw, lbg=lbg, ubg=ubg, p=p, **duals)
 
     def _feasible_inputs(self, U: np.ndarray) -> np.ndarray:
         """Remove the solver's rounding outside the box and the first-step rate limit."""

@@ -16,6 +16,7 @@ from ..tools.stage_cost import StageCost, scalar_expression
 from ..embedding.estimator import KernelEmbedding
 from ..tools.discrete_model import DiscreteModel
 from .constraints import ChanceConstraint, StateConstraint
+from .linearize import lqr_terminal_cost
 from .prediction import PredictionModel
 
 __all__ = ["MPCProblem"]
@@ -61,8 +62,20 @@ class MPCProblem:
         r: n_reference), or a :class:`~pikempc.control.TrackingCost` (``l = c(x; r)``). With an
         embedding, ``l`` must be additively separable in ``x`` and ``u`` (e.g. tracking plus
         input penalty) so that its first-step expectation is exact; this is checked.
-    terminal_cost : callable, optional
-        ``V(x, r) -> CasADi scalar`` with ``r`` the last reference row.
+    terminal_cost : callable or "lqr", optional
+        ``V(x, r) -> CasADi scalar`` with ``r`` the last reference row. ``"lqr"``:
+        ``(x - x*)^T P (x - x*)`` with ``P`` from ``control.dlqr`` of the prediction linearised
+        at the equilibrium ``lqr_target = (x*, u*)`` (:func:`~pikempc.mpc.linearize.lqr_terminal_cost`;
+        a ValidationError when ``f(x*, u*) != x*``).
+    lqr_target : (array_like, array_like), optional
+        ``(x*, u*)`` for ``terminal_cost="lqr"`` (required there).
+    lqr_weights : (array_like, array_like), optional
+        ``(Q, R)`` for ``terminal_cost="lqr"``; default the stage cost's Hessians in ``x`` and
+        ``u`` at ``(x*, u*)`` and reference 0 (exact for a quadratic stage cost).
+    input_change_penalty : array_like of shape (n_inputs,), optional
+        Weights ``w`` of the cost ``sum_k sum_i w_i (u_k - u_{k-1})_i^2`` over the horizon,
+        ``u_{-1}`` the input applied at the previous step (no term for ``u_0`` on the first
+        step of a run); a soft companion of the hard ``input_rate``.
     n_reference : int, optional
         Width of a reference row; taken from a TrackingCost, default 0 otherwise.
     input_box : InputBox or (low, high), optional
@@ -86,13 +99,16 @@ class MPCProblem:
         *,
         horizon: int,
         stage_cost: Callable[..., Any] | TrackingCost,
-        terminal_cost: Callable[..., Any] | None = None,
+        terminal_cost: Callable[..., Any] | str | None = None,
         n_reference: int | None = None,
         input_box: InputBox | tuple[Sequence[float], Sequence[float]] | None = None,
         input_rate: Sequence[float] | None = None,
         state_constraints: Sequence[StateConstraint] = (),
         chance_constraints: Sequence[ChanceConstraint] = (),
         reference: Any = None,
+        lqr_target: tuple[Any, Any] | None = None,
+        lqr_weights: tuple[Any, Any] | None = None,
+        input_change_penalty: Sequence[float] | None = None,
         **kwargs: Any,
     ) -> None:
         check_kwargs_empty(kwargs, "MPCProblem()")
@@ -104,6 +120,12 @@ class MPCProblem:
         self.stage_cost = StageCost(stage_cost, n_states=self.n_states, n_inputs=self.n_inputs, n_reference=n_reference)
         self.n_reference = self.stage_cost.n_reference
         self.stage = self.stage_cost.function
+        #: The LQR terminal weight ``P`` (None unless ``terminal_cost="lqr"``).
+        self.lqr_P: np.ndarray | None = None
+        if isinstance(terminal_cost, str):
+            terminal_cost = self._lqr_terminal(terminal_cost, lqr_target, lqr_weights)
+        elif lqr_target is not None or lqr_weights is not None:
+            raise ValidationError("lqr_target, lqr_weights: only with terminal_cost='lqr'")
         self.terminal = None if terminal_cost is None else _terminal_function(terminal_cost, self.n_states, self.n_reference)
         self.separable = self.stage_cost.separable
         if self.prediction.is_embedding and not self.separable:
@@ -114,6 +136,7 @@ class MPCProblem:
             )
         self.input_box = _input_box(input_box, self.n_inputs)
         self.input_rate = None if input_rate is None else _input_rate(input_rate, self.n_inputs)
+        self.input_change_penalty = None if input_change_penalty is None else _change_penalty(input_change_penalty, self.n_inputs)
         self.state_constraints = _typed(state_constraints, StateConstraint, "state_constraints")
         self.chance_constraints = _typed(chance_constraints, ChanceConstraint, "chance_constraints")
         for c in self.chance_constraints:
@@ -126,6 +149,23 @@ class MPCProblem:
             f"MPCProblem({kind}, horizon={self.horizon}, n_reference={self.n_reference}, "
             f"state_constraints={len(self.state_constraints)}, chance_constraints={len(self.chance_constraints)})"
         )
+
+    def _lqr_terminal(self, name: str, target: Any, weights: Any) -> Callable[..., Any]:
+        if name != "lqr":
+            raise ValidationError(f"terminal_cost: expected a callable V(x, r) or 'lqr', got {name!r}")
+        if target is None or len(target) != 2:
+            raise ValidationError("lqr_target: terminal_cost='lqr' needs the equilibrium (x*, u*) as lqr_target=(state, input)")
+        x_t = as_point(target[0], "lqr_target state", self.n_states)
+        u_t = as_point(target[1], "lqr_target input", self.n_inputs)
+        if weights is None:
+            x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
+            l = self.stage(x, u, ca.DM.zeros(self.n_reference))
+            hx = ca.Function("hx", [x, u], [ca.hessian(l, x)[0], ca.hessian(l, u)[0]])
+            weights = tuple(np.asarray(m.full()) for m in hx(x_t, u_t))
+        elif len(weights) != 2:
+            raise ValidationError("lqr_weights: expected a pair (Q, R)")
+        V, self.lqr_P = lqr_terminal_cost(self.prediction, x_t, u_t, weights[0], weights[1])
+        return V
 
     # ---------------------------------------------------------------- references
     def _check_stored_reference(self, reference: Any) -> Any:
@@ -196,6 +236,17 @@ def _input_rate(rate: Any, n_u: int) -> np.ndarray:
         raise ShapeError(f"input_rate: expected {n_u} entries (one per input), got {arr.shape[0]}")
     if np.any(np.isnan(arr)) or np.any(arr <= 0):
         raise ValidationError(f"input_rate: expected positive limits (inf for none), got {arr.tolist()}")
+    return arr
+
+
+def _change_penalty(weights: Any, n_u: int) -> np.ndarray:
+    arr = np.asarray(weights, dtype=np.float64).ravel()
+    if arr.shape == (1,) and n_u > 1:
+        arr = np.repeat(arr, n_u)
+    if arr.shape != (n_u,):
+        raise ShapeError(f"input_change_penalty: expected {n_u} weights (one per input), got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValidationError(f"input_change_penalty: expected finite weights >= 0, got {arr.tolist()}")
     return arr
 
 

@@ -2,9 +2,10 @@ r"""Multiple-shooting transcription of an :class:`~pikempc.mpc.MPCProblem` into 
 
 Decision variables ``w = [vec(U), vec(X), s]``: inputs ``u_0..u_{H-1}`` (n_inputs x H), predicted
 states ``x_1..x_H`` (n_states x H) and the slacks of soft constraints. Parameters
-``p = [x_0, vec(R), a]``: the current state, the H reference rows (n_reference x H) and, with an
-embedding, the first-step feature weights ``a`` of the embedded stage cost (n_features; from
-:attr:`Transcription.first_step`). The embedding's symbolic terms ``(K(x_0, u_0), f~(x_0, u_0))``
+``p = [x_0, vec(R), a, u_prev]``: the current state, the H reference rows (n_reference x H), with an
+embedding the first-step feature weights ``a`` of the embedded stage cost (n_features; from
+:attr:`Transcription.first_step`), and with an ``input_change_penalty`` the previous input and a
+flag (0 on the first step of a run). The embedding's symbolic terms ``(K(x_0, u_0), f~(x_0, u_0))``
 are built once and shared by the first-step embedded cost, the first mean prediction and the
 first-step chance constraints. Everything is SX, built once;
 each control step only calls the solver with new numbers. The transcription builds no solver:
@@ -126,6 +127,15 @@ class Transcription:
             f = f + pb.stage(X[:, k], U[:, k], R[:, k])
         if pb.terminal is not None:
             f = f + pb.terminal(X[:, H - 1], R[:, H - 1])
+        # --- penalty on input changes: u_0 against the previous input (parameters u_prev and
+        # has_prev, 0 on the first step of a run), then the differences along the plan
+        self.n_change = 0 if pb.input_change_penalty is None else n_u + 1
+        u_prev = ca.SX.sym("u_prev", self.n_change)
+        if self.n_change:
+            wc = ca.DM(pb.input_change_penalty)
+            f = f + u_prev[n_u] * ca.dot(wc, (u0 - u_prev[:n_u]) ** 2)
+            for k in range(1, H):
+                f = f + ca.dot(wc, (U[:, k] - U[:, k - 1]) ** 2)
 
         # --- dynamics (multiple shooting)
         g.append(X[:, 0] - x1_mean)
@@ -192,7 +202,7 @@ class Transcription:
                 lay.soft_rows.append((lay.w_blocks[-1][0], slice(start, lay.n_g)))
 
         w = ca.vertcat(ca.vec(U), ca.vec(X), *slacks)
-        p = ca.vertcat(x0, ca.vec(R), a)
+        p = ca.vertcat(x0, ca.vec(R), a, u_prev)
         self.slack_index = slice((n_u + n_x) * H, lay.n_w)
         self.n_w, self.n_g, self.n_p = lay.n_w, lay.n_g, p.numel()
         #: per-step blocks ``(slice, n_per_step)`` of ``w`` (inputs, states, every slack vector) and of
@@ -223,11 +233,16 @@ class Transcription:
         self.nlp = {"x": w, "p": p, "f": self.objective(w, p), "g": self.constraints(w, p)}
 
     # ---------------------------------------------------------------- packing
-    def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-        """``p`` for a state (n_states,), reference rows (H, n_reference) and weights (n_features,)."""
+    def parameters(
+        self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, u_prev: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``p`` for a state (n_states,), reference rows (H, n_reference), weights (n_features,) and
+        the previous input (n_inputs,; None on the first step), used by ``input_change_penalty``."""
         parts = [x0, reference.reshape(self.H, self.n_r).ravel()]  # column k of R is row k: vec(R) = rows stacked
         if self.n_weights:
             parts.append(weights)
+        if self.n_change:
+            parts += [np.zeros(self.n_u), [0.0]] if u_prev is None else [u_prev, [1.0]]
         return np.concatenate(parts)
 
     def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:

@@ -1,0 +1,127 @@
+r"""The real-time iteration (RTI): one SQP step of the MPC NLP per control step.
+
+At the linearisation point :math:`(\bar w, \bar\lambda)` (the previous solution shifted by one
+step and its shifted multipliers) the QP
+
+.. math:: \min_{d}\ \tfrac12 d^\top \mathcal H d + \nabla f(\bar w)^\top d
+          \quad\text{s.t.}\quad lbg - g(\bar w) \le \nabla g(\bar w)\, d \le ubg - g(\bar w),\quad
+          lbw - \bar w \le d \le ubw - \bar w
+
+is solved once and the full step taken: :math:`w = \bar w + d`, the QP's multipliers the new
+:math:`\lambda`. :math:`\mathcal H` is the Hessian of the Lagrangian
+:math:`f + \bar\lambda^\top g` made positive definite by eigenvalue clipping on each of its
+diagonal blocks (found once from its sparsity: in multiple shooting one block per stage), so the
+clipped matrix keeps the block sparsity. A fixed point (:math:`d = 0`) is a KKT point of the NLP,
+so repeated iterations at one state converge to the NLP's solution (locally).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+from ..base.errors import ValidationError
+from ..control.solvers import QPBackend, SolverOutcome
+from .stages import StageOrder
+from .transcription import Transcription, column
+
+__all__ = ["RealTimeIteration"]
+
+
+class RealTimeIteration:
+    """The QP of the MPC NLP at a point, built once, and one SQP step from any point.
+
+    Parameters
+    ----------
+    transcription : Transcription
+    qp : QPBackend
+        The QP solver (with ``qp.stagewise`` the QP is posed in stage order, HPIPM's).
+    qp_options : dict, optional
+        Options of the ``conic`` plugin, merged over the backend's quiet options.
+    convexify_margin : float, default 1e-7
+        Smallest eigenvalue of every diagonal block of the Hessian.
+    """
+
+    def __init__(
+        self, transcription: Transcription, qp: QPBackend, *, qp_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7
+    ) -> None:
+        margin = float(convexify_margin)
+        if not np.isfinite(margin) or margin <= 0:
+            raise ValidationError(f"convexify_margin: expected a positive number, got {convexify_margin!r}")
+        self.margin = margin
+        self.transcription = tr = transcription
+        self.order = StageOrder(tr, negate_gaps=True) if qp.stagewise else None
+        nlp = tr.nlp if self.order is None else self.order.nlp(tr.nlp)
+        w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        lam = ca.SX.sym("lam_g", g.numel())
+        hess = ca.hessian(f + ca.dot(lam, g), w)[0]
+        jac = ca.jacobian(g, w)
+        n = w.numel()
+        rows, cols = hess.sparsity().get_triplet()
+        pattern = csr_matrix((np.ones(len(rows) + n), (np.r_[rows, np.arange(n)], np.r_[cols, np.arange(n)])), shape=(n, n))
+        n_blocks, labels = connected_components(pattern, directed=False)
+        self.blocks = [np.flatnonzero(labels == b) for b in range(n_blocks)]
+        dense_rows = np.concatenate([np.repeat(b, b.size) for b in self.blocks])
+        dense_cols = np.concatenate([np.tile(b, b.size) for b in self.blocks])
+        self.h_sparsity = ca.Sparsity.triplet(n, n, dense_rows.tolist(), dense_cols.tolist())
+        self._h_rows, self._h_cols = (np.asarray(v) for v in self.h_sparsity.get_triplet())
+        self.data = ca.Function("rti_qp_data", [w, p, lam], [hess, ca.gradient(f, w), jac, g], ["w", "p", "lam_g"], ["H", "grad_f", "A", "g"])
+        self.qp = qp
+        self.solver = qp.build("rti_qp", self.h_sparsity, jac.sparsity(), qp.options({**self._structure(), **(qp_options or {})}))
+
+    def _structure(self) -> dict[str, Any]:
+        if self.order is None:
+            return {}
+        o = self.order.options()
+        if o["nu"][-1]:
+            raise ValidationError(
+                f"qpsol: {self.qp.name!r} takes no controls on the last stage, but the soft rows of x_H add {o['nu'][-1]} slacks there; "
+                "use another qpsol"
+            )
+        return {"N": o["N"], "nx": o["nx"], "nu": o["nu"], "ng": o["ng"]}
+
+    def convexify(self, hessian: np.ndarray) -> np.ndarray:
+        """The Hessian with every diagonal block's eigenvalues clipped at ``convexify_margin``."""
+        out = np.zeros_like(hessian)
+        for b in self.blocks:
+            block = hessian[np.ix_(b, b)]
+            values, vectors = np.linalg.eigh(0.5 * (block + block.T))
+            out[np.ix_(b, b)] = (vectors * np.maximum(values, self.margin)) @ vectors.T
+        return out
+
+    def step(
+        self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray
+    ) -> SolverOutcome:
+        """One SQP step from ``w`` with multipliers ``lam_g`` (all flat arrays in the transcription's order).
+
+        Returns
+        -------
+        SolverOutcome
+            ``x = w + d`` and the QP's multipliers (in the transcription's order); ``success`` False
+            when the QP solver fails or its step is not finite.
+        """
+        args = {"x0": w, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "lam_g0": lam_g}
+        if self.order is not None:
+            args = self.order.to_stage(**args)
+        w_s, lam_s = np.asarray(args["x0"], dtype=float), np.asarray(args["lam_g0"], dtype=float)
+        try:
+            H, grad, A, g = self.data(column(w_s), column(p), column(lam_s))
+            H = self.convexify(np.asarray(H.full()))
+        except RuntimeError as exc:
+            return SolverOutcome(False, f"qp data: {exc}", 0)
+        g = np.asarray(g.full()).ravel()
+        h = ca.DM(self.h_sparsity, H[self._h_rows, self._h_cols])
+        out = self.qp.solve(
+            self.solver, h=h, g=grad, a=A, lba=column(args["lbg"] - g), uba=column(args["ubg"] - g),
+            lbx=column(args["lbx"] - w_s), ubx=column(args["ubx"] - w_s),
+        )
+        if not out.success or out.x is None or not np.all(np.isfinite(out.x)):
+            return SolverOutcome(False, f"{self.qp.name}: {out.status}", out.iterations)
+        x, lam_x, lam_gn = w_s + out.x, out.lam_x, out.lam_g
+        if self.order is not None:
+            x, lam_x, lam_gn = self.order.w_back(x), self.order.w_back(lam_x), self.order.g_back(lam_gn)
+        return SolverOutcome(True, f"{self.qp.name}: {out.status}", 1, x=x, lam_x=lam_x, lam_g=lam_gn)
