@@ -284,15 +284,16 @@ class RTIScheme:
     convexify_margin : float
         Smallest eigenvalue of each block of the QP Hessian (eigenvalue clipping).
     iterations : int
-        SQP steps per control step (1: the real-time iteration proper; the default 2 keeps the
-        closed-loop tracking error within 5 % of IPOPT's, see :class:`~pikempc.MPCController`).
+        SQP steps per control step (1: the real-time iteration proper; the default 3 is the
+        fewest that keep the closed-loop tracking error clearly within 5 % of IPOPT's, see
+        :class:`~pikempc.MPCController`).
     """
 
     name: str = "rti"
     qpsol: str = "qrqp"
     fallback: str = "ipopt"
     convexify_margin: float = 1e-7
-    iterations: int = 2
+    iterations: int = 3
 
 
 _RTI = RTIScheme()

@@ -37,7 +37,7 @@ class MPCController(ControllerBase):
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
         RTI violates hard state constraints and chance constraints that IPOPT keeps).
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
-        solution and multipliers, ``iterations`` SQP steps (default 2), each one QP (default
+        solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``qrqp``; ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Lagrangian Hessian
         and linearised constraints. **Fallback:** the first step of a run (no previous solution),
         every step with ``warm_start=False``, and any step whose QP fails is a full solve of the
@@ -45,15 +45,18 @@ class MPCController(ControllerBase):
         ``details["solver_fallback"]`` says so); if that fails too, the failure rule below.
         ``"ipopt"``, ``"sqpmethod"``: a full ``nlpsol`` solve per step. ``"fatrop"``: the
         structure-exploiting interior point on the NLP in stage order (:mod:`pikempc.mpc.stages`;
-        not with ``input_rate``, whose rows couple stages). **The default** is the fastest
-        configuration whose closed-loop tracking error stays within 5 % of IPOPT's (without state
-        or chance constraints), measured by
-        ``examples/benchmark_mpc.py`` (unicycle, M = 500, H = 10, 3 runs of 60 steps each, all
-        solvers in one run, load average 1.3 on 2 cores): median / p99 step IPOPT 15.9 / 99 ms,
-        fatrop 22.6 / 112 ms (error +1.9 %), RTI with one QP per step 2.1 / 60 ms (error
-        +9.3 %: too far), **RTI with two 3.8 / 75 ms (error +3.3 %, 4.2x faster than IPOPT)**,
-        RTI on HPIPM 2.5 / 101 ms (12 QP failures, error +8.7 %). The p99 includes the cold
-        first step of each run (an IPOPT solve); after it the RTI's p99 is 15 ms.
+        not with ``input_rate``, whose rows couple stages).
+
+        **The default** is the fastest configuration whose closed-loop tracking error stays
+        within 5 % of IPOPT's (problems without state or chance constraints), measured by
+        ``examples/benchmark_mpc.py`` (unicycle, M = 500, H = 10, 10 runs of 60 steps, the same
+        disturbance seeds for every solver, all solvers in one process, load average 2.0 on 2
+        cores; error = ratio of the mean tracking errors to IPOPT's). Median / p99 step time,
+        error ratio: IPOPT 12.2 / 64 ms, 1; fatrop 14.9 / 58 ms, 0.99; RTI with one QP per
+        step 1.9 / 33 ms, 1.15 (too far); two QPs 3.3 / 32 ms, 1.0497 (at the edge: its median
+        ratio is 1.051); **three QPs 4.8 / 32 ms, 1.024 (2.5x faster than IPOPT)**; three on
+        HPIPM 5.2 / 60 ms, 1.004 but 43 failed QPs (IPOPT fallbacks). The p99 includes the
+        cold first step of each run (an IPOPT solve); without it the default's p99 is 9.8 ms.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
         keys ``iterations``, ``qpsol``, ``qpsol_options``, ``fallback``, ``fallback_options``

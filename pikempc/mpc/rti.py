@@ -65,6 +65,11 @@ class RealTimeIteration:
         pattern = csr_matrix((np.ones(len(rows) + n), (np.r_[rows, np.arange(n)], np.r_[cols, np.arange(n)])), shape=(n, n))
         n_blocks, labels = connected_components(pattern, directed=False)
         self.blocks = [np.flatnonzero(labels == b) for b in range(n_blocks)]
+        #: per block size k: index arrays (n_blocks, k, k) of the rows and columns of those blocks
+        self._groups = []
+        for k in sorted({b.size for b in self.blocks}):
+            same = np.stack([b for b in self.blocks if b.size == k])
+            self._groups.append((same[:, :, None].repeat(k, axis=2), same[:, None, :].repeat(k, axis=1)))
         dense_rows = np.concatenate([np.repeat(b, b.size) for b in self.blocks])
         dense_cols = np.concatenate([np.tile(b, b.size) for b in self.blocks])
         self.h_sparsity = ca.Sparsity.triplet(n, n, dense_rows.tolist(), dense_cols.tolist())
@@ -85,12 +90,13 @@ class RealTimeIteration:
         return {"N": o["N"], "nx": o["nx"], "nu": o["nu"], "ng": o["ng"]}
 
     def convexify(self, hessian: np.ndarray) -> np.ndarray:
-        """The Hessian with every diagonal block's eigenvalues clipped at ``convexify_margin``."""
+        """The Hessian with every diagonal block's eigenvalues clipped at ``convexify_margin``
+        (one batched ``eigh`` per block size)."""
         out = np.zeros_like(hessian)
-        for b in self.blocks:
-            block = hessian[np.ix_(b, b)]
-            values, vectors = np.linalg.eigh(0.5 * (block + block.T))
-            out[np.ix_(b, b)] = (vectors * np.maximum(values, self.margin)) @ vectors.T
+        for rows, cols in self._groups:
+            block = hessian[rows, cols]  # (n_blocks, k, k)
+            values, vectors = np.linalg.eigh(0.5 * (block + np.swapaxes(block, 1, 2)))
+            out[rows, cols] = (vectors * np.maximum(values, self.margin)[:, None, :]) @ np.swapaxes(vectors, 1, 2)
         return out
 
     def step(
