@@ -122,3 +122,16 @@ def test_rejected_updates_leave_the_embedding_unchanged(data):
         _emb().update(X[:2], U[:2], Y[:2])
     with pytest.raises(pk.ValidationError, match="max_samples"):
         _emb(max_samples=0).fit(X, U, Y)
+
+
+def test_mpc_rebuilds_after_an_update(data):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb().fit(X[:40], U[:40], Y[:40])
+    cost = pk.TrackingCost([0, 1])
+    mpc = pk.MPCController(pk.MPCProblem(emb, horizon=3, stage_cost=cost, input_box=uc.INPUT_BOX), solver="ipopt")
+    x, r = np.array([0.1, 0.0, 0.5]), np.tile([0.3, 0.2], (3, 1))
+    mpc.step(x, 0, r)
+    emb.update(X[40:], U[40:], Y[40:])
+    mpc.reset()
+    fresh = pk.MPCController(pk.MPCProblem(_emb().fit(X, U, Y), horizon=3, stage_cost=cost, input_box=uc.INPUT_BOX), solver="ipopt")
+    np.testing.assert_allclose(mpc.step(x, 0, r).u, fresh.step(x, 0, r).u, rtol=1e-6, atol=1e-8)

@@ -117,22 +117,12 @@ class MPCController(ControllerBase):
         self.n_states, self.n_inputs, self.n_reference = problem.n_states, problem.n_inputs, problem.n_reference
         self.horizon = self.reference_horizon = problem.horizon
         self.warm_start = bool(warm_start)
-        start = time.perf_counter()
         nonlinear = bool(problem.state_constraints or problem.chance_constraints)
         #: The solver name in use (``"auto"`` resolved).
         self.solver = default_mpc_solver(nonlinear) if solver == AUTO else str(solver)
-        self.transcription = tr = Transcription(problem)
-        # the solver's engine, built once: for an nlpsol two instances on one NLP graph (cold solves,
-        # and with warm-start options solves from a previous primal-dual point), for "rti" its QP
-        # and its fallback nlpsol; the user's options take precedence
-        self._engine = make_engine(self.solver, tr, dict(solver_options or {}), warm_solver_options, self.warm_start)
-        pred = problem.prediction
-        #: The first-step embedded cost of the state part l(y, 0, r) (the embedding's EmbeddedCost), or None.
-        self.embedded_cost = self.transcription.first_step
-        #: Per chance constraint, its exact indicator (a Cost) and that indicator embedded (None for a model).
-        self._indicators = [c.indicator_cost(d) for c, d in zip(problem.chance_constraints, self.transcription.chance_distance)]
-        self._embedded_indicators = [pred.embed(ind) for ind in self._indicators]
-        self.build_time = time.perf_counter() - start
+        self._solver_options, self._warm_solver_options = dict(solver_options or {}), warm_solver_options
+        self._actions = None if actions is None else _ActionStarts(problem, actions)
+        self._build()
         box = problem.input_box
         if u_init is None:
             u = np.zeros(self.n_inputs)
@@ -145,10 +135,27 @@ class MPCController(ControllerBase):
             if box is not None and not bool(box.contains(u)[0]):
                 raise ValidationError(f"u_init: expected an input inside {box!r}, got {u.tolist()}")
         self.u_init = u
-        self._actions = None if actions is None else _ActionStarts(problem, actions)
-        if self._actions is not None:
-            self._actions.transcription = self.transcription
         self.reset()
+
+    def _build(self) -> None:
+        """The transcription and the solver's engine on the model's current data (again after an embedding update)."""
+        start = time.perf_counter()
+        problem = self.problem
+        self.transcription = tr = Transcription(problem)
+        # the solver's engine: for an nlpsol two instances on one NLP graph (cold solves, and with
+        # warm-start options solves from a previous primal-dual point), for "rti" its QP and its
+        # fallback nlpsol; the user's options take precedence
+        self._engine = make_engine(self.solver, tr, self._solver_options, self._warm_solver_options, self.warm_start)
+        #: The first-step embedded cost of the state part l(y, 0, r) (the embedding's EmbeddedCost), or None.
+        self.embedded_cost = tr.first_step
+        #: Per chance constraint, its exact indicator (a Cost) and that indicator embedded (None for a model).
+        self._indicators = [c.indicator_cost(d) for c, d in zip(problem.chance_constraints, tr.chance_distance)]
+        self._embedded_indicators = [problem.prediction.embed(ind) for ind in self._indicators]
+        if self._actions is not None:
+            self._actions.transcription = tr
+        embedding = self.embedding
+        self._built_version = None if embedding is None else embedding.data_version_
+        self.build_time = time.perf_counter() - start
 
     def __repr__(self) -> str:
         return f"MPCController({self.problem!r}, solver={self.solver!r}, warm_start={self.warm_start})"
@@ -212,6 +219,8 @@ class MPCController(ControllerBase):
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
+        if self._built_version is not None and self._built_version != self.embedding.data_version_:
+            self._build()  # the embedding was updated: its data are constants of the NLP
         tr = self.transcription
         ref = reference.reshape(self.horizon, self.n_reference)
         failure = None

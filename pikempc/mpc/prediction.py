@@ -69,16 +69,30 @@ class PredictionModel:
             if not source.has_symbolic_form:
                 raise TypeError("model: the embedding's prior has no symbolic form; fit it with a DiscreteModel or casadi.Function prior")
             self.is_embedding = True
-            self.n_states, self.n_inputs, self.n_features = source.n_states_, source.n_inputs_, source.n_features_
+            self.n_states, self.n_inputs = source.n_states_, source.n_inputs_
         elif isinstance(source, DiscreteModel):
             if source.n_inputs == 0:
                 raise ValidationError("model: expected a controlled model (n_inputs >= 1), got an autonomous one")
             self.is_embedding = False
-            self.n_states, self.n_inputs, self.n_features = source.n_states, source.n_inputs, 0
+            self.n_states, self.n_inputs = source.n_states, source.n_inputs
         else:
             raise TypeError(f"model: expected a fitted KernelEmbedding or a DiscreteModel, got {type(source).__name__}")
-        x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
-        self.mean = ca.Function("mean_step", [x, u], [self.mean_expression(x, u)], ["x", "u"], ["x_next"])
+        self._mean: tuple[Any, ca.Function] | None = None
+        _ = self.mean  # built here, once per data version
+
+    @property
+    def n_features(self) -> int:
+        """The embedding's ``n_features_`` (0 for a DiscreteModel)."""
+        return self.source.n_features_ if self.is_embedding else 0
+
+    @property
+    def mean(self) -> ca.Function:
+        """``(x, u) -> x_next``, the mean step as a casadi.Function (rebuilt after an embedding update)."""
+        version = self.source.data_version_ if self.is_embedding else None
+        if self._mean is None or self._mean[0] != version:
+            x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
+            self._mean = (version, ca.Function("mean_step", [x, u], [self.mean_expression(x, u)], ["x", "u"], ["x_next"]))
+        return self._mean[1]
 
     def embed(self, cost: Cost) -> EmbeddedCost | None:
         """The embedding's :class:`~pikempc.EmbeddedCost` of ``cost`` (None for a DiscreteModel)."""
