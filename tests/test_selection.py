@@ -383,3 +383,12 @@ def test_loo_profiles_in_output_chunks_equal_the_whole(monkeypatch):
     monkeypatch.setattr(search, "output_chunks", lambda rows, n: [slice(i, i + 2) for i in range(0, n, 2)])
     np.testing.assert_allclose(pk.loo_errors(kernel.gram(Z), T, lams), whole[0], rtol=1e-12)
     np.testing.assert_allclose(search.nystroem_profile(kernel, Z, np.arange(0, 25, 2), T, lams), whole[1], rtol=1e-12)
+
+
+def test_verbose_shows_the_progress_of_the_selection_and_is_silent_by_default(capsys):
+    prior, X, U, Y = smd_problem(40)
+    pk.KernelEmbedding(prior=prior, regularization="loo").fit(X, U, Y)
+    assert capsys.readouterr().err == ""
+    emb = pk.KernelEmbedding(prior=prior, regularization="loo", verbose=True).fit(X, U, Y)
+    err = capsys.readouterr().err
+    assert "leave-one-out" in err and f"lambda={emb.regularization_:.3g}" in err

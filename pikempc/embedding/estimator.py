@@ -7,6 +7,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from tqdm.auto import tqdm
 
 from ..base.errors import NotFittedError, ShapeError, ValidationError
 from ..base.validation import as_samples, check_kwargs_empty, input_sequence
@@ -98,6 +99,8 @@ class KernelEmbedding(SymbolicForms):
     max_samples : int or None, default None
         A window: ``fit`` keeps the last ``max_samples`` samples, :meth:`update` forgets the oldest
         beyond it. None: every sample is kept.
+    verbose : bool, default False
+        Show a progress bar (tqdm, on stderr) of the leave-one-out selection in ``fit``.
 
     Attributes
     ----------
@@ -139,6 +142,7 @@ class KernelEmbedding(SymbolicForms):
         fallback: bool | str = "auto",
         rank: int | None = None,
         max_samples: int | None = None,
+        verbose: bool = False,
     ) -> None:
         self.prior = prior
         self.kernel = kernel
@@ -153,6 +157,7 @@ class KernelEmbedding(SymbolicForms):
         self.fallback = fallback
         self.rank = rank
         self.max_samples = max_samples
+        self.verbose = verbose
 
     def __repr__(self) -> str:
         kind = "physics-informed" if self.prior is not None else "data-driven"
@@ -247,10 +252,14 @@ class KernelEmbedding(SymbolicForms):
 
     def _select(self, joint: Kernel, targets: np.ndarray, mode: str) -> tuple[HyperparameterSelection | LeaveOneOutResult, Kernel]:
         """The leave-one-out selection and the joint kernel with the selected length scales."""
-        return select_hyperparameters(
-            joint, self.Z_, targets, mode=mode, regularization_grid=self.regularization_grid,
-            length_scale_grid=self.length_scale_grid, subsample=self.selection_subsample, shared=lambda joint, ell: with_shared_length_scale(joint, ell, self.input_kernel is not None),
-        )
+        with tqdm(disable=not self.verbose, desc="leave-one-out", unit=" Gram", leave=True) as bar:
+            result = select_hyperparameters(
+                joint, self.Z_, targets, mode=mode, regularization_grid=self.regularization_grid, length_scale_grid=self.length_scale_grid,
+                subsample=self.selection_subsample, shared=lambda joint, ell: with_shared_length_scale(joint, ell, self.input_kernel is not None),
+                progress=bar,
+            )
+            bar.set_description(f"leave-one-out: lambda={result[0].regularization:.3g}")
+        return result
 
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
         """The joint kernel on ``[x, u]``: the state kernel alone, or its product with the input kernel.

@@ -64,6 +64,7 @@ from threadpoolctl import threadpool_limits
 
 from ..base.errors import SingularGramError
 from ..blocks.kernels import Kernel
+from .low_rank import low_rank_loo
 from .selection import Coordinate, HyperparameterSelection, loo_profile, output_chunks
 
 __all__ = ["search_hyperparameters", "nystroem_profile"]
@@ -158,9 +159,10 @@ class _Axis:
 class _Scorer:
     """Leave-one-out profiles over the lambda candidates for length-scale positions, cached, on one data set."""
 
-    def __init__(self, kernel: Kernel, axes: list[_Axis], Z: np.ndarray, targets: np.ndarray, lambdas: _Lambdas) -> None:
+    def __init__(self, kernel: Kernel, axes: list[_Axis], Z: np.ndarray, targets: np.ndarray, lambdas: _Lambdas, progress: Any = None) -> None:
         self.kernel, self.axes, self.Z, self.targets, self.lambdas = kernel, axes, Z, targets, lambdas
         self.cache: dict[tuple[float, ...], np.ndarray] = {}
+        self.progress = progress
 
     def kernel_at(self, position: tuple[float, ...]) -> Kernel:
         values: dict[str, Any] = {}
@@ -176,6 +178,8 @@ class _Scorer:
         if position not in self.cache:
             s, q = scipy.linalg.eigh(self.kernel_at(position).gram(self.Z), check_finite=False, driver="evd")
             self.cache[position] = loo_profile(s, q, self.targets, self.lambdas.values)
+            if self.progress is not None:
+                self.progress.update(1)
         return self.cache[position]
 
     def score(self, position: tuple[float, ...]) -> float:
@@ -231,44 +235,12 @@ def _fine(scorer: _Scorer, position: list[float]) -> list[float]:
 
 
 def nystroem_profile(kernel: Kernel, Z: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, regularizations: np.ndarray) -> np.ndarray:
-    r"""Leave-one-out profile over lambda of the Nystroem approximation of the Gram matrix of ``Z``.
+    """Leave-one-out profile over lambda of the Nystroem approximation of the Gram matrix of ``Z`` on the rows ``landmarks``.
 
-    With ``C = k(Z, Z_m)`` on the landmark rows ``m`` and ``K_mm = V diag(e) V^T``, the
-    approximation ``G ~= B B^T``, ``B = C V diag(e)^{-1/2}`` (eigenvalues below ``1e-10 max e``
-    dropped), has the thin eigendecomposition ``U diag(s) U^T`` from that of ``B^T B``; then
-    ``diag(I - H) = 1 - (U * U) h`` and the residuals are ``T - U (h * U^T T)`` with
-    ``h = s / (s + lambda)``. Cost ``O(M m^2)`` for M samples and m landmarks.
-
-    Parameters
-    ----------
-    kernel : Kernel
-    Z : ndarray of shape (M, d)
-    landmarks : ndarray of int, shape (m,)
-        Rows of ``Z`` used as landmarks.
-    targets : ndarray of shape (M, n_outputs)
-    regularizations : ndarray of shape (n_lambdas,)
-
-    Returns
-    -------
-    ndarray of shape (n_lambdas,)
-        Mean squared leave-one-out errors (the same normalisation as :func:`~pikempc.loo_errors`).
+    The low-rank embedding's own leave-one-out (:func:`~pikempc.embedding.low_rank.low_rank_loo`)
+    with those rows as landmarks: O(M m^2) for M samples and m landmarks, in blocks of rows.
     """
-    e, V = scipy.linalg.eigh(kernel.gram(Z[landmarks]), check_finite=False, driver="evd")
-    keep = e > 1e-10 * max(float(e[-1]), 0.0)
-    B = kernel.evaluate(Z, Z[landmarks]) @ (V[:, keep] / np.sqrt(e[keep]))
-    s, W = scipy.linalg.eigh(B.T @ B, check_finite=False, driver="evd")
-    keep = s > 1e-10 * max(float(s[-1]), 0.0)
-    s, U = s[keep], B @ (W[:, keep] / np.sqrt(s[keep]))
-    h = s[:, None] / (s[:, None] + regularizations[None, :])  # (r, n_lambdas)
-    leverage = 1.0 - (U * U) @ h
-    M, n_out = targets.shape
-    projected = U.T @ targets
-    squared = np.zeros_like(leverage)
-    for cols in output_chunks(M * len(regularizations), n_out):
-        fitted = U @ (h[:, :, None] * projected[:, None, cols]).reshape(len(s), -1)
-        residuals = targets[:, None, cols] - fitted.reshape(M, len(regularizations), -1)
-        squared += np.sum(residuals**2, axis=2)
-    return np.sum(squared / leverage**2, axis=0) / targets.size
+    return low_rank_loo(kernel, Z, Z[landmarks], targets, regularizations)
 
 
 def search_hyperparameters(
@@ -280,6 +252,7 @@ def search_hyperparameters(
     length_scale_grid: np.ndarray | None = None,
     regularization_grid: np.ndarray | None = None,
     subsample: int | None = SUBSAMPLE,
+    progress: Any = None,
 ) -> HyperparameterSelection:
     """Select lambda and the length scales ``coordinates`` of ``kernel`` by leave-one-out (see the module).
 
@@ -299,6 +272,9 @@ def search_hyperparameters(
         A user lambda grid (searched as given); default ``logspace(-10, 0, 21)``, widened.
     subsample : int or None, default 1000
         Samples of the fine stage; None: all.
+    progress : tqdm-like, optional
+        ``progress.update(1)`` after every Gram eigendecomposition (or Nystroem factorisation),
+        ``progress.set_description(stage)`` at each stage.
 
     Returns
     -------
@@ -310,7 +286,7 @@ def search_hyperparameters(
     are faster so on 2 cores (M = 500: 0.24 s against 0.51 s with two threads, measured).
     """
     with threadpool_limits(limits=1, user_api="blas"):
-        return _search(kernel, Z, targets, coordinates, length_scale_grid, regularization_grid, subsample)
+        return _search(kernel, Z, targets, coordinates, length_scale_grid, regularization_grid, subsample, progress)
 
 
 def _search(
@@ -321,7 +297,9 @@ def _search(
     length_scale_grid: np.ndarray | None,
     regularization_grid: np.ndarray | None,
     subsample: int | None,
+    progress: Any = None,
 ) -> HyperparameterSelection:
+    stage = (lambda name: progress.set_description(name)) if progress is not None else (lambda name: None)  # noqa: E731
     M = Z.shape[0]
     order = np.random.default_rng(SEED).permutation(M)
     n_fine = M if subsample is None else min(M, subsample)
@@ -329,14 +307,18 @@ def _search(
     axes = [_Axis(c, length_scale_grid, Z[order[:DISTANCE_SAMPLES]]) for c in coordinates]
     scale = float(np.mean(kernel.evaluate_diag(Z[fine[:100]])))
     lambdas = _Lambdas(regularization_grid, scale if scale > 0 else 1.0)
-    fine_scorer = _Scorer(kernel, axes, Z[fine], targets[fine], lambdas)
+    fine_scorer = _Scorer(kernel, axes, Z[fine], targets[fine], lambdas, progress)
     position = [float((a.lo + a.hi) // 2) for a in axes]
     n_evaluations = 0
     if axes and all(a.user for a in axes):
+        stage(f"leave-one-out: user grids on {n_fine} samples")
         position = _coarse(fine_scorer, position)
     elif axes:
-        coarse_scorer = fine_scorer if len(coarse) == n_fine else _Scorer(kernel, axes, Z[coarse], targets[coarse], lambdas)
-        position = _fine(fine_scorer, _coarse(coarse_scorer, position))
+        coarse_scorer = fine_scorer if len(coarse) == n_fine else _Scorer(kernel, axes, Z[coarse], targets[coarse], lambdas, progress)
+        stage(f"leave-one-out: coarse stage on {len(coarse)} samples")
+        position = _coarse(coarse_scorer, position)
+        stage(f"leave-one-out: fine stage on {n_fine} samples")
+        position = _fine(fine_scorer, position)
         if coarse_scorer is not fine_scorer:
             n_evaluations += len(coarse_scorer.cache)
     n_evaluations += len(fine_scorer.cache)
@@ -345,8 +327,11 @@ def _search(
     if not np.any(np.isfinite(scores)):
         raise SingularGramError("leave-one-out: every score is non-finite; the Gram matrix is degenerate for this grid")
     if n_fine < M:
+        stage(f"leave-one-out: lambda on all {M} samples (Nystroem)")
         scores = nystroem_profile(final, Z, fine, targets, lambdas.values)
         n_evaluations += 1
+        if progress is not None:
+            progress.update(1)
     k, lambda_at_edge = lambdas.best(scores)
     at_edge = [a.coordinate.label for a, p in zip(axes, position) if not a.user and p in (a.lo, a.hi) and a.step > 0]
     if lambda_at_edge and lambdas.widen:

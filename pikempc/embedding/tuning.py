@@ -70,6 +70,7 @@ def select_hyperparameters(
     length_scale_grid: Any,
     subsample: Any,
     shared: Callable[[Kernel, float], Kernel],
+    progress: Any = None,
 ) -> tuple[HyperparameterSelection | LeaveOneOutResult, Kernel]:
     """The leave-one-out selection for ``mode`` and the joint kernel with the selected length scales.
 
@@ -87,6 +88,8 @@ def select_hyperparameters(
     shared : callable
         ``shared(joint, ell)``: the joint kernel with one length scale for both factors (raises
         when that would discard a separate input kernel or per-dimension length scales).
+    progress : tqdm-like, optional
+        Told about every evaluation of the automatic search (:func:`search_hyperparameters`).
     """
     lams = None if regularization_grid is None else check_positive(regularization_grid, "regularization_grid").ravel()
     ells = None if length_scale_grid is None else check_positive(length_scale_grid, "length_scale_grid").ravel()
@@ -107,7 +110,7 @@ def select_hyperparameters(
     if not coordinates:
         raise TypeError(f"length_scales={mode!r}: searching length scales needs a kernel that declares a length_scale hyperparameter, got {joint!r}")
     result = search_hyperparameters(
-        joint, Z, targets, coordinates=coordinates, length_scale_grid=ells, regularization_grid=lams, subsample=subsample
+        joint, Z, targets, coordinates=coordinates, length_scale_grid=ells, regularization_grid=lams, subsample=subsample, progress=progress
     )
     if result.at_edge:
         values = {"regularization": result.regularization, **{c.label: _value(result, c) for c in coordinates}}
