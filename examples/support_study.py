@@ -22,6 +22,7 @@ queries; reported as ratios to the prior's error, with the data support. The cri
 9): the default's error at most 1.1x the prior's at 3 and 6 data radii, on every seed.
 
 ``--quick``: 2 seeds, M = 200 (about 15 s). Default: 5 seeds, M = 400 (about 1.5 min on 2 cores).
+BLAS runs single-threaded unless ``--blas-threads K``.
 
 Usage::
 
@@ -38,8 +39,10 @@ import sys
 import time
 from pathlib import Path
 
+import _blas  # examples/_blas.py: the --blas-threads option
 import casadi as ca
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 import pikempc as pk
 
@@ -182,7 +185,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
     parser.add_argument("--quick", action="store_true", help="two seeds, M = 200, fewer queries (under a minute)")
     parser.add_argument("--seed", type=int, default=0, help="base seed")
+    _blas.add_argument(parser)
     args = parser.parse_args(argv)
+    with threadpool_limits(limits=args.blas_threads or 1, user_api="blas"):  # see examples/_blas.py
+        return run(args)
+
+
+def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     n_seeds, M, n_queries, n_curve = (2, 200, 100, 17) if args.quick else (5, 400, 300, 33)
@@ -190,7 +199,12 @@ def main(argv: list[str] | None = None) -> int:
     for radius, standardize in CASES:
         for name in PRIORS:
             case = {"prior": name, "prior_parameters": PRIORS[name], "data_radius": radius, "standardize": standardize}
-            runs = [one_seed(case, M, n_queries, n_curve, args.seed + 1000 * i) for i in range(n_seeds)]
+            runs = []
+            for i in range(n_seeds):
+                start = time.perf_counter()
+                runs.append(one_seed(case, M, n_queries, n_curve, args.seed + 1000 * i))
+                print(f"[{name}, R = {radius:g}, standardize={standardize}] seed {i + 1}/{n_seeds} done in {time.perf_counter() - start:.1f} s",
+                      file=sys.stderr, flush=True)
             cases.append({**case, "summary": summary(runs), "runs": runs})
     doc = {
         "setting": {
