@@ -44,6 +44,8 @@ AUTO_MAX_RANK = 50
 #: The support is computed on at most this many samples (a random subset of more: a lower,
 #: so more cautious, support away from dense data).
 SUPPORT_POOL = 20000
+#: Largest P r^2 for which the support over an action set keeps its per-action tensors.
+_TENSOR_ENTRIES = 4_000_000
 
 
 def check_fallback(fallback: Any) -> None:
@@ -120,19 +122,31 @@ class ActionSupport:
     def __init__(self, state_kernel: Kernel, state_landmarks: np.ndarray, state_scale: np.ndarray, input_gram: np.ndarray, input_diag: np.ndarray, quadratic: np.ndarray) -> None:
         self._state_kernel, self._state_landmarks, self._state_scale = state_kernel, np.ascontiguousarray(state_landmarks), state_scale
         self._input_gram, self._input_diag, self._quadratic = input_gram, input_diag, quadratic
+        r, P = input_gram.shape
+        # s_j = k^T (A o l_j l_j^T) k: with the P tensors A o l_j l_j^T precomputed (when small), one
+        # (P, r^2) x (r^2,) product per step instead of an (r, r) x (r, P) one and its reductions
+        self._tensor = None
+        if P * r * r <= _TENSOR_ENTRIES:
+            self._tensor = np.ascontiguousarray((quadratic[None] * (input_gram.T[:, :, None] * input_gram.T[:, None, :])).reshape(P, r * r))
+        self._inverse_input_diag = np.divide(1.0, input_diag, out=np.zeros_like(input_diag), where=input_diag > 0)  # 0 where k = 0
         self._memo: list[Any] = [None, None]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """The support of every action at state ``x`` (n_states,): shape (P,) (memoised for the last state)."""
-        memo = self._memo
-        if memo[0] is not None and np.array_equal(memo[0], x):
+        memo, key = self._memo, np.asarray(x, dtype=np.float64).tobytes()
+        if memo[0] == key:
             return memo[1]
         xs = (x / self._state_scale)[None, :]
-        q = self._state_kernel.evaluate(xs, self._state_landmarks)[0][:, None] * self._input_gram  # (r, P)
-        explained = np.einsum("ij,ij->j", self._quadratic @ q, q)
-        prior = self._state_kernel.evaluate_diag(xs)[0] * self._input_diag
-        s = np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
-        memo[0], memo[1] = np.array(x, dtype=np.float64), s
+        k = self._state_kernel.evaluate(xs, self._state_landmarks)[0]
+        if self._tensor is not None:
+            explained = self._tensor @ np.outer(k, k).ravel()
+        else:
+            q = k[:, None] * self._input_gram  # (r, P)
+            explained = np.einsum("ij,ij->j", self._quadratic @ q, q)
+        state_diag = float(self._state_kernel.evaluate_diag(xs)[0])
+        s = explained * (self._inverse_input_diag / state_diag) if state_diag > 0 else np.zeros_like(explained)
+        np.clip(s, 0.0, 1.0, out=s)
+        memo[0], memo[1] = key, s
         return s
 
 
