@@ -6,7 +6,9 @@ embedding (M = 500) and the constraint ``P(y in disk | x, u) <= delta`` on the n
 
 * **action-set LP** (PAPER.md section 4): the embedded probability of the exact indicator is
   linear in the action weights, an LP constraint (:class:`pikempc.ActionSetController` with
-  :func:`pikempc.chance_constraint`); the LP's mixed policy is sampled.
+  :func:`pikempc.chance_constraint`); the LP's mixed policy is sampled (``action_set_lp``), or
+  sampled among the weighted actions that each meet ``delta`` (``action_set_lp_feasible``,
+  ``mixed="feasible"``).
 * **NLP MPC** (H = 10, continuous inputs): the embedded expectation of a smoothed indicator
   (``sigmoid(20 d + logit(1 - eps))`` of the signed distance ``d``, eps = 0.05: at least
   ``1 - eps`` inside the disk, so ``E[s] <= delta`` bounds the probability by ``delta / (1 - eps)``,
@@ -67,13 +69,13 @@ def stage_cost(x, u, r):
 
 
 def build(emb: pk.KernelEmbedding, horizon: int, seed: int) -> dict[str, object]:
-    lp = pk.ActionSetController(
-        emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=[pk.chance_constraint(inside, DELTA)], mixed="sample", rng=seed
-    )
+    lp_kw = dict(actions=uc.action_set(), cost=pk.TrackingCost([0, 1]), constraints=[pk.chance_constraint(inside, DELTA)], rng=seed)
+    lp = pk.ActionSetController(emb, mixed="sample", **lp_kw)
+    lp_feasible = pk.ActionSetController(emb, mixed="feasible", **lp_kw)
     chance = pk.ChanceConstraint(pk.disk(CENTER, RADIUS), delta=DELTA, sharpness=SHARPNESS, steps="all")
     problem = pk.MPCProblem(emb, horizon=horizon, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX, chance_constraints=[chance])
     mpc = pk.MPCController(problem, actions=uc.action_set())
-    return {"action_set_lp": lp, "mpc": mpc}
+    return {"action_set_lp": lp, "action_set_lp_feasible": lp_feasible, "mpc": mpc}
 
 
 def embedding(form: str) -> pk.KernelEmbedding:
@@ -124,7 +126,7 @@ def summarise(method: str, horizon: int, res: pk.SimulationResult, emb: pk.Kerne
         "status": list(res.status),
         "status_counts": {s: int(sum(1 for x in res.status if x == s)) for s in sorted(set(res.status))},
     }
-    if method == "action_set_lp":
+    if method.startswith("action_set_lp"):
         # the LP's (possibly mixed) policy: E_gamma[P] = G gamma, the quantity the LP constrains
         out["policy_embedded_collision_probability"] = [float(info.details["constraint_values"][0]) for info in res.infos]
         out["mixed_policy"] = "an action sampled from the LP weights gamma (honours the constraint in expectation)"
@@ -184,15 +186,15 @@ def main() -> None:
                     flush=True,
                 )
                 if i == 0:
-                    label = ("action-set LP" if method == "action_set_lp" else f"NLP MPC H={args.horizon}") + f" ({form})"
+                    label = {"action_set_lp": "action-set LP", "action_set_lp_feasible": "action-set LP, feasible mixing"}.get(method, f"NLP MPC H={args.horizon}") + f" ({form})"
                     shown[label] = res
                     shown_prob[label] = np.asarray(summary["embedded_collision_probability"])
-                    if method == "action_set_lp":
+                    if method.startswith("action_set_lp"):
                         shown_prob[f"action-set LP ({form}, Monte Carlo truth)"] = truth
     first = [r for r in all_runs if r["seed"] == seeds[0]]
     summary_by = {}
     for form in FORMS:
-        for method in ("action_set_lp", "mpc"):
+        for method in ("action_set_lp", "action_set_lp_feasible", "mpc"):
             rs = [r for r in all_runs if r["form"] == form and r["method"] == method]
             pairs = np.array([p for r in rs for p in r["calibration"]["pairs"]])
             err = np.abs(pairs[:, 0] - pairs[:, 1])
@@ -222,6 +224,9 @@ def main() -> None:
             "at each visited state x_k under the applied input u_k"
         ),
         "lp_entered_disk": {form: [r["collided"] for r in all_runs if r["form"] == form and r["method"] == "action_set_lp"] for form in FORMS},
+        "lp_feasible_entered_disk": {
+            form: [r["collided"] for r in all_runs if r["form"] == form and r["method"] == "action_set_lp_feasible"] for form in FORMS
+        },
     }
     (args.out / "unicycle_obstacle.json").write_text(json.dumps(result, indent=2))
     print("\ncalibration of the embedded collision probability (all seeds): mean / max |embedded - Monte Carlo|")

@@ -446,3 +446,22 @@ def test_constraint_bound_and_sample_count_validation():
     with pytest.raises(pk.ValidationError, match="got 2.5"):
         uc.INPUT_BOX.sample(2.5)
     assert uc.INPUT_BOX.sample(0).shape == (0, 2) and uc.INPUT_BOX.sample(3.0, rng=0).shape == (3, 2)
+
+
+def test_feasible_mixing_applies_only_actions_that_meet_the_constraints():
+    data = uc.sample_data(150, rng=2)
+    emb = pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-2).fit(data.X, data.U, data.Y)
+    inside = lambda Y: (np.hypot(Y[:, 0] - 0.4, Y[:, 1]) < 0.3).astype(float)  # noqa: E731
+    kw = dict(actions=uc.action_set((5, 7)), cost=pk.TrackingCost([0, 1]), constraints=[pk.chance_constraint(inside, 0.3)])
+    safe = pk.ActionSetController(emb, mixed="feasible", rng=0, **kw)
+    mixed_steps = 0
+    for x in (np.array([0.1, 0.0, 0.0]), np.array([0.15, 0.05, 0.1]), np.array([0.05, -0.05, -0.1])):
+        r = np.array([0.5, 0.0])
+        for _ in range(20):
+            step = safe.step(x, 0, r)
+            gamma = step.info.details["gamma"]
+            G = safe._constraint_matrix(x, r)[0]
+            mixed_steps += int(np.count_nonzero(gamma > 0) > 1)
+            if np.any((gamma > 0) & (G <= 0.3)):
+                assert G[step.info.details["action_index"]] <= 0.3 + 1e-12
+    assert mixed_steps > 0  # the LP did mix: the rule was exercised

@@ -37,7 +37,7 @@ def test_unicycle_obstacle_contract(tmp_path):
     run_example("unicycle_obstacle.py", tmp_path)
     data = json.loads((tmp_path / "unicycle_obstacle.json").read_text())
     methods = {r["method"]: r for r in data["runs"]}
-    assert set(methods) == {"action_set_lp", "mpc"}
+    assert set(methods) == {"action_set_lp", "action_set_lp_feasible", "mpc"}
     delta = data["delta"]
     for r in methods.values():
         assert isinstance(r["goal_reached"], bool)
@@ -46,6 +46,10 @@ def test_unicycle_obstacle_contract(tmp_path):
     lp, mpc = methods["action_set_lp"], methods["mpc"]
     # where the LP was feasible its policy meets delta in embedded probability
     for p, fallback in zip(lp["policy_embedded_collision_probability"], lp["fallback"]):
+        assert fallback or p <= delta + 1e-7
+    # with feasible mixing, so does every applied action where some weighted action meets it
+    feasible = methods["action_set_lp_feasible"]
+    for p, fallback in zip(feasible["policy_embedded_collision_probability"], feasible["fallback"]):
         assert fallback or p <= delta + 1e-7
     # the NLP constrains the smoothed indicator; the smoothed probability meets delta at solved steps
     assert mpc["fallback_steps"] > 0 or mpc["max_smoothed_probability"] <= delta + 1e-6

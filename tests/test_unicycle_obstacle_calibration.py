@@ -25,7 +25,7 @@ def test_obstacle_reports_calibration_for_both_forms(tmp_path):
     data = json.loads((tmp_path / "unicycle_obstacle.json").read_text())
     assert data["forms"] == ["residual", "paper"] and data["runs_form"] == "residual"
     assert {r["form"] for r in data["runs"]} == {"residual"} and {r["form"] for r in data["runs_paper_form"]} == {"paper"}
-    assert {r["method"] for r in data["runs_paper_form"]} == {"action_set_lp", "mpc"}
+    assert {r["method"] for r in data["runs_paper_form"]} == {"action_set_lp", "action_set_lp_feasible", "mpc"}
     for r in data["all_seeds"]:
         cal = r["calibration"]
         pairs = np.array(cal["pairs"])
@@ -37,5 +37,5 @@ def test_obstacle_reports_calibration_for_both_forms(tmp_path):
         err = np.abs(pairs[:, 0] - pairs[:, 1])
         assert cal["mean_abs_error"] == pytest.approx(err.mean()) and cal["max_abs_error"] == pytest.approx(err.max())
     for form in data["forms"]:
-        assert set(data["calibration_summary"][form]) == {"action_set_lp", "mpc"}
+        assert set(data["calibration_summary"][form]) == {"action_set_lp", "action_set_lp_feasible", "mpc"}
         assert all(isinstance(c, bool) for c in data["lp_entered_disk"][form])

@@ -26,7 +26,7 @@ from .protocol import NONFINITE, OPTIMAL, ControllerBase, ControlStep, StepInfo
 
 __all__ = ["ActionSetController", "greedy_controller"]
 
-MIXED_RULES = ("sample", "argmax")
+MIXED_RULES = ("sample", "argmax", "feasible")
 _NO_REFERENCE = np.zeros(0)
 
 
@@ -51,12 +51,14 @@ class ActionSetController(ControllerBase):
     lp_backend : {"highs", "scipy"}
     always_lp : bool, default False
         Solve the LP even without constraints (it gives the argmin's answer, slower).
-    mixed : {"sample", "argmax"}
+    mixed : {"sample", "argmax", "feasible"}
         How a non-one-hot LP solution becomes an input: draw an action with probabilities
-        gamma (the randomised policy that honours the constraints in expectation; ``rng``) or
-        take the action of largest weight.
+        gamma (the randomised policy that honours the constraints in expectation; ``rng``),
+        take the action of largest weight, or draw among the weighted actions that each satisfy
+        every constraint on their own (gamma renormalised over them; the one of least violation
+        when none does): every applied action then meets the constraints, at a higher cost.
     rng : int, Generator or None
-        Used only by ``mixed="sample"``; :meth:`reset` does not rewind it (build a new
+        Used only by ``mixed="sample"`` and ``"feasible"``; :meth:`reset` does not rewind it (build a new
         controller with the same seed to repeat a randomised run).
     jit : bool, default False
         Compile the prior's (or model's) batched step over the actions with CasADi's JIT
@@ -160,7 +162,7 @@ class ActionSetController(ControllerBase):
         sol = self.lp.solve(J, G, self._upper, allowed=None if all_usable else usable)
         if sol.status == OPTIMAL:
             gamma = sol.gamma
-            j = int(self._rng.choice(self.n_actions, p=gamma)) if self.mixed == "sample" else int(np.argmax(gamma))
+            j = self._pick(gamma, G)
             details = {"action_index": j, "gamma": gamma, "constraint_values": G @ gamma, "lp_message": sol.message, "n_nonfinite": n_nonfinite}
             info = StepInfo(OPTIMAL, float(J @ gamma), time.perf_counter() - start, False, details)
             return ControlStep(self.actions[j].copy(), info)
@@ -171,6 +173,19 @@ class ActionSetController(ControllerBase):
         details = {"action_index": j, "constraint_values": G[:, j], "lp_message": sol.message, "n_nonfinite": n_nonfinite}
         info = StepInfo(sol.status, float(J[j]), time.perf_counter() - start, True, details)
         return ControlStep(self.actions[j].copy(), info)
+
+    def _pick(self, gamma: np.ndarray, G: np.ndarray) -> int:
+        """The applied action of an optimal LP solution ``gamma`` by the ``mixed`` rule."""
+        if self.mixed == "argmax":
+            return int(np.argmax(gamma))
+        if self.mixed == "feasible":
+            violation = np.max(np.maximum(G - self._upper[:, None], 0.0), axis=0, initial=0.0)
+            weighted = gamma > 0
+            safe = weighted & (violation <= 1e-12)
+            if not np.any(safe):
+                return int(np.argmin(np.where(weighted, violation, np.inf)))
+            gamma = np.where(safe, gamma, 0.0) / np.sum(gamma[safe])
+        return int(self._rng.choice(self.n_actions, p=gamma))
 
     def _constraint_matrix(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """``G`` of shape (n_constraints, P): the embedded expectation of every constraint for every action."""
