@@ -47,9 +47,9 @@ def test_unicycle_obstacle_contract(tmp_path):
     # where the LP was feasible its policy meets delta in embedded probability
     for p, fallback in zip(lp["policy_embedded_collision_probability"], lp["fallback"]):
         assert fallback or p <= delta + 1e-7
-    # with feasible mixing, so does every applied action where some weighted action meets it
+    # with feasible mixing so does every applied action (a feasible gamma has a weighted action meeting delta)
     feasible = methods["action_set_lp_feasible"]
-    for p, fallback in zip(feasible["policy_embedded_collision_probability"], feasible["fallback"]):
+    for p, fallback in zip(feasible["embedded_collision_probability"], feasible["fallback"]):
         assert fallback or p <= delta + 1e-7
     # the NLP constrains the smoothed indicator; the smoothed probability meets delta at solved steps
     assert mpc["fallback_steps"] > 0 or mpc["max_smoothed_probability"] <= delta + 1e-6
