@@ -120,20 +120,30 @@ class NLPBackend:
         A ``RuntimeError`` raised by the solver (e.g. a failing callback) becomes an outcome with
         ``success`` False, ``status`` ``"exception: <text>"`` and no arrays.
         """
-        try:
-            sol = solver(**inputs)
-            stats = solver.stats()
-        except RuntimeError as exc:
-            return SolverOutcome(False, f"exception: {exc}", 0)
-        return SolverOutcome(
-            success=bool(stats.get("success", False)),
-            status=return_status(stats),
-            iterations=int(stats.get("iter_count", 0)),
-            x=flat(sol.get("x")),
-            lam_x=flat(sol.get("lam_x")),
-            lam_g=flat(sol.get("lam_g")),
-            f=flat(sol.get("f")),
-        )
+        return call_solver(solver, inputs, iterations=0, multipliers="lam_g", objective="f")
+
+
+def call_solver(solver: Any, inputs: dict[str, Any], *, iterations: int, multipliers: str, objective: str) -> SolverOutcome:
+    """Call a CasADi nlpsol or conic ``solver(**inputs)`` and read its outcome.
+
+    ``multipliers`` and ``objective`` name its outputs (``lam_g``/``f`` for an nlpsol,
+    ``lam_a``/``cost`` for a conic); ``iterations`` is the count when the stats have none. A
+    ``RuntimeError`` becomes an outcome with ``success`` False and ``status`` ``"exception: <text>"``.
+    """
+    try:
+        sol = solver(**inputs)
+        stats = solver.stats()
+    except RuntimeError as exc:
+        return SolverOutcome(False, f"exception: {exc}", 0)
+    return SolverOutcome(
+        success=bool(stats.get("success", False)),
+        status=return_status(stats),
+        iterations=int(stats.get("iter_count", iterations)),
+        x=flat(sol.get("x")),
+        lam_x=flat(sol.get("lam_x")),
+        lam_g=flat(sol.get(multipliers)),
+        f=flat(sol.get(objective)),
+    )
 
 
 #: IPOPT options of the warm solves (a previous solution's shifted multipliers available): start
@@ -236,20 +246,7 @@ class QPBackend:
 
     def solve(self, solver: Any, **inputs: Any) -> SolverOutcome:
         """Call ``solver(**inputs)`` (h, g, a, lba, uba, lbx, ubx, ...); ``lam_g`` is the QP's ``lam_a``."""
-        try:
-            sol = solver(**inputs)
-            stats = solver.stats()
-        except RuntimeError as exc:
-            return SolverOutcome(False, f"exception: {exc}", 0)
-        return SolverOutcome(
-            success=bool(stats.get("success", False)),
-            status=return_status(stats),
-            iterations=int(stats.get("iter_count", 1)),
-            x=flat(sol.get("x")),
-            lam_x=flat(sol.get("lam_x")),
-            lam_g=flat(sol.get("lam_a")),
-            f=flat(sol.get("cost")),
-        )
+        return call_solver(solver, inputs, iterations=1, multipliers="lam_a", objective="cost")
 
 
 _QP: dict[str, QPBackend] = {

@@ -22,15 +22,13 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Iterator
-from typing import Any
 
-import casadi as ca
 import numpy as np
 import scipy.linalg
 
 from ..blocks.kernels import Kernel
 from .landmarks import CHUNK_ROWS, pivoted_cholesky, sample_pool
-from .representation import ActionFeatures, Representation, check_finite, product_action_features
+from .representation import CentredRepresentation, check_finite
 
 __all__ = ["LowRankRepresentation", "low_rank_loo", "POOL_FACTOR"]
 
@@ -63,7 +61,7 @@ def _normal_equations(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray
     return 0.5 * (gram + gram.T), cross
 
 
-class LowRankRepresentation(Representation):
+class LowRankRepresentation(CentredRepresentation):
     """The regularised regression on the Nystroem kernel of r landmarks (module notes).
 
     Build with :meth:`fit`. ``samples`` are the scaled sample inputs (M, d), ``landmarks`` the
@@ -107,19 +105,7 @@ class LowRankRepresentation(Representation):
         out.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
         return out
 
-    # -- the Representation interface -------------------------------------------------------
-    def features(self, Z: np.ndarray) -> np.ndarray:
-        with np.errstate(over="ignore", invalid="ignore"):
-            features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
-        check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
-        return features
-
-    def symbolic_features(self, z: Any) -> Any:
-        return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
-
-    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
-        return self.kernel.evaluate_diag(Z / self.feature_scale)
-
+    # -- the Representation interface (features: CentredRepresentation, on the landmarks) -----
     def _cross(self, values: np.ndarray) -> np.ndarray:
         """``T^T K_pM values`` (r', k) for values on the samples (M, k), block by block."""
         out = np.zeros((self.whitening.shape[1], values.shape[1]))
@@ -153,9 +139,6 @@ class LowRankRepresentation(Representation):
         explained = np.einsum("ij,ij->i", phi @ self.support_quadratic(), phi)
         prior = self.prior_variance(Z)
         return np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
-
-    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
-        return product_action_features(self.kernel, self.centres, self.feature_scale, n_states, actions)
 
 
 def low_rank_loo(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, regularizations: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from ..blocks.kernels import Kernel, ProductKernel
 from .cholesky import CholeskyFactor
 from .selection import LeaveOneOutResult, select_by_loo
 
-__all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite"]
+__all__ = ["Representation", "CentredRepresentation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite"]
 
 
 class Representation(ABC):
@@ -123,7 +123,33 @@ class ActionFeatures:
         return out if self.shrinkage is None else out * self.shrinkage(x)[:, None]
 
 
-class ExactRepresentation(Representation):
+class CentredRepresentation(Representation):
+    """Features ``K(z)_i = k(c_i, z / feature_scale)`` on centres ``c_i`` (scaled): the samples, or landmarks among them.
+
+    Subclasses set ``kernel``, ``centres`` (n_features, d) and ``feature_scale`` (d,).
+    """
+
+    kernel: Kernel
+    centres: np.ndarray
+    feature_scale: np.ndarray
+
+    def features(self, Z: np.ndarray) -> np.ndarray:
+        with np.errstate(over="ignore", invalid="ignore"):
+            features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
+        check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
+        return features
+
+    def symbolic_features(self, z: Any) -> Any:
+        return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
+
+    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
+        return self.kernel.evaluate_diag(Z / self.feature_scale)
+
+    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
+        return product_action_features(self.kernel, self.centres, self.feature_scale, n_states, actions)
+
+
+class ExactRepresentation(CentredRepresentation):
     """The regularised Gram system of the samples: ``W = (G + lambda I)^{-1}``, factored once.
 
     Parameters
@@ -196,27 +222,11 @@ class ExactRepresentation(Representation):
         """
         return select_by_loo(lambda ell: kernel_for(ell).gram(centres), targets, length_scales, regularizations)
 
-    def features(self, Z: np.ndarray) -> np.ndarray:
-        with np.errstate(over="ignore", invalid="ignore"):
-            features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
-        check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
-        return features
-
-    def symbolic_features(self, z: Any) -> Any:
-        return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
-
-    def prior_variance(self, Z: np.ndarray) -> np.ndarray:
-        return self.kernel.evaluate_diag(Z / self.feature_scale)
-
     def solve(self, values: np.ndarray) -> np.ndarray:
         return self.cholesky.solve(values)
 
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         return self.solve(features.T).T
-
-    def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
-        return product_action_features(self.kernel, self.centres, self.feature_scale, n_states, actions)
-
 
 class EmptyRepresentation(Representation):
     """No samples: no features, every embedded quantity is its prior term alone."""
