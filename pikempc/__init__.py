@@ -46,6 +46,7 @@ from .embedding import EmbeddedCost, HyperparameterSelection, KernelEmbedding, L
 from .tools import Cost, DiscreteModel, NumericCost, TrackingCost, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ChanceConstraint, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate, tracking_errors
+from .experiments import Study, StudyTable, grid, seed_of
 from .mpc import Linearization, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, linearize, state_box
 
 __version__ = "0.1.0"
@@ -109,4 +110,9 @@ __all__ = [
     "disk",
     "linearize",
     "Linearization",
+    # experiments
+    "Study",
+    "StudyTable",
+    "grid",
+    "seed_of",
 ]

@@ -48,6 +48,7 @@ LAYERS = {
     "simulate": 5,
     "mpc": 5,
     "plotting": 6,
+    "experiments": 6,  # top: running studies (ARCHITECTURE.md's "command-line entry points")
     "": 7,
 }
 

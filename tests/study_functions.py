@@ -1,0 +1,23 @@
+"""Study functions for tests/test_experiments.py: importable by worker processes (module level)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import pikempc as pk
+from pikempc.models import unicycle as uc
+
+
+def noisy_fit(config: dict, rng: np.random.Generator) -> dict:
+    """Fit a small embedding on a seeded sample and report its error on a seeded test set."""
+    data = uc.sample_data(int(config["M"]), rng=rng)
+    emb = pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(float(config["sigma"])), regularization=1e-3).fit(data.X, data.U, data.Y)
+    test = uc.sample_data(30, rng=rng)
+    err = float(np.sqrt(np.mean((emb.predict(test.X, test.U) - test.Y) ** 2)))
+    return {"rmse": err, "first_draw": float(rng.uniform()), "n_features": emb.n_features_}
+
+
+def fails_on_odd(config: dict, rng: np.random.Generator) -> dict:
+    if config["i"] % 2:
+        raise RuntimeError(f"configuration {config['i']} fails")
+    return {"value": config["i"] * 2}
