@@ -4,7 +4,7 @@ A study is a function of one configuration and a random generator, returning a r
 
     def one_run(config: dict, rng: numpy.random.Generator) -> dict: ...
 
-    study = Study(one_run, grid(seed=range(10), M=[50, 500]))
+    study = Study(one_run, configurations=grid(seed=range(10), M=[50, 500]))
     table = study.run(executor="processes", workers=2, cache="out/cache")
     table.to_csv("out/study.csv")
 
@@ -28,7 +28,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -161,6 +161,7 @@ class Study:
     """
 
     function: Callable[..., dict[str, Any]]
+    _: KW_ONLY
     configurations: Sequence[Mapping[str, Any]]
     name: str = "study"
 

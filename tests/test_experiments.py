@@ -25,7 +25,7 @@ def test_grid_and_seeds():
 
 
 def test_serial_and_processes_give_identical_records(tmp_path):
-    study = Study(study_functions.noisy_fit, CONFIGS, name="fit")
+    study = Study(study_functions.noisy_fit, configurations=CONFIGS, name="fit")
     serial = study.run(executor="serial", progress=False)
     procs = study.run(executor="processes", workers=2, progress=False)
     assert serial.rows == procs.rows
@@ -35,7 +35,7 @@ def test_serial_and_processes_give_identical_records(tmp_path):
 
 def test_dask_local_cluster_gives_identical_records():
     """A LocalCluster on 127.0.0.1, started and closed by the study itself (dask is in the test extra)."""
-    study = Study(study_functions.noisy_fit, CONFIGS[:4], name="fit")
+    study = Study(study_functions.noisy_fit, configurations=CONFIGS[:4], name="fit")
     assert study.run(executor="dask", workers=2, progress=False).rows == study.run(executor="serial", progress=False).rows
 
 
@@ -43,7 +43,7 @@ def test_cache_resumes_and_tables_write(tmp_path):
     cache = tmp_path / "cache"
     configs = grid(i=range(6))
     with pytest.raises(RuntimeError, match="configuration 1 fails"):
-        Study(study_functions.fails_on_odd, configs, name="odd").run(executor="serial", cache=cache, progress=False)
+        Study(study_functions.fails_on_odd, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False)
     assert len(list(cache.glob("*.json"))) == 1  # the record computed before the failure is kept
     calls = []
 
@@ -51,9 +51,9 @@ def test_cache_resumes_and_tables_write(tmp_path):
         calls.append(config["i"])
         return {"value": config["i"] * 2}
 
-    table = Study(counting, configs, name="odd").run(executor="serial", cache=cache, progress=False)
+    table = Study(counting, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False)
     assert calls == [1, 2, 3, 4, 5] and table.column("value") == [0, 2, 4, 6, 8, 10]
-    assert Study(counting, configs, name="odd").run(executor="serial", cache=cache, progress=False).rows == table.rows and len(calls) == 5
+    assert Study(counting, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False).rows == table.rows and len(calls) == 5
     rows = json.loads(table.to_json(tmp_path / "t.json").read_text())
     assert rows == table.rows
     with table.to_csv(tmp_path / "t.csv").open() as f:
@@ -61,7 +61,7 @@ def test_cache_resumes_and_tables_write(tmp_path):
 
 
 def test_bad_input():
-    study = Study(study_functions.noisy_fit, CONFIGS, name="fit")
+    study = Study(study_functions.noisy_fit, configurations=CONFIGS, name="fit")
     with pytest.raises(pk.ValidationError, match="executor"):
         study.run(executor="threads", progress=False)
     with pytest.raises(pk.ValidationError, match="scheduler"):
@@ -69,8 +69,8 @@ def test_bad_input():
     with pytest.raises(pk.ValidationError, match="workers"):
         study.run(executor="serial", workers=0, progress=False)
     with pytest.raises(pk.ValidationError, match="distinct"):
-        Study(study_functions.noisy_fit, CONFIGS + CONFIGS[:1]).run(executor="serial", progress=False)
+        Study(study_functions.noisy_fit, configurations=CONFIGS + CONFIGS[:1]).run(executor="serial", progress=False)
     with pytest.raises(pk.ValidationError, match="JSON"):
-        Study(study_functions.noisy_fit, [{"x": object()}]).run(executor="serial", progress=False)
+        Study(study_functions.noisy_fit, configurations=[{"x": object()}]).run(executor="serial", progress=False)
     with pytest.raises(TypeError, match="dict record"):
-        Study(lambda c, rng: 3, [{"i": 1}]).run(executor="serial", progress=False)
+        Study(lambda c, rng: 3, configurations=[{"i": 1}]).run(executor="serial", progress=False)
