@@ -320,3 +320,22 @@ def test_a_casadi_function_prior_of_the_wrong_size_gives_a_shape_error():
     X, Y = sine_data()
     with pytest.raises(pk.ShapeError, match=r"X: expected 3 columns \(the prior's states\), got 2"):
         pk.KernelEmbedding(prior=prior).fit(X, None, Y)
+
+
+def test_get_params_round_trips_and_score(system):
+    true, prior, X, U, Y, Xq, Uq = system
+    emb = pk.KernelEmbedding(prior, kernel=pk.GaussianKernel(0.5), regularization=1e-3, form="paper", rank=20).fit(X, U, Y)
+    params = emb.get_params()
+    assert params["rank"] == 20 and params["form"] == "paper" and params["prior"] is prior
+    copy = type(emb)(**params)
+    assert not hasattr(copy, "coef_") and copy.get_params() == params
+    np.testing.assert_array_equal(copy.fit(X, U, Y).predict(Xq, Uq), emb.predict(Xq, Uq))
+    assert emb.set_params(regularization=1e-2) is emb and emb.regularization == 1e-2 and hasattr(emb, "coef_")
+    with pytest.raises(TypeError, match="unknown parameters"):
+        emb.set_params(lam=1.0)
+    refit = emb.fit(X, U, Y)
+    assert refit.regularization_ == 1e-2
+    assert refit.score(Xq, Uq, true(Xq, Uq)) == pytest.approx(-np.mean((refit.predict(Xq, Uq) - true(Xq, Uq)) ** 2))
+    assert refit.score(Xq, Uq, true(Xq, Uq)) > make(None).fit(X, U, Y).score(Xq, Uq, true(Xq, Uq))
+    with pytest.raises(TypeError, match="missing the targets"):
+        refit.score(Xq, Uq)

@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base.params import Parameters
 from ..base.validation import as_samples
 
 __all__ = ["Hyperparameter", "Kernel"]
@@ -65,7 +65,7 @@ def reject_unknown(where: str, given: Iterable[str], known: Iterable[str], what:
         )
 
 
-class Kernel(ABC):
+class Kernel(Parameters, ABC):
     """A positive-definite kernel on R^d.
 
     Numeric evaluation takes arrays of shape (n_samples, d) (samples are rows); symbolic
@@ -165,29 +165,6 @@ class Kernel(ABC):
         """
         reject_unknown("with_hyperparameters", values, [h.name for h in self.hyperparameters], "hyperparameters")
         return type(self)(**{**self.get_params(), **values})
-
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        signature = inspect.signature(cls.__init__)
-        skip = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
-        return [p.name for p in list(signature.parameters.values())[1:] if p.kind not in skip]
-
-    def get_params(self) -> dict[str, Any]:
-        """The constructor arguments, by name (scikit-learn's convention).
-
-        ``type(k)(**k.get_params())`` builds a kernel equal to ``k``. Nested kernels (the
-        factors of a product) are returned as objects, not expanded.
-        """
-        params = {}
-        for name in self._param_names():
-            try:
-                params[name] = getattr(self, name)
-            except AttributeError:
-                raise AttributeError(
-                    f"get_params: {type(self).__name__} does not store its constructor argument {name!r} as the "
-                    f"attribute self.{name} (scikit-learn's convention); store it, or override get_params"
-                ) from None
-        return params
 
     def set_params(self, **params: Any) -> Kernel:
         """Set constructor arguments in place and return ``self`` (scikit-learn's convention).

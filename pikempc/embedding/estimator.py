@@ -10,6 +10,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..base.errors import NotFittedError, ShapeError, ValidationError
+from ..base.params import Parameters
 from ..base.validation import as_samples, check_kwargs_empty, input_sequence
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
 from ..tools.costs import Cost, NumericCost, as_cost
@@ -33,7 +34,7 @@ __all__ = ["KernelEmbedding"]
 FORMS = ("paper", "residual")
 
 
-class KernelEmbedding(SymbolicForms):
+class KernelEmbedding(Parameters, SymbolicForms):
     r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
 
     With samples :math:`(x_i, u_i, y_i)`, prior :math:`\tilde f`, Gram matrix
@@ -346,6 +347,12 @@ class KernelEmbedding(SymbolicForms):
         return mean if prior is None else mean + prior
 
     __call__ = predict  # embedding(X, U) is the mean prediction, as model(X, U) is a model's step
+
+    def score(self, X: Any, U: Any = None, Y: Any = None) -> float:
+        """Negative mean squared error of :meth:`predict` against ``Y`` over every entry (larger is better, as in scikit-learn)."""
+        if Y is None:
+            raise TypeError("score() missing the targets Y: call score(X, U, Y)")
+        return -float(np.mean((self.predict(X, U) - as_samples(Y, "Y", n_dim=self.n_outputs_)) ** 2))
 
     def embed(self, cost: Cost) -> EmbeddedCost:
         """The embedded expectation of ``cost``: weights, numeric values, CasADi form, action-set evaluator.
