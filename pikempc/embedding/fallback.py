@@ -5,14 +5,17 @@ to fit the residuals well (as leave-one-out often selects) also extrapolates tha
 outside the data, where it can be worse than no correction at all. :class:`FallbackRepresentation`
 multiplies every feature vector by the data support ``s(z)`` in [0, 1]: every embedded quantity
 becomes ``prior term + s(z) (correction)``, i.e. the embedded residual distribution mixed with a
-point mass at zero residual (the prior) in the proportion ``1 - s(z)``. Near the samples
-``s = 1`` to within :data:`TOLERANCE`; far from them ``s -> 0``.
+point mass at zero residual (the prior) in the proportion ``1 - s(z)``. Near dense samples
+``s`` is close to 1 (exactly 1 at a sample as lambda -> 0); far from them ``s -> 0``.
 
 The support is computed on landmarks (:class:`LandmarkSupport`): the pivots of a greedy pivoted
-Cholesky factorisation of the Gram matrix (:func:`pivoted_cholesky`, which never forms it), stopped when the largest residual diagonal falls below
-:data:`TOLERANCE` times the largest ``k(z, z)``. With ``r`` landmarks a query costs O(r^2) (not
-O(M^2)), an action set O(r^2 P) per step, a symbolic evaluation r kernel terms and an r x r
-quadratic form.
+Cholesky factorisation of the Gram matrix (:func:`~pikempc.embedding.landmarks.pivoted_cholesky`,
+which never forms it), stopped when the largest residual diagonal falls below :data:`TOLERANCE`
+times the largest ``k(z, z)``. Near the samples it is within about :data:`TOLERANCE` of the exact
+support (``KernelEmbedding.support``); away from the landmarks it is lower (the Nystroem kernel's
+variance is below ``k(z, z)``), so the fallback sets in sooner. With ``r`` landmarks a query costs
+O(r^2) (not O(M^2)), an action set O(r^2 P) per step, a symbolic evaluation r kernel terms and an
+r x r quadratic form.
 """
 
 from __future__ import annotations
@@ -23,14 +26,13 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from ..base.errors import ValidationError
 from ..blocks.kernels import Kernel, ProductKernel
 from .landmarks import pivoted_cholesky, sample_pool
 from .representation import ActionFeatures, ExactRepresentation, Representation
 
 if TYPE_CHECKING:  # pragma: no cover
     from .low_rank import LowRankRepresentation
-
-from ..base.errors import ValidationError
 
 __all__ = ["TOLERANCE", "AUTO_MAX_RANK", "LandmarkSupport", "FallbackRepresentation", "check_fallback", "with_fallback"]
 
