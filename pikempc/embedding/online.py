@@ -2,7 +2,8 @@
 
 :func:`update` validates the new transitions, then builds the whole new state before it assigns
 any of it, so that a rejected update leaves the embedding as it was. The hyperparameters (lambda,
-the kernels, ``feature_scale_``) stay those of the fit. An exact representation extends its
+the kernels, ``feature_scale_``) stay those of the fit (an embedding fitted on no data with
+``regularization="loo"`` has lambda = 1: give lambda and the kernels explicitly to learn from scratch). An exact representation extends its
 Cholesky factor (O(M^2) per sample) and downdates it for a window (O(M^2) per forgotten
 sample); a low-rank one updates its r x r system with fixed landmarks. An estimator with
 ``rank=r`` holds the exact system while it has at most r samples and switches to the low-rank one
