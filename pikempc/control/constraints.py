@@ -235,8 +235,24 @@ class ChanceConstraint:
         From the signed distance Function (``1{d(y) > 0}``), or ``None`` for the numeric indicator.
         """
         name = f"{self.name}_indicator"
-        if distance is None:
-            indicator = self.indicator
-            return NumericCost(lambda Y, reference: np.asarray(indicator(Y), dtype=np.float64), name=name)
-        batch = BatchFunction(distance)
-        return NumericCost(lambda Y, reference: (batch(Y).ravel() > 0).astype(np.float64), name=name)
+        return NumericCost(_Indicator(self.indicator) if distance is None else _Inside(distance), name=name)
+
+
+class _Indicator:
+    """A numeric indicator ``indicator(Y)`` as floats, a cost ``(Y, reference) -> (n,)`` (a class, so that it pickles)."""
+
+    def __init__(self, indicator: Callable[[np.ndarray], Any]) -> None:
+        self.indicator = indicator
+
+    def __call__(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        return np.asarray(self.indicator(Y), dtype=np.float64)
+
+
+class _Inside:
+    """``1{d(y) > 0}`` of a signed distance Function over rows, a cost ``(Y, reference) -> (n,)`` (a class, so that it pickles)."""
+
+    def __init__(self, distance: ca.Function) -> None:
+        self.batch = BatchFunction(distance)
+
+    def __call__(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        return (self.batch(Y).ravel() > 0).astype(np.float64)

@@ -118,6 +118,14 @@ class ContinuousController(ControllerBase):
         self.nlp = self._backend.build("continuous_u", nlp, self._nlp_options)
         self._nlp_version = self.embedded_cost.embedding.data_version_
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the built NLP (tens of MB of serialised CasADi Functions) is rebuilt on unpickling
+        return {k: v for k, v in vars(self).items() if k not in ("nlp", "_nlp_version")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        vars(self).update(state)
+        self._build_nlp()
+
     @property
     def embedding(self) -> KernelEmbedding | None:
         """The embedding whose cost is minimised (the warm start's)."""

@@ -79,10 +79,19 @@ def state_box(
         if arr is not None and np.any(np.isnan(arr)):
             raise ValidationError(f"{label}: expected numbers (inf for no bound), got NaN")
 
-    def h(x: Any) -> Any:
+    return StateConstraint(_Box(lo, hi), soft=soft, penalty=penalty, name=name)
+
+
+class _Box:
+    """``h(x) <= 0`` of :func:`state_box`: the finite bounds' rows (a class, so that it pickles)."""
+
+    def __init__(self, low: np.ndarray | None, high: np.ndarray | None) -> None:
+        self.low, self.high = low, high
+
+    def __call__(self, x: Any) -> Any:
         n = x.shape[0]
         rows = []
-        for arr, sign in ((lo, -1.0), (hi, 1.0)):
+        for arr, sign in ((self.low, -1.0), (self.high, 1.0)):
             if arr is None:
                 continue
             if arr.shape[0] != n:
@@ -91,8 +100,6 @@ def state_box(
         if not rows:
             raise ValidationError("state_box: every bound is infinite, nothing to constrain")
         return ca.vertcat(*rows)
-
-    return StateConstraint(h, soft=soft, penalty=penalty, name=name)
 
 
 def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)) -> Callable[[Any], Any]:
@@ -112,8 +119,15 @@ def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)
     if not np.isfinite(r) or r <= 0:
         raise ValidationError(f"radius: expected a positive number, got {radius!r}")
 
-    def signed_distance(y: Any) -> Any:
-        diff = ca.vertcat(*[y[i] - c[k] for k, i in enumerate(idx)])
-        return r - ca.sqrt(ca.sumsqr(diff) + 1e-12)
+    return _Disk(c, r, idx)
 
-    return signed_distance
+
+class _Disk:
+    """The signed distance of :func:`disk` (a class, so that it pickles)."""
+
+    def __init__(self, center: np.ndarray, radius: float, indices: list[int]) -> None:
+        self.center, self.radius, self.indices = center, radius, indices
+
+    def __call__(self, y: Any) -> Any:
+        diff = ca.vertcat(*[y[i] - self.center[k] for k, i in enumerate(self.indices)])
+        return self.radius - ca.sqrt(ca.sumsqr(diff) + 1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from typing import Any
 
@@ -20,6 +21,9 @@ from .result import MPCStepInfo
 from .transcription import Transcription
 
 __all__ = ["MPCController", "WARM_START_IPOPT"]
+
+#: What ``MPCController._build`` makes from the problem (not pickled: rebuilt on unpickling).
+_BUILT = frozenset({"transcription", "_engine", "embedded_cost", "_indicators", "_embedded_indicators", "_built_version", "build_time"})
 
 
 class MPCController(ControllerBase):
@@ -156,6 +160,19 @@ class MPCController(ControllerBase):
         embedding = self.embedding
         self._built_version = None if embedding is None else embedding.data_version_
         self.build_time = time.perf_counter() - start
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The built NLP is hundreds of MB of serialised CasADi Functions (slower to deserialise than
+        # to build): a copy keeps the problem, the options and the warm start, and rebuilds the rest.
+        state = {k: v for k, v in vars(self).items() if k not in _BUILT}
+        if self._actions is not None:
+            state["_actions"] = copy.copy(self._actions)
+            state["_actions"].transcription = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        vars(self).update(state)
+        self._build()
 
     def __repr__(self) -> str:
         return f"MPCController({self.problem!r}, solver={self.solver!r}, warm_start={self.warm_start})"

@@ -74,8 +74,7 @@ class StageCost:
         if isinstance(cost, TrackingCost):
             self.state_part: Cost = cost
         else:
-            stage = self.function
-            self.state_part = Cost(lambda y, ref: stage(y, zero_u, ref), n_reference=self.n_reference, name="stage_cost")
+            self.state_part = Cost(_StatePart(self.function, zero_u), n_reference=self.n_reference, name="stage_cost")
         self.input_part = ca.Function(
             "stage_input_part", [u, r], [self.function(zero_x, u, r) - self.function(zero_x, zero_u, r)], ["u", "reference"], ["l_u"]
         )
@@ -95,3 +94,13 @@ def _n_reference(cost: Any, n_reference: int | None) -> int:
     if n_reference is None:
         return 0
     return as_int(n_reference, "n_reference")
+
+
+class _StatePart:
+    """``l(y, 0, reference)`` of a stage cost Function (a class, so that it pickles)."""
+
+    def __init__(self, stage: ca.Function, zero_u: Any) -> None:
+        self.stage, self.zero_u = stage, zero_u
+
+    def __call__(self, y: Any, reference: Any) -> Any:
+        return self.stage(y, self.zero_u, reference)
