@@ -39,16 +39,17 @@ from .base import (
     ShapeError,
     SingularGramError,
     SolverError,
+    FileFormatError,
     ValidationError,
 )
+from .base.version import __version__
 from .blocks import ActionSet, ContinuousModel, GaussianKernel, InputBox, Kernel, ProductKernel, Signature
+from .embedding import load, save
 from .embedding import EmbeddedCost, HyperparameterSelection, KernelEmbedding, LeaveOneOutResult, loo_errors, select_by_loo, symbolic_features, symbolic_mean
 from .tools import Cost, DiscreteModel, NumericCost, TrackingCost, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ChanceConstraint, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate, tracking_errors
 from .mpc import Linearization, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, linearize, state_box
-
-__version__ = "0.1.0"
 
 __all__ = [
     # errors
@@ -59,6 +60,7 @@ __all__ = [
     "NotFittedError",
     "SingularGramError",
     "SolverError",
+    "FileFormatError",
     "SelectionAtGridEdgeWarning",
     # blocks
     "Kernel",
@@ -86,6 +88,9 @@ __all__ = [
     "HyperparameterSelection",
     "loo_errors",
     "select_by_loo",
+    # saving and loading
+    "save",
+    "load",
     # control
     "ActionSetController",
     "ContinuousController",

@@ -10,6 +10,7 @@ __all__ = [
     "NotFittedError",
     "SingularGramError",
     "SolverError",
+    "FileFormatError",
     "SelectionAtGridEdgeWarning",
 ]
 
@@ -40,6 +41,10 @@ class SingularGramError(PikempcError, RuntimeError):
 
 class SolverError(PikempcError, RuntimeError):
     """A numerical solver could not be built or called."""
+
+
+class FileFormatError(PikempcError, ValueError):
+    """A file given to :func:`pikempc.load` is not a pikempc file, is corrupted or truncated, or is of a newer format."""
 
 
 class SelectionAtGridEdgeWarning(UserWarning):

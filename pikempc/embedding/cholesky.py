@@ -10,6 +10,8 @@ factor that is not the newest of its buffer copies the buffer first.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.linalg
 
@@ -38,6 +40,30 @@ class CholeskyFactor:
     def from_lapack(cls, factor: tuple[np.ndarray, bool]) -> "CholeskyFactor":
         """Wrap ``scipy.linalg.cho_factor(A, lower=True)``'s result (its upper triangle is ignored)."""
         return cls(lapack=factor)
+
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The factor as metadata and arrays (:mod:`pikempc.embedding.persistence`), kept as it is stored.
+
+        LAPACK's array (its solves go through ``cho_solve``), or the buffer's written block and
+        capacity (blocked solves on views): a loaded factor solves bit-identically.
+        """
+        if self._lapack is not None:
+            return {"storage": "lapack"}, {"lower": self._lapack[0]}
+        return {"storage": "buffer", "capacity": int(self._buffer.array.shape[0])}, {"lower": np.ascontiguousarray(self.lower())}
+
+    @classmethod
+    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "CholeskyFactor":
+        """The factor :meth:`to_arrays` gave."""
+        lower = arrays["lower"]
+        if lower.ndim != 2 or lower.shape[0] != lower.shape[1]:
+            raise ValueError(f"a Cholesky factor must be square, got shape {lower.shape}")
+        if meta["storage"] == "lapack":
+            return cls.from_lapack((lower, True))
+        size = lower.shape[0]
+        buffer = _Buffer(max(int(meta["capacity"]), size))
+        buffer.array[:size, :size] = lower
+        buffer.rows = size
+        return cls(buffer=buffer, size=size)
 
     def lower(self) -> np.ndarray:
         """The factor ``L`` (size, size): a view of the buffer, or LAPACK's array (upper triangle unspecified)."""

@@ -18,6 +18,7 @@ from .build import build_representation, check_rank, is_low_rank
 from .fallback import check_fallback
 from .online import check_max_samples, window
 from .online import update as online_update
+from .persistence import Persistent
 from .prior import as_prior
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
@@ -33,7 +34,7 @@ __all__ = ["KernelEmbedding"]
 FORMS = ("paper", "residual")
 
 
-class KernelEmbedding(SymbolicForms):
+class KernelEmbedding(SymbolicForms, Persistent):
     r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
 
     With samples :math:`(x_i, u_i, y_i)`, prior :math:`\tilde f`, Gram matrix

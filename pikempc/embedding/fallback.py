@@ -149,6 +149,20 @@ class FallbackRepresentation(Representation):
         #: The number of landmarks (reported as ``KernelEmbedding.fallback_rank_``).
         self.fallback_rank = support.rank
 
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The landmark support's arrays (:mod:`pikempc.embedding.persistence`); the wrapped representation is stored beside them."""
+        return {"fallback_rank": self.fallback_rank}, {"landmarks": self.landmark_support.landmarks, "quadratic": self.landmark_support.quadratic}
+
+    @classmethod
+    def from_arrays(
+        cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], *, kernel: Kernel, feature_scale: np.ndarray, base: Representation
+    ) -> "FallbackRepresentation":
+        """The representation :meth:`to_arrays` gave, around the (loaded) ``base``."""
+        landmarks, quadratic = arrays["landmarks"], arrays["quadratic"]
+        if quadratic.shape != (landmarks.shape[0],) * 2:
+            raise ValueError(f"inconsistent fallback arrays: {landmarks.shape[0]} landmarks, quadratic form {quadratic.shape}")
+        return cls(base, LandmarkSupport(kernel, landmarks, quadratic), feature_scale)
+
     def shrinkage(self, Z: np.ndarray) -> np.ndarray:
         """The factor ``s(z)`` of every row of raw queries ``Z`` (n, d): shape (n,)."""
         return self.landmark_support.values(Z / self.feature_scale)

@@ -107,6 +107,24 @@ class LowRankRepresentation(Representation):
         out.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
         return out
 
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""
+        arrays = {"samples": self.samples, "landmark_rows": self.landmark_rows, "centres": self.centres, "whitening": self.whitening}
+        return {"regularization": self.regularization}, {**arrays, "normal_gram": self.normal_gram, "cholesky": self.cholesky[0]}
+
+    @classmethod
+    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], *, kernel: Kernel, feature_scale: np.ndarray) -> "LowRankRepresentation":
+        """The system :meth:`to_arrays` gave, without refitting it (the landmarks and factors as stored)."""
+        out = cls.__new__(cls)
+        out.kernel, out.feature_scale, out.regularization = kernel, feature_scale, float(meta["regularization"])
+        out.samples, out.landmark_rows, out.centres = arrays["samples"], arrays["landmark_rows"], arrays["centres"]
+        out.whitening, out.normal_gram, out.cholesky = arrays["whitening"], arrays["normal_gram"], (arrays["cholesky"], True)
+        out.n_features = int(out.centres.shape[0])
+        r = out.whitening.shape[1]
+        if out.whitening.shape[0] != out.n_features or out.normal_gram.shape != (r, r) or out.cholesky[0].shape != (r, r):
+            raise ValueError(f"inconsistent low-rank arrays: {out.n_features} landmarks, whitening {out.whitening.shape}, B^T B {out.normal_gram.shape}")
+        return out
+
     # -- the Representation interface -------------------------------------------------------
     def features(self, Z: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):

@@ -24,7 +24,10 @@ from ..blocks.kernels import Kernel, ProductKernel
 from .cholesky import CholeskyFactor
 from .selection import LeaveOneOutResult, select_by_loo
 
-__all__ = ["Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite"]
+__all__ = [
+    "Representation", "ExactRepresentation", "EmptyRepresentation", "ActionFeatures", "product_action_features", "check_finite", "prefixed",
+    "unprefixed",
+]
 
 
 class Representation(ABC):
@@ -55,6 +58,12 @@ class Representation(ABC):
     @abstractmethod
     def action_features(self, n_states: int, actions: np.ndarray) -> "ActionFeatures":
         """The factored features of the state/input product over a fixed action set."""
+
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The fitted state as JSON metadata and named arrays, so that :meth:`from_arrays` rebuilds it
+        bit-identically without refitting (:mod:`pikempc.embedding.persistence`). The kernel and the
+        feature scale are the embedding's, not stored here."""
+        raise NotImplementedError(f"{type(self).__name__} defines no to_arrays(): it cannot be saved")
 
     def prior_variance(self, Z: np.ndarray) -> np.ndarray:
         """``k(z, z)`` of the joint kernel for every row of ``Z`` (n, n_states + n_inputs): shape (n,)."""
@@ -186,6 +195,24 @@ class ExactRepresentation(Representation):
         out.n_features, out.cholesky = int(out.centres.shape[0]), factor
         return out
 
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""
+        meta, arrays = self.cholesky.to_arrays()
+        return {"regularization": self.regularization, "cholesky": meta}, {"centres": self.centres, **prefixed("cholesky", arrays)}
+
+    @classmethod
+    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], *, kernel: Kernel, feature_scale: np.ndarray) -> "ExactRepresentation":
+        """The system :meth:`to_arrays` gave, without refactoring it."""
+        out = cls.__new__(cls)
+        out.kernel, out.feature_scale = kernel, feature_scale
+        out.centres = out.samples = arrays["centres"]
+        out.regularization = float(meta["regularization"])
+        out.n_features = int(out.centres.shape[0])
+        out.cholesky = CholeskyFactor.from_arrays(meta["cholesky"], unprefixed("cholesky", arrays))
+        if out.cholesky.size != out.n_features:
+            raise ValueError(f"the Cholesky factor has {out.cholesky.size} rows for {out.n_features} samples")
+        return out
+
     @staticmethod
     def leave_one_out(
         kernel_for: Callable[[Any], Kernel], centres: np.ndarray, targets: np.ndarray, length_scales: Sequence[Any], regularizations: np.ndarray
@@ -238,6 +265,13 @@ class EmptyRepresentation(Representation):
     def support(self, Z: np.ndarray) -> np.ndarray:
         return np.zeros(Z.shape[0])
 
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        return {}, {}
+
+    @classmethod
+    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], **_: Any) -> "EmptyRepresentation":
+        return cls()
+
     def action_features(self, n_states: int, actions: np.ndarray) -> ActionFeatures:
         return ActionFeatures(None, np.zeros((0, n_states)), np.ones(n_states), np.zeros((0, actions.shape[0])))
 
@@ -248,6 +282,17 @@ def product_action_features(kernel: Kernel, centres: np.ndarray, scale: np.ndarr
         raise TypeError(f"action features need a product of a state and an input kernel, got {kernel!r}")
     input_gram = kernel.second(centres[:, n_states:], actions / scale[n_states:])
     return ActionFeatures(kernel.first, np.ascontiguousarray(centres[:, :n_states]), scale[:n_states], input_gram)
+
+
+def prefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``arrays`` under ``prefix/`` (a part's arrays inside its owner's, for ``to_arrays``)."""
+    return {f"{prefix}/{name}": value for name, value in arrays.items()}
+
+
+def unprefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The arrays of ``arrays`` under ``prefix/``, without it (for ``from_arrays``)."""
+    start = prefix + "/"
+    return {name[len(start) :]: value for name, value in arrays.items() if name.startswith(start)}
 
 
 def check_finite(values: np.ndarray, what: str, Z: np.ndarray, kernel: Kernel) -> None:

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import as_casadi_column, call_on_symbols, to_dm, to_numpy
-from ..base.errors import NonFiniteError, ShapeError
+from ..base.errors import NonFiniteError, ShapeError, ValidationError
 from ..base.validation import as_samples, input_sequence
 from ..blocks.models import NamedDimensions, Signature, symbols
 
@@ -75,6 +75,31 @@ class DiscreteModel(NamedDimensions):
             f"DiscreteModel({self.name!r}, states={list(self.state_names)}, inputs={list(self.input_names)}, "
             f"parameters={self.parameters}, dt={self.dt})"
         )
+
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The model as JSON metadata (names, parameter defaults, dt, name) and its step serialised by CasADi
+        (``casadi.Function.serialize``, as bytes), for :func:`pikempc.save`.
+
+        Raises
+        ------
+        ValidationError
+            When CasADi cannot serialise the step (e.g. it calls a Python callback).
+        """
+        try:
+            text = self.function.serialize()
+        except Exception as exc:  # noqa: BLE001 - CasADi's own error, reported with what to do
+            raise ValidationError(f"{self.name}: CasADi cannot serialise the step function {self.function.name()!r}: {exc}") from exc
+        signature = self.signature
+        meta = {"name": self.name, "dt": self.dt, "states": list(signature.state_names), "inputs": list(signature.input_names),
+                "parameters": dict(signature.parameters)}
+        return meta, {"function": np.frombuffer(text.encode("utf-8"), dtype=np.uint8)}
+
+    @classmethod
+    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "DiscreteModel":
+        """The model :meth:`to_arrays` gave (its step deserialised: ``casadi.Function.deserialize``)."""
+        step = ca.Function.deserialize(arrays["function"].tobytes().decode("utf-8"))
+        signature = Signature(meta["states"], inputs=meta["inputs"], parameters=meta["parameters"])
+        return cls(step, signature=signature, dt=meta["dt"], name=meta["name"])
 
     def with_parameters(self, **overrides: float) -> "DiscreteModel":
         """The same step with other parameter defaults (e.g. a wrong prior)."""
