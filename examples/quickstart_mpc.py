@@ -32,7 +32,7 @@ for name, prediction_model in [("PIKE", embedding), ("prior only", prior)]:
         stage_cost=pk.TrackingCost([0]),  # (q - target)^2
         input_box=pk.InputBox([-2.0], [2.0]),
         input_rate=[0.5],  # |F_k - F_{k-1}| <= 0.5
-        state_constraints=[pk.state_box([-np.inf, -0.6], [np.inf, 0.6], soft=True)],  # |v| <= 0.6 (penalised)
+        state_constraints=[pk.state_box([-np.inf, -0.6], [np.inf, 0.6])],  # |v| <= 0.6 (exact penalty)
     )
     result = pk.simulate(plant, pk.MPCController(problem), x0=[0.0, 0.0], n_steps=60, reference=target)
     errors[name] = float(np.sum(result.tracking_errors()))

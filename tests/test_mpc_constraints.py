@@ -18,16 +18,19 @@ def stage(x, u, r):
     return ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
 
 
-def test_hard_constraints_hold_on_the_closed_loop():
-    """True model, no noise: the x2 <= 0.2 bound, the input box and the rate limit hold exactly."""
+@pytest.mark.parametrize("hard", [True, False])
+def test_hard_constraints_hold_on_the_closed_loop(hard):
+    """True model, no noise: the x2 <= 0.2 bound (strict, or the default exact penalty), the input
+    box and the rate limit hold exactly."""
     model = uc.true_model()
     problem = MPCProblem(
         model, horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE,
-        state_constraints=[state_box(None, [np.inf, 0.2, np.inf])],
+        state_constraints=[state_box(None, [np.inf, 0.2, np.inf], hard=hard)],
     )
-    res = simulate(model, MPCController(problem), uc.X0, 25, reference=uc.target(25))
+    res = simulate(model, MPCController(problem, solver="ipopt"), uc.X0, 25, reference=uc.target(25))
     assert all(s == "optimal" for s in res.status)
     assert np.max(res.states[:, 1]) <= 0.2 + 1e-6
+    assert np.max(res.state_violation) <= 1e-6
     assert np.max(res.states[:, 1]) > 0.15  # the bound is active: the target asks for x2 = 0.5
     assert np.all(uc.INPUT_BOX.contains(res.inputs, tol=0.0))
     assert np.all(np.abs(np.diff(res.inputs, axis=0)) <= RATE + 1e-9)
@@ -37,8 +40,8 @@ def test_soft_state_constraint_trades_violation_for_penalty():
     model = uc.true_model()
     bound = lambda x: x[1] - 0.2  # noqa: E731
     kw = dict(n_reference=2, input_box=uc.INPUT_BOX)
-    strict = MPCController(MPCProblem(model, horizon=5, stage_cost=stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e4)], **kw))
-    loose = MPCController(MPCProblem(model, horizon=5, stage_cost=stage, state_constraints=[StateConstraint(bound, soft=True, penalty=1e-2)], **kw))
+    strict = MPCController(MPCProblem(model, horizon=5, stage_cost=stage, state_constraints=[StateConstraint(bound, penalty=1e4)], **kw))
+    loose = MPCController(MPCProblem(model, horizon=5, stage_cost=stage, state_constraints=[StateConstraint(bound, penalty=1e-2)], **kw))
     ref = uc.target(5)
     a, b = strict.step(uc.X0, 0, ref), loose.step(uc.X0, 0, ref)
     assert np.max(a.info.predicted_states[:, 1]) <= 0.2 + 1e-3 and a.info.max_slack < 1e-3
@@ -114,7 +117,7 @@ def test_soft_chance_constraint_stays_solvable_where_the_hard_one_is_infeasible(
     soft = ChanceConstraint(disk([0.0, 0.0], 0.5), delta=0.05, steps="first", soft=True, penalty=10.0)
     a = MPCController(MPCProblem(model, horizon=3, stage_cost=stage, chance_constraints=[hard], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
     b = MPCController(MPCProblem(model, horizon=3, stage_cost=stage, chance_constraints=[soft], **kw)).step(x0, 0, np.tile([1.0, 0.0], (3, 1)))
-    assert a.info.status == "solver_failed" and a.info.fallback
+    assert a.info.status == "infeasible" and a.info.fallback and "Infeasible" in a.info.solver_status
     assert b.info.status == "optimal" and not b.info.fallback
     assert b.info.max_slack == pytest.approx(b.info.smoothed_probability[0] - 0.05, abs=1e-6)
     assert b.info.embedded_probability[0] == 1.0  # still inside after one step

@@ -77,7 +77,7 @@ def test_fallback_recomputes_the_slacks_of_the_plan_it_uses():
     """Soft x2 <= 0.2 with a small penalty: the fallback plan from a disturbed state violates it more
     than the solver's plan; max_slack and the cost are those of the fallback plan."""
     penalty = 1e-2
-    soft = StateConstraint(lambda x: x[1] - 0.2, soft=True, penalty=penalty)
+    soft = StateConstraint(lambda x: x[1] - 0.2, penalty=penalty)
     pb = MPCProblem(
         uc.true_model(), horizon=5, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, reference=uc.target(30), state_constraints=[soft]
     )

@@ -100,7 +100,7 @@ def test_auto_is_rti_without_and_ipopt_with_state_constraints():
 
 
 def test_stage_order_is_a_permutation_with_stage_sizes():
-    problem = lq_problem(state_constraints=[state_box([-5.0, -np.inf], [5.0, np.inf], soft=True)])
+    problem = lq_problem(state_constraints=[state_box([-5.0, -np.inf], [5.0, np.inf])])
     tr = MPCController(problem, solver="ipopt").transcription
     order = StageOrder(tr)
     np.testing.assert_array_equal(np.sort(order.w_order), np.arange(tr.n_w))

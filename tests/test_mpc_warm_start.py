@@ -35,7 +35,7 @@ def _problem(emb, soft_chance=True):
         chances.append(ChanceConstraint(disk([0.0, 0.0], 0.3), delta=0.1, steps="all", soft=True, penalty=1e2, name="soft_chance"))
     return MPCProblem(
         emb, horizon=6, stage_cost=stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=RATE, reference=GOAL,
-        state_constraints=[StateConstraint(lambda x: x[1] - 0.35, soft=True, penalty=1e3)], chance_constraints=chances,
+        state_constraints=[StateConstraint(lambda x: x[1] - 0.35, penalty=1e3)], chance_constraints=chances,
     )
 
 

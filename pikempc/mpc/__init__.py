@@ -16,7 +16,7 @@ cost exactly; later steps propagate the embedding's mean (an approximation, see
 """
 
 from ..control.solvers import MPC_SOLVERS, NLP_SOLVERS, WARM_START_IPOPT
-from .constraints import DEFAULT_EPS, ChanceConstraint, StateConstraint, disk, state_box
+from .constraints import DEFAULT_EPS, DEFAULT_STATE_PENALTY, ChanceConstraint, StateConstraint, disk, state_box
 from .controller import MPCController
 from .linearize import Linearization, linearize, lqr_terminal_cost
 from .prediction import PredictionModel
@@ -41,4 +41,5 @@ __all__ = [
     "state_box",
     "disk",
     "DEFAULT_EPS",
+    "DEFAULT_STATE_PENALTY",
 ]

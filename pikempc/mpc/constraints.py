@@ -1,7 +1,18 @@
-r"""State constraints of the MPC problem (hard or soft), and signed distances of sets for chance constraints.
+r"""State constraints of the MPC problem (exact-penalty by default, or hard), and signed distances of sets for chance constraints.
 
 State constraints ``h(x) <= 0`` apply to the predicted states :math:`x_1, \dots, x_H`. Chance
 constraints are :class:`~pikempc.ChanceConstraint` (:mod:`pikempc.control.constraints`).
+
+**Exact penalty.** By default a state constraint is ``h(x_k) <= s_k`` with slacks ``s_k >= 0``
+and the cost ``penalty * sum(s + s**2)``, so the NLP always has a feasible point. The L1 part
+makes the penalty *exact*: at a local solution of the hard problem with multipliers
+:math:`\mu \ge 0` of the constraint rows, every ``penalty > max(mu)`` makes that solution
+(with ``s = 0``) a local solution of the penalised problem, so nothing is lost where the hard
+problem is feasible and the violation is reported where it is not. The L2 part only adds
+curvature on the slacks (a positive definite QP block for the real-time iteration); its slope at
+``s = 0`` is zero, so it does not change the exactness rule. The multiplier scales with the
+cost: ``mu`` is the marginal cost of tightening the bound, so choose ``penalty`` well above the
+cost's change per unit of constraint (:data:`DEFAULT_STATE_PENALTY` suits costs of order one).
 """
 
 from __future__ import annotations
@@ -18,7 +29,10 @@ from ..base.errors import ShapeError, ValidationError
 from ..base.validation import as_point
 from ..control.constraints import CHANCE_STEPS, DEFAULT_EPS, ChanceConstraint, check_penalty
 
-__all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS", "DEFAULT_EPS"]
+__all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_STEPS", "DEFAULT_EPS", "DEFAULT_STATE_PENALTY"]
+
+#: The default exact-penalty weight of a state constraint (see the module docstring for the rule).
+DEFAULT_STATE_PENALTY = 1e3
 
 
 @dataclass(frozen=True)
@@ -29,24 +43,42 @@ class StateConstraint:
     ----------
     function : callable
         ``h(x) -> CasADi column`` (m entries) on a CasADi column of n_states entries.
-    soft : bool, default False
-        Hard (an NLP constraint) or soft: ``h(x_k) <= s_k`` with slacks ``s_k >= 0`` and the
-        exact-penalty cost ``penalty * sum(s + s**2)`` (L1 plus L2: with a large enough
-        penalty the soft constraint holds exactly whenever it can).
-    penalty : float, default 1e3
-        Weight of the slack penalty (soft constraints only).
+    hard : bool, default False
+        False: the exact penalty (module docstring): ``h(x_k) <= s_k``, ``s_k >= 0``, cost
+        ``penalty * sum(s + s**2)``; the NLP is always feasible and the step reports the
+        violation (``details["state_violation"]``). True: a strict NLP constraint; where no
+        plan meets it the step fails with status ``"infeasible"`` (or ``"solver_failed"``)
+        and the controller's fallback.
+    penalty : float, default DEFAULT_STATE_PENALTY (1e3)
+        The slack weight (not with ``hard=True``). Exact when larger than the largest multiplier
+        of the hard constraint's rows.
     name : str
+    soft : bool, optional
+        The former spelling: ``soft=True`` is the default, ``soft=False`` is ``hard=True``.
+        After construction ``soft`` is always ``not hard``.
     """
 
     function: Callable[[Any], Any]
     _: KW_ONLY
-    soft: bool = False
-    penalty: float = 1e3
+    hard: bool = False
+    penalty: float = DEFAULT_STATE_PENALTY
     name: str = "state"
+    soft: bool | None = None
 
     def __post_init__(self) -> None:
         if not callable(self.function):
             raise TypeError(f"function: expected a callable h(x) -> CasADi column, got {type(self.function).__name__}")
+        for flag in ("hard", "soft"):
+            value = getattr(self, flag)
+            if not isinstance(value, (bool, np.bool_)) and not (flag == "soft" and value is None):
+                raise TypeError(f"{flag}: expected True or False, got {value!r}")
+        hard = bool(self.hard)
+        if self.soft is not None:
+            if hard and self.soft:
+                raise ValidationError("hard, soft: contradictory, got hard=True and soft=True (soft is the former spelling of hard=False)")
+            hard = not self.soft
+        object.__setattr__(self, "hard", hard)
+        object.__setattr__(self, "soft", not hard)
         object.__setattr__(self, "penalty", check_penalty(self.penalty))
 
     def casadi_function(self, n_states: int) -> ca.Function:
@@ -55,15 +87,21 @@ class StateConstraint:
 
 
 def state_box(
-    low: Sequence[float] | None, high: Sequence[float] | None, soft: bool = False, penalty: float = 1e3, name: str = "state_box"
+    low: Sequence[float] | None,
+    high: Sequence[float] | None,
+    *,
+    hard: bool = False,
+    penalty: float = DEFAULT_STATE_PENALTY,
+    name: str = "state_box",
+    soft: bool | None = None,
 ) -> StateConstraint:
     """Bounds ``low <= x <= high`` (use ``-inf``/``inf`` to leave a state free) as a StateConstraint.
 
     Parameters
     ----------
     low, high : array_like of shape (n_states,) or None
-    soft, penalty, name
-        See :class:`StateConstraint`.
+    hard, penalty, name, soft
+        See :class:`StateConstraint` (exact-penalty slacks by default, ``hard=True`` strict).
     """
     if low is None and high is None:
         raise ValidationError("low, high: expected at least one of the bounds, got None for both")
@@ -92,7 +130,7 @@ def state_box(
             raise ValidationError("state_box: every bound is infinite, nothing to constrain")
         return ca.vertcat(*rows)
 
-    return StateConstraint(h, soft=soft, penalty=penalty, name=name)
+    return StateConstraint(h, hard=hard, penalty=penalty, name=name, soft=soft)
 
 
 def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)) -> Callable[[Any], Any]:

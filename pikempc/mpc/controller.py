@@ -11,7 +11,7 @@ from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import make_action_values
 from ..control.seeding import ActionSeeder
-from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
+from ..control.protocol import INFEASIBLE, OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
 from ..control.solvers import AUTO, WARM_START_IPOPT, SolverOutcome, default_mpc_solver
 from .engines import make_engine
 from ..embedding.estimator import KernelEmbedding
@@ -85,7 +85,9 @@ class MPCController(ControllerBase):
     Notes
     -----
     **Solver failure.** When the solver does not report success (or raises), the step's status is
-    ``"solver_failed"`` (the solver's own status in ``solver_status``), ``fallback`` is True
+    ``"infeasible"`` when the solver says so (e.g. IPOPT's ``Infeasible_Problem_Detected``: a
+    ``hard=True`` state constraint or a hard chance constraint no plan meets), else
+    ``"solver_failed"`` (the solver's own status in ``solver_status``); ``fallback`` is True
     and the input applied is the previous plan shifted by one step, i.e. the previous plan's
     second input, which satisfies the input box and rate limits; its states are re-predicted from
     the measured state. The shifted plan becomes the current plan, so consecutive failures walk
@@ -96,6 +98,11 @@ class MPCController(ControllerBase):
     first-step weights cannot be computed (the stage cost is not finite on the embedding's samples,
     a :class:`~pikempc.NonFiniteError`): no solve, ``solver_status`` ``"weights: ..."`` and
     ``cost`` ``inf`` (the plan's embedded first-step cost is undefined).
+
+    **Constraint violation.** ``details["state_violation"]`` is the returned plan's largest
+    state-constraint violation ``max(h(x_k), 0)`` over its predicted states x_1..x_H (hard and
+    exact-penalty rows alike; 0 without state constraints); over a run,
+    :attr:`~pikempc.simulate.SimulationResult.state_violation`.
     """
 
     def __init__(
@@ -244,7 +251,7 @@ class MPCController(ControllerBase):
             U = self._shifted(self._plan)[0] if self._plan is not None else np.tile(self.u_init, (self.horizon, 1))
             X = self.problem.prediction.rollout(x, U)[1:]  # the fallback plan predicted from the measured state
             S = tr.slacks(U, X, p)  # and the slacks of that plan (not the solver's or the old plan's)
-            status, fallback = SOLVER_FAILED, True
+            status, fallback = (INFEASIBLE if "infeasib" in solver_status.lower() else SOLVER_FAILED), True
             self._duals = None
         w = tr.pack(U, X, S)
         self._plan = (U, X, S)
@@ -258,7 +265,10 @@ class MPCController(ControllerBase):
             cost=cost,
             solve_time=time.perf_counter() - start,
             fallback=fallback,
-            details={"iterations": iterations, "solver_status": solver_status, "solver_fallback": solver_fallback},
+            details={
+                "iterations": iterations, "solver_status": solver_status, "solver_fallback": solver_fallback,
+                "state_violation": tr.state_violation(w, p),
+            },
             predicted_states=np.vstack([x[None, :], X]),
             predicted_inputs=U.copy(),
             iterations=iterations,

@@ -84,9 +84,12 @@ class MPCProblem:
         ``|u_k - u_{k-1}| <= input_rate`` (hard), ``u_{-1}`` being the input applied at the
         previous step (no rate limit on the first step of a run).
     state_constraints : sequence of StateConstraint
-        On the predicted states ``x_1..x_H`` (the mean prediction with an embedding): they hold
-        on the closed loop exactly only when the prediction is exact (e.g. the true model
-        without noise); under model error or disturbance use a margin or ``soft=True``.
+        On the predicted states ``x_1..x_H`` (the mean prediction with an embedding); exact-penalty
+        slacks by default (always feasible, the violation in ``details["state_violation"]``),
+        strict with ``hard=True``. They hold on the closed loop exactly only when the prediction
+        is exact (e.g. the true model without noise); under model error or disturbance a hard
+        constraint can become infeasible (status ``"infeasible"``), a default one is violated
+        and reports it.
     chance_constraints : sequence of ChanceConstraint
     reference : array_like of shape (n_rows, n_reference) or callable, optional
         A stored reference: ``step(x, t)`` without a reference uses rows ``t..t+H-1`` (the

@@ -26,7 +26,8 @@ class MPCStepInfo(StepInfo):
         As in StepInfo. ``cost`` is the NLP objective of the returned plan (the solver's plan,
         or on failure the shifted previous plan with its own slacks); ``inf`` when the
         first-step weights were not finite (see :class:`~pikempc.mpc.MPCController`). ``details`` repeats ``iterations`` and
-        ``solver_status`` for generic consumers.
+        ``solver_status`` for generic consumers, and has ``state_violation``, the plan's largest
+        state-constraint violation ``max(h(x_k), 0)`` over x_1..x_H.
     predicted_states : ndarray of shape (H + 1, n_states)
         ``x_0`` (the measured state) and the predicted ``x_1..x_H`` of the returned plan.
     predicted_inputs : ndarray of shape (H, n_inputs)
@@ -63,4 +64,5 @@ class MPCStepInfo(StepInfo):
             "solver_status": self.solver_status,
             "embedded_probability": [float(v) for v in self.embedded_probability],
             "max_slack": float(self.max_slack),
+            "state_violation": float(self.details.get("state_violation", 0.0)),
         }

@@ -154,7 +154,8 @@ class Transcription:
                 lay.add_g(n_u, -pb.input_rate, pb.input_rate)
             g_block(self.rate_first_index.start, n_u)  # row k: u_k against u_{k-1}
 
-        # --- state constraints on x_1..x_H
+        # --- state constraints on x_1..x_H (exact-penalty slacks unless hard)
+        h_values: list[Any] = []
         for c in pb.state_constraints:
             h = c.casadi_function(n_x)
             m = h.numel_out(0)
@@ -162,6 +163,7 @@ class Transcription:
             start = lay.n_g
             for k in range(H):
                 value = h(X[:, k])
+                h_values.append(value)
                 if s is not None:
                     sk = s[k * m : (k + 1) * m]
                     value = value - sk
@@ -217,6 +219,8 @@ class Transcription:
         #: ``(w, p) -> J0``: the first-step (embedded) cost of a plan.
         self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
         self.constraints = ca.Function("mpc_constraints", [w, p], [g_all], ["w", "p"], ["g"])
+        #: ``(w, p) -> h``: every state constraint's ``h(x_k)`` on the plan's states (None without state constraints).
+        self.state_values = ca.Function("state_values", [w, p], [ca.vertcat(*h_values)], ["w", "p"], ["h"]) if h_values else None
         self.chance_first = ca.Function("chance_first", [w, p], [ca.vertcat(*first)], ["w", "p"], ["prob"]) if first else None
         self.nlp: dict[str, Any] = {"x": w, "p": p, "f": f, "g": g_all}
         self.solver: Any = None
@@ -275,6 +279,12 @@ class Transcription:
     def first_step_cost(self, w: np.ndarray, p: np.ndarray) -> float:
         """The first-step (embedded) cost of a plan ``w`` at parameters ``p`` (numeric)."""
         return float(to_numpy(self.first_cost(column(w), column(p))).item())
+
+    def state_violation(self, w: np.ndarray, p: np.ndarray) -> float:
+        """The plan's largest state-constraint violation ``max(h(x_k), 0)`` over x_1..x_H and every row (0 without state constraints)."""
+        if self.state_values is None:
+            return 0.0
+        return float(max(np.max(to_numpy(self.state_values(column(w), column(p)))), 0.0))
 
     def first_step_probabilities(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The first-step smoothed probabilities of the chance constraints, shape (n_chance,)."""

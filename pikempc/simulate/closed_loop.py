@@ -70,6 +70,13 @@ class SimulationResult:
         return self.inputs.shape[0]
 
     @property
+    def state_violation(self) -> np.ndarray:
+        """Per-step largest state-constraint violation of the controller's plan, shape (n_steps,):
+        ``infos[k].details["state_violation"]`` (an MPC step's ``max(h(x_j), 0)`` over its predicted
+        states), 0 for a step whose controller reports none."""
+        return np.array([float(i.details.get("state_violation", 0.0)) for i in self.infos])
+
+    @property
     def control_time(self) -> float:
         """Total seconds spent in the controller over the run."""
         return float(np.sum(self.step_times))
