@@ -50,3 +50,23 @@ def test_unicycle_obstacle_contract(tmp_path):
     # the NLP constrains the smoothed indicator; the smoothed probability meets delta at solved steps
     assert mpc["fallback_steps"] > 0 or mpc["max_smoothed_probability"] <= delta + 1e-6
     assert (tmp_path / "unicycle_obstacle.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_cartpole_mpc_contract(tmp_path):
+    run_example("cartpole_mpc.py", tmp_path)
+    data = json.loads((tmp_path / "cartpole_mpc.json").read_text())
+    runs = {(r["model"], r["constraint"]): r for r in data["runs"]}
+    assert set(runs) == {(m, c) for m in ("pike", "prior", "oracle") for c in ("exact_penalty", "hard")}
+    n = len(data["seeds"])
+    for r in runs.values():
+        e = r["stabilisation_error"]
+        assert e["min"] <= e["median"] <= e["max"] and len(e["per_seed"]) == n
+        assert r["max_violation"]["min"] >= 0 and r["max_predicted_violation"]["min"] >= 0
+        assert isinstance(r["solver_failures"], int) and 0 <= r["stabilised"] <= n
+        assert r["step_time_s"]["p99"] >= r["step_time_s"]["median"] > 0
+    # the exact-penalty constraint never fails and stabilises the cart-pole with every model
+    for m in ("pike", "prior", "oracle"):
+        assert runs[(m, "exact_penalty")]["solver_failures"] == 0 and runs[(m, "exact_penalty")]["stabilised"] == n
+    assert set(data["prediction_rmse"]) == {"pike", "prior", "oracle"}
+    assert (tmp_path / "cartpole_mpc.png").stat().st_size > 0
