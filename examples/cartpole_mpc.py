@@ -14,7 +14,9 @@ cart against ``|p| <= 0.5``. An H = 10 MPC (stage cost ``10 p^2 + 0.1 v^2 + 10 t
 each with the position limit as an exact-penalty constraint (the default, penalty 1e3) and as a
 hard one (``hard=True``), on the true plant with a Gaussian force disturbance (std 0.2 N), for
 several seeds (data, start and disturbance). Per run: the stabilisation error
-``E = sum_k p_k^2 + theta_k^2`` over the closed loop, the largest closed-loop violation
+``E = sum_k p_k^2 + theta_k^2`` over the closed loop, the closed-loop cost ``J`` (the MPC's
+objective on the realised trajectory: stage costs plus the exact penalty of the realised
+violations, so a controller cannot gain by leaving the limit), the largest closed-loop violation
 ``max(|p| - 0.5, 0)``, the largest predicted violation (``details["state_violation"]``), the
 failed steps (fallbacks; ``infeasible`` among them), whether the pole stayed up (``|theta| <
 pi/2`` throughout and ``|p|, |theta| < 0.1`` over the last 20 steps) and the step times.
@@ -45,6 +47,13 @@ MODELS, MODES = ("pike", "prior", "oracle"), ("exact_penalty", "hard")
 
 def stage_cost(x, u, r):
     return ca.bilin(ca.DM(np.diag(Q)), x, x) + float(R[0]) * u[0] ** 2
+
+
+def closed_loop_cost(res: pk.SimulationResult) -> float:
+    """The MPC's objective on the closed loop: ``sum_k l(x_{k+1}, u_k) + penalty (s + s^2)``, ``s = max(|p_{k+1}| - 0.5, 0)``."""
+    x, u = res.states[1:], res.inputs
+    s = np.maximum(np.abs(x[:, 0]) - cp.POSITION_LIMIT, 0.0)
+    return float(np.sum(x**2 @ Q + u**2 @ R + pk.mpc.DEFAULT_STATE_PENALTY * (s + s**2)))
 
 
 def position_limit(hard: bool) -> pk.StateConstraint:
@@ -79,6 +88,7 @@ def run_one(model: object, hard: bool, solver: str, x0: np.ndarray, n_steps: int
     upright = bool(np.all(np.abs(theta) < np.pi / 2) and np.all(np.abs(res.states[-SETTLE:, [0, 2]]) < 0.1))
     row = {
         "E": float(np.sum(p[1:] ** 2 + theta[1:] ** 2)),
+        "J": closed_loop_cost(res),
         "violation": float(max(np.max(np.abs(p)) - cp.POSITION_LIMIT, 0.0)),
         "predicted_violation": float(np.max(res.state_violation)),
         "failures": int(np.sum(res.fallback)),
@@ -118,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 row, res = run_one(models[name], mode == "hard", args.solver, x0, n_steps, seed, terminal)
                 rows.setdefault((name, mode), []).append(row)
                 these[(name, mode)] = res
-                print(f"  {name:6s} {mode:13s} E {row['E']:8.3f}  violation {row['violation']:.4f}  failures {row['failures']:3d}"
+                print(f"  {name:6s} {mode:13s} E {row['E']:8.3f}  J {row['J']:9.2f}  violation {row['violation']:.4f}  failures {row['failures']:3d}"
                       f"  stabilised {row['stabilised']}  median step {1e3 * np.median(row['times']):.1f} ms", flush=True)
         failures = rows[("prior", "hard")][-1]["failures"]
         if failures > shown_failures:  # the figure shows the seed where the hard constraint fails most
@@ -129,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
         runs.append({
             "model": name, "constraint": mode, "solver": args.solver, "M": M if name == "pike" else None,
             "stabilisation_error": summary([r["E"] for r in rs]),
+            "closed_loop_cost": summary([r["J"] for r in rs]),
             "max_violation": summary([r["violation"] for r in rs]),
             "max_predicted_violation": summary([r["predicted_violation"] for r in rs]),
             "solver_failures": int(sum(r["failures"] for r in rs)),
@@ -140,16 +151,18 @@ def run(args: argparse.Namespace) -> int:
     result = {
         "problem": "cart-pole stabilisation near the cart limit |p| <= 0.5 (pikempc.models.cartpole), H = 10 MPC",
         "seeds": seeds, "n_steps": n_steps, "dt": cp.DT, "M": M, "horizon": HORIZON, "penalty": pk.mpc.DEFAULT_STATE_PENALTY,
-        "error": "E = sum_k p_k^2 + theta_k^2 over the closed loop; violation = max_k max(|p_k| - 0.5, 0)",
+        "error": "E = sum_k p_k^2 + theta_k^2 over the closed loop; violation = max_k max(|p_k| - 0.5, 0); "
+                 "closed_loop_cost = sum_k l(x_{k+1}, u_k) + penalty (s_k + s_k^2), s_k = max(|p_{k+1}| - 0.5, 0)",
         "fit_time_s": float(np.median(fit_times)),
         "prediction_rmse": rmse,
         "runs": runs,
     }
     (out / "cartpole_mpc.json").write_text(json.dumps(result, indent=2))
-    print("\nmodel   constraint     E median [min, max]          violation max   failures  stabilised")
+    print("\nmodel   constraint     E median [min, max]          J median [min, max]            violation max   failures  stabilised")
     for r in runs:
-        e, v = r["stabilisation_error"], r["max_violation"]
-        print(f"{r['model']:7s} {r['constraint']:13s}  {e['median']:8.3f} [{e['min']:.3f}, {e['max']:.3f}]  {v['max']:13.4f}"
+        e, j, v = r["stabilisation_error"], r["closed_loop_cost"], r["max_violation"]
+        print(f"{r['model']:7s} {r['constraint']:13s}  {e['median']:8.3f} [{e['min']:.3f}, {e['max']:.3f}]"
+              f"  {j['median']:9.2f} [{j['min']:.2f}, {j['max']:.2f}]  {v['max']:13.4f}"
               f"   {r['solver_failures']:8d}  {r['stabilised']}/{len(seeds)}")
     plot(shown, shown_seed, out / "cartpole_mpc.png")
     print(f"wrote {out / 'cartpole_mpc.json'} and {out / 'cartpole_mpc.png'}")

@@ -62,6 +62,7 @@ def test_cartpole_mpc_contract(tmp_path):
     for r in runs.values():
         e = r["stabilisation_error"]
         assert e["min"] <= e["median"] <= e["max"] and len(e["per_seed"]) == n
+        assert 0 <= r["closed_loop_cost"]["min"] <= r["closed_loop_cost"]["median"] <= r["closed_loop_cost"]["max"]
         assert r["max_violation"]["min"] >= 0 and r["max_predicted_violation"]["min"] >= 0
         assert isinstance(r["solver_failures"], int) and 0 <= r["stabilised"] <= n
         assert r["step_time_s"]["p99"] >= r["step_time_s"]["median"] > 0

@@ -101,3 +101,9 @@ def test_hard_and_the_former_soft_spelling():
         upper(hard="yes")
     with pytest.raises(TypeError, match=r"positional"):
         state_box([-1.0], [1.0], True)
+
+
+def test_hpipm_rejects_the_slacks_of_the_last_stage_clearly():
+    with pytest.raises(pk.ValidationError, match=r"'hpipm' takes no controls on the last stage.*exact-penalty.*or hard=True"):
+        MPCController(problem(upper()), solver="rti", solver_options={"qpsol": "hpipm"})
+    assert MPCController(problem(upper(hard=True)), solver="rti", solver_options={"qpsol": "hpipm"}).solver == "rti"

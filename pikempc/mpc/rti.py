@@ -84,8 +84,9 @@ class RealTimeIteration:
         o = self.order.options()
         if o["nu"][-1]:
             raise ValidationError(
-                f"qpsol: {self.qp.name!r} takes no controls on the last stage, but the soft rows of x_H add {o['nu'][-1]} slacks there; "
-                "use another qpsol"
+                f"qpsol: {self.qp.name!r} takes no controls on the last stage, but the exact-penalty rows of x_H add {o['nu'][-1]} "
+                "slacks there (state constraints are exact-penalty slacks by default); use another qpsol (the default 'qrqp') "
+                "or hard=True"
             )
         return {"N": o["N"], "nx": o["nx"], "nu": o["nu"], "ng": o["ng"]}
 
