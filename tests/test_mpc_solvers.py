@@ -95,8 +95,9 @@ def test_rti_fallback_and_cold_start_are_reported(monkeypatch):
 
 def test_auto_is_rti_without_and_ipopt_with_state_constraints():
     assert MPCController(lq_problem()).solver == "rti"
-    constrained = lq_problem(state_constraints=[state_box([-5.0, -5.0], [5.0, 5.0])])
-    assert MPCController(constrained).solver == "ipopt"
+    for hard in (False, True):  # exact-penalty (default) or strict: both keep IPOPT (measured on the cart-pole)
+        constrained = lq_problem(state_constraints=[state_box([-5.0, -5.0], [5.0, 5.0], hard=hard)])
+        assert MPCController(constrained).solver == "ipopt"
 
 
 def test_stage_order_is_a_permutation_with_stage_sizes():

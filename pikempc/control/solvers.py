@@ -308,7 +308,9 @@ AUTO = "auto"
 
 def default_mpc_solver(nonlinear_inequalities: bool) -> str:
     """``"auto"`` resolved: IPOPT when the problem has nonlinear inequality rows (state or chance
-    constraints: a fixed number of SQP steps does not make them hold), else the RTI."""
+    constraints, hard or exact-penalty: a fixed number of SQP steps does not make them hold, and
+    on the cart-pole RTI with exact-penalty slacks tracked up to 30 % worse at no gain in speed;
+    see :class:`~pikempc.mpc.MPCController`), else the RTI."""
     return _NLP["ipopt"].name if nonlinear_inequalities else _RTI.name
 
 

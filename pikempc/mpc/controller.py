@@ -35,7 +35,14 @@ class MPCController(ControllerBase):
     solver : {"auto", "rti", "ipopt", "sqpmethod", "fatrop"}, default "auto"
         ``"auto"``: ``"rti"``, or ``"ipopt"`` when the problem has state or chance constraints
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
-        RTI violates hard state constraints and chance constraints that IPOPT keeps).
+        RTI violates hard state constraints and chance constraints that IPOPT keeps). Also with
+        the default exact-penalty state constraints (always feasible): on
+        ``examples/cartpole_mpc.py`` (5 seeds, H = 10, ``|p| <= 0.5``, load average about 5 on
+        2 cores) RTI's stabilisation error was up to 30 % above IPOPT's with the true model
+        (5.42 against 4.18), the pole fell on one PIKE seed of five, and its median step was no
+        faster (12.7 against 12.8 ms with PIKE at M = 300, 5.9 against 2.0 ms with the true
+        model); fatrop gave IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models
+        but 17.6 against 12.8 ms with PIKE.
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``qrqp``; ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Lagrangian Hessian
