@@ -44,7 +44,7 @@ def test_models_import_as_pikempc_models_and_not_from_pikempc():
         "import sys, importlib.util\n"
         "import pikempc\n"
         "assert not [m for m in sys.modules if m.startswith('pikempc.models')], 'import pikempc pulled in pikempc.models'\n"
-        "import pikempc.models.f16, pikempc.models.unicycle, pikempc.models.spring_mass_damper\n"
+        "import pikempc.models.f16, pikempc.models.unicycle, pikempc.models.spring_mass_damper, pikempc.models.cartpole\n"
         "assert pikempc.models.f16.load_data()\n"
         "print(importlib.util.find_spec('models'))\n"
     )
