@@ -159,7 +159,7 @@ class Transcription:
         for c in pb.state_constraints:
             h = c.casadi_function(n_x)
             m = h.numel_out(0)
-            s = slack(m * H, f"s_{c.name}", m) if c.soft else None
+            s = None if c.hard else slack(m * H, f"s_{c.name}", m)
             start = lay.n_g
             for k in range(H):
                 value = h(X[:, k])
