@@ -107,3 +107,25 @@ def test_hpipm_rejects_the_slacks_of_the_last_stage_clearly():
     with pytest.raises(pk.ValidationError, match=r"'hpipm' takes no controls on the last stage.*exact-penalty.*or hard=True"):
         MPCController(problem(upper()), solver="rti", solver_options={"qpsol": "hpipm"})
     assert MPCController(problem(upper(hard=True)), solver="rti", solver_options={"qpsol": "hpipm"}).solver == "rti"
+
+
+def test_cartpole_with_the_prior_stabilises_under_the_exact_penalty_where_the_hard_limit_fails():
+    """Issue 12's case: the cart-pole with |p| <= 0.5 and a wrong model (here the prior alone, cheap);
+    seed 2 of examples/cartpole_mpc.py, where the hard limit becomes infeasible and the pole falls."""
+    from pikempc.models import cartpole as cp
+
+    Q = ca.DM(np.diag([10.0, 0.1, 10.0, 0.1]))
+    terminal, _ = pk.mpc.lqr_terminal_cost(cp.prior_model(), np.zeros(4), np.zeros(1), np.diag(Q.full()), [0.01])
+    inf = np.inf
+    runs = {}
+    for hard in (False, True):
+        limit = state_box([-0.5, -inf, -inf, -inf], [0.5, inf, inf, inf], hard=hard)
+        pb = MPCProblem(cp.prior_model(), horizon=10, stage_cost=lambda x, u, r: ca.bilin(Q, x, x) + 0.01 * u[0] ** 2,
+                        terminal_cost=terminal, input_box=cp.INPUT_BOX, state_constraints=[limit])
+        runs[hard] = pk.simulate(cp.true_model(), MPCController(pb), cp.initial_state(2), 60, disturbance=cp.disturbance, rng=1002)
+    soft, hard = runs[False], runs[True]
+    assert not np.any(soft.fallback) and set(soft.status) == {"optimal"}
+    assert np.max(np.abs(soft.states[:, 2])) < 0.5 and np.all(np.abs(soft.states[-10:, [0, 2]]) < 0.1)
+    assert 0 < np.max(np.abs(soft.states[:, 0])) - 0.5 < 0.05  # a small violation, reported in the plan
+    assert np.max(soft.state_violation) > 0
+    assert "infeasible" in hard.status and np.max(np.abs(hard.states[:, 2])) > np.pi / 2  # the pole fell
