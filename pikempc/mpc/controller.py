@@ -42,7 +42,10 @@ class MPCController(ControllerBase):
         (5.42 against 4.18), the pole fell on one PIKE seed of five, and its median step was no
         faster (12.7 against 12.8 ms with PIKE at M = 300, 5.9 against 2.0 ms with the true
         model); fatrop gave IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models
-        but 17.6 against 12.8 ms with PIKE.
+        but 17.6 against 12.8 ms with PIKE. With the true model on the two worst seeds, 10 QPs per
+        step still gave 4.35 and 4.36 against IPOPT's 4.00 and 4.18; with ``hard=True`` RTI matched
+        IPOPT only because its infeasible QPs fell back to IPOPT solves (3 and 8 of 100 steps),
+        exactly where the limit becomes active.
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``qrqp``; ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Lagrangian Hessian
