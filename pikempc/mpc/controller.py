@@ -12,7 +12,7 @@ from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
 from ..control.action_values import make_action_values
 from ..control.seeding import ActionSeeder
-from ..control.protocol import OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
+from ..control.protocol import INFEASIBLE, OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
 from ..control.solvers import AUTO, WARM_START_IPOPT, SolverOutcome, default_mpc_solver
 from .engines import make_engine
 from ..embedding.estimator import KernelEmbedding
@@ -39,7 +39,17 @@ class MPCController(ControllerBase):
     solver : {"auto", "rti", "ipopt", "sqpmethod", "fatrop"}, default "auto"
         ``"auto"``: ``"rti"``, or ``"ipopt"`` when the problem has state or chance constraints
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
-        RTI violates hard state constraints and chance constraints that IPOPT keeps).
+        RTI violates hard state constraints and chance constraints that IPOPT keeps). Also with
+        the default exact-penalty state constraints (always feasible): on
+        ``examples/cartpole_mpc.py`` (5 seeds, H = 10, ``|p| <= 0.5``, load average about 5 on
+        2 cores) RTI's stabilisation error was up to 30 % above IPOPT's with the true model
+        (5.42 against 4.18), the pole fell on one PIKE seed of five, and its median step was no
+        faster (12.7 against 12.8 ms with PIKE at M = 300, 5.9 against 2.0 ms with the true
+        model); fatrop gave IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models
+        but 17.6 against 12.8 ms with PIKE. With the true model on the two worst seeds, 10 QPs per
+        step still gave 4.35 and 4.36 against IPOPT's 4.00 and 4.18; with ``hard=True`` RTI matched
+        IPOPT only because its infeasible QPs fell back to IPOPT solves (3 and 8 of 100 steps),
+        exactly where the limit becomes active.
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``qrqp``; ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Lagrangian Hessian
@@ -89,7 +99,9 @@ class MPCController(ControllerBase):
     Notes
     -----
     **Solver failure.** When the solver does not report success (or raises), the step's status is
-    ``"solver_failed"`` (the solver's own status in ``solver_status``), ``fallback`` is True
+    ``"infeasible"`` when the solver says so (e.g. IPOPT's ``Infeasible_Problem_Detected``: a
+    ``hard=True`` state constraint or a hard chance constraint no plan meets), else
+    ``"solver_failed"`` (the solver's own status in ``solver_status``); ``fallback`` is True
     and the input applied is the previous plan shifted by one step, i.e. the previous plan's
     second input, which satisfies the input box and rate limits; its states are re-predicted from
     the measured state. The shifted plan becomes the current plan, so consecutive failures walk
@@ -100,6 +112,11 @@ class MPCController(ControllerBase):
     first-step weights cannot be computed (the stage cost is not finite on the embedding's samples,
     a :class:`~pikempc.NonFiniteError`): no solve, ``solver_status`` ``"weights: ..."`` and
     ``cost`` ``inf`` (the plan's embedded first-step cost is undefined).
+
+    **Constraint violation.** ``details["state_violation"]`` is the returned plan's largest
+    state-constraint violation ``max(h(x_k), 0)`` over its predicted states x_1..x_H (hard and
+    exact-penalty rows alike; 0 without state constraints); over a run,
+    :attr:`~pikempc.simulate.SimulationResult.state_violation`.
     """
 
     def __init__(
@@ -261,7 +278,7 @@ class MPCController(ControllerBase):
             U = self._shifted(self._plan)[0] if self._plan is not None else np.tile(self.u_init, (self.horizon, 1))
             X = self.problem.prediction.rollout(x, U)[1:]  # the fallback plan predicted from the measured state
             S = tr.slacks(U, X, p)  # and the slacks of that plan (not the solver's or the old plan's)
-            status, fallback = SOLVER_FAILED, True
+            status, fallback = (INFEASIBLE if "infeasib" in solver_status.lower() else SOLVER_FAILED), True
             self._duals = None
         w = tr.pack(U, X, S)
         self._plan = (U, X, S)
@@ -275,7 +292,10 @@ class MPCController(ControllerBase):
             cost=cost,
             solve_time=time.perf_counter() - start,
             fallback=fallback,
-            details={"iterations": iterations, "solver_status": solver_status, "solver_fallback": solver_fallback},
+            details={
+                "iterations": iterations, "solver_status": solver_status, "solver_fallback": solver_fallback,
+                "state_violation": tr.state_violation(w, p),
+            },
             predicted_states=np.vstack([x[None, :], X]),
             predicted_inputs=U.copy(),
             iterations=iterations,
