@@ -150,6 +150,7 @@ def work_smd(cfg: dict) -> dict:
     out: dict = {"prior": ex.quartiles(prior_error)}
     errors: dict[str, list] = {"pike": [], "data_driven": []}
     chosen: dict[str, list] = {"pike": [], "data_driven": []}
+    features: dict[str, list] = {"pike": [], "data_driven": []}  # the landmark selection may stop below the rank
     start = time.perf_counter()
     for seed in cfg["data_seeds"]:
         data = smd.sample_data(smd.FULL_REGION, M, rng=[cfg["seed"], seed, M])
@@ -158,10 +159,12 @@ def work_smd(cfg: dict) -> dict:
             emb.fit(data.X, None, data.Y)
             errors[name].append(ex.cumulative_error(emb.rollout(x0, ex.HORIZON), truth))
             chosen[name].append(float(emb.regularization_))
+            features[name].append(int(emb.n_features_))
     for name in errors:
         out[name] = ex.quartiles(np.concatenate(errors[name]))
         out[name]["median_by_seed"] = [float(np.median(e)) for e in errors[name]]
         out[name]["regularization"] = chosen[name]
+        out[name]["n_features"] = features[name]
     out["time_s"] = time.perf_counter() - start
     return out
 
