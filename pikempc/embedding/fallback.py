@@ -57,12 +57,19 @@ def check_fallback(fallback: Any) -> None:
 
 
 def with_fallback(base: "ExactRepresentation | LowRankRepresentation", fallback: bool | str) -> Representation:
-    """``base`` shrunk by its landmark support as ``fallback`` asks (``"auto"``: at most :data:`AUTO_MAX_RANK` landmarks), else ``base``."""
-    if fallback is False:
+    """``base`` shrunk by its landmark support as ``fallback`` asks (``"auto"``: at most :data:`AUTO_MAX_RANK` landmarks), else ``base``.
+
+    When ``"auto"`` declines, ``base.fallback_declined`` is set: a system extended by more samples
+    (without forgetting any) needs at least as many landmarks, so its updates skip the check.
+    """
+    if fallback is False or (fallback == "auto" and getattr(base, "fallback_declined", False)):
         return base
     centres = base.samples[sample_pool(base.samples.shape[0], SUPPORT_POOL)]
     support = LandmarkSupport.fit(base.kernel, centres, base.regularization, max_rank=AUTO_MAX_RANK if fallback == "auto" else None)
-    return base if support is None else FallbackRepresentation(base, support, base.feature_scale)
+    if support is None:
+        base.fallback_declined = True
+        return base
+    return FallbackRepresentation(base, support, base.feature_scale)
 
 
 class LandmarkSupport:

@@ -52,14 +52,16 @@ def _whitening(kernel: Kernel, landmarks: np.ndarray) -> np.ndarray:
 
 def _normal_equations(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, T: np.ndarray, targets: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
     """``B^T B`` and ``B^T targets`` with ``B = k(samples, landmarks) T``, accumulated block by block."""
-    gram = np.zeros((T.shape[1], T.shape[1]))
-    cross = None if targets is None else np.zeros((T.shape[1], targets.shape[1]))
+    r = landmarks.shape[0]
+    gram = np.zeros((r, r))  # K_pM K_Mp, then T^T (K_pM K_Mp) T: one (M, r) x (r, ...) product fewer than forming B
+    cross = None if targets is None else np.zeros((r, targets.shape[1]))
     for rows in _blocks(samples.shape[0]):
-        B = kernel.evaluate(samples[rows], landmarks) @ T
-        gram += B.T @ B
+        K = kernel.evaluate(samples[rows], landmarks)
+        gram += K.T @ K
         if cross is not None:
-            cross += B.T @ targets[rows]
-    return 0.5 * (gram + gram.T), cross
+            cross += K.T @ targets[rows]
+    gram = T.T @ gram @ T
+    return 0.5 * (gram + gram.T), None if cross is None else T.T @ cross
 
 
 class LowRankRepresentation(CentredRepresentation):
@@ -101,6 +103,8 @@ class LowRankRepresentation(CentredRepresentation):
         if drop:
             gram = gram - _normal_equations(self.kernel, self.samples[:drop], self.centres, self.whitening, None)[0]
         out = copy.copy(self)
+        if drop:  # fewer or other samples: the fallback is decided again
+            out.fallback_declined = False
         out.samples = np.vstack([self.samples[drop:], scaled])
         out.normal_gram = gram
         out.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)

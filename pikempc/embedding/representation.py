@@ -217,6 +217,8 @@ class ExactRepresentation(CentredRepresentation):
                 f"(regularization={self.regularization:g}; duplicate samples?)"
             ) from None
         out = copy.copy(self)
+        if drop:  # fewer or other samples: the fallback is decided again
+            out.fallback_declined = False
         out.centres = out.samples = np.vstack([centres, scaled])
         out.n_features, out.cholesky = int(out.centres.shape[0]), factor
         return out
