@@ -23,7 +23,7 @@ __all__ = ["StateConstraint", "ChanceConstraint", "state_box", "disk", "CHANCE_S
 
 @dataclass(frozen=True)
 class StateConstraint:
-    """``h(x) <= 0`` on every predicted state ``x_1 .. x_H``.
+    """``h(x) <= 0`` on every predicted state, ``x_1`` to ``x_H``.
 
     Parameters
     ----------

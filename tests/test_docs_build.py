@@ -1,0 +1,30 @@
+"""The documentation site builds with warnings as errors (what ``make docs`` runs), in a temporary folder."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_docs_build_without_warnings(tmp_path):
+    for module in ("sphinx", "numpydoc", "pydata_sphinx_theme", "sphinx_gallery"):
+        pytest.importorskip(module, reason=f"{module} is not installed: the docs extra (pip install -e '.[docs]')")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    command = [sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going", "-q",
+               "-d", str(tmp_path / "doctrees"), str(ROOT / "docs"), str(tmp_path / "html")]
+    out = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-8000:]
+    html = tmp_path / "html"
+    assert (html / "index.html").exists() and (html / "api.html").exists()
+    import pikempc
+
+    generated = {p.stem for p in (html / "generated").glob("pikempc.*.html")}
+    assert {f"pikempc.{name}" for name in pikempc.__all__} <= generated
+    assert (html / "auto_examples" / "plot_quickstart.html").exists()

@@ -1,0 +1,295 @@
+"""Every public name has a numpydoc docstring that documents what it takes and returns (issue 14, item 3).
+
+The public API is every name in ``pikempc.__all__``: its functions, its classes and their public
+methods (classmethods and staticmethods included; an inherited method is checked once, under
+the first public class that has it). Properties and data attributes are not checked. Three rules,
+checked with ``numpydoc.docscrape`` (as python-control does in its own test suite):
+
+docstring
+    Every function, class and public method has a non-empty docstring. No exemptions.
+parameters
+    Every parameter (beyond ``self`` / ``cls``) appears in the ``Parameters`` (or ``Other
+    Parameters``) section of its docstring. A constructor's parameters may instead be documented
+    in the class docstring (``Parameters``, ``Other Parameters``, or ``Attributes`` for a
+    dataclass field). Not a parameter: a ``**kwargs`` that the function only rejects
+    (``check_kwargs_empty(kwargs, ...)``, the guard that turns a positional misuse into a clear
+    error).
+returns
+    A function or method annotated as returning something other than ``None`` has a ``Returns``
+    (or ``Yields``) section; an ``-> ... `` annotation of the instance itself (``Self``, the
+    class's own name, e.g. ``fit`` returning ``self``) counts as something.
+
+Names that do not comply yet are listed in ``NOT_YET`` per rule, so that the rules hold for
+everything else: a new public name must comply, and a listed name that complies must be
+removed from the list (the test fails on a stale entry), so the lists can only shrink.
+"""
+
+from __future__ import annotations
+
+import inspect
+import re
+import warnings
+from pathlib import Path
+
+import pytest
+
+numpydoc_docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc is not installed (pip install -e '.[docs]')")
+
+import pikempc  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RULES = ("docstring", "parameters", "returns")
+
+# Reason for every entry: written before the rule existed; their parameters / return values are
+# described in the prose of the docstring (or the README), not yet in numpydoc sections.
+NOT_YET: dict[str, set[str]] = {
+    "parameters": {
+        'ActionSet.__init__', 'ActionSetController.action_costs',
+        'ChanceConstraint.distance_function', 'ChanceConstraint.expectation_cost',
+        'ChanceConstraint.indicator_cost', 'ChanceConstraint.smoothed',
+        'ChanceConstraint.smoothed_cost', 'ContinuousModel.from_expression',
+        'ContinuousModel.with_parameters', 'Cost.active_outputs', 'Cost.check_on',
+        'Cost.check_outputs', 'Cost.function', 'Cost.gradient', 'Cost.gradient_values',
+        'Cost.hessian', 'Cost.hessian_expression', 'Cost.symbolic', 'Cost.values',
+        'DiscreteModel.from_arrays', 'DiscreteModel.from_function', 'DiscreteModel.rollout',
+        'DiscreteModel.symbolic', 'DiscreteModel.with_parameters', 'EmbeddedCost.__init__',
+        'EmbeddedCost.check_same', 'EmbeddedCost.expression', 'EmbeddedCost.over_actions',
+        'EmbeddedCost.residual_values', 'EmbeddedCost.weights', 'EmbeddedCost.weights_at',
+        'ExpectationConstraint.expectation_cost', 'GaussianKernel.evaluate',
+        'GaussianKernel.evaluate_diag', 'GaussianKernel.length_scales', 'GaussianKernel.symbolic',
+        'GaussianKernel.symbolic_diag', 'InputBox.__init__', 'InputBox.coerce', 'InputBox.contains',
+        'InputBox.grid', 'InputBox.sample', 'Kernel.diag', 'Kernel.evaluate',
+        'Kernel.evaluate_diag', 'Kernel.get_params', 'Kernel.gram', 'Kernel.set_params',
+        'Kernel.symbolic_diag', 'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
+        'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
+        'KernelEmbedding.save', 'KernelEmbedding.score', 'KernelEmbedding.set_params',
+        'KernelEmbedding.support', 'KernelEmbedding.symbolic_features',
+        'KernelEmbedding.symbolic_mean', 'KernelEmbedding.symbolic_terms', 'KernelEmbedding.update',
+        'KernelEmbedding.weights', 'MPCProblem.reference_window', 'NumericCost.__init__',
+        'NumericCost.active_outputs', 'NumericCost.check_on', 'NumericCost.check_outputs',
+        'NumericCost.function', 'NumericCost.hessian', 'NumericCost.values',
+        'ProductKernel.evaluate', 'ProductKernel.evaluate_diag', 'ProductKernel.factors',
+        'ProductKernel.symbolic', 'ProductKernel.symbolic_diag', 'Signature.__init__',
+        'Signature.parameter_vector', 'Signature.with_parameters', 'SimulationResult.plot',
+        'SimulationResult.tracking_errors', 'StateConstraint.casadi_function',
+        'StudyTable.__init__', 'StudyTable.column', 'StudyTable.to_csv', 'StudyTable.to_json',
+        'TrackingCost.active_outputs', 'TrackingCost.check_outputs', 'TrackingCost.gradient_values',
+        'TrackingCost.hessian', 'TrackingCost.symbolic', 'TrackingCost.values', 'chance_constraint',
+        'greedy_controller', 'grid', 'seed_of', 'select_by_loo', 'symbolic_features',
+        'symbolic_mean', 'uniform_box',
+    },
+    "returns": {
+        'ActionSetController.action_costs', 'ChanceConstraint.distance_function',
+        'ChanceConstraint.expectation_cost', 'ChanceConstraint.indicator_cost',
+        'ChanceConstraint.smoothed', 'ChanceConstraint.smoothed_cost',
+        'ContinuousModel.from_expression', 'ContinuousModel.with_parameters', 'Cost.active_outputs',
+        'Cost.function', 'Cost.gradient', 'Cost.gradient_values', 'Cost.hessian',
+        'Cost.hessian_expression', 'Cost.symbolic', 'Cost.values', 'DiscreteModel.from_arrays',
+        'DiscreteModel.from_function', 'DiscreteModel.rollout', 'DiscreteModel.symbolic',
+        'DiscreteModel.to_arrays', 'DiscreteModel.with_parameters', 'EmbeddedCost.expression',
+        'EmbeddedCost.over_actions', 'EmbeddedCost.residual_values', 'EmbeddedCost.sync',
+        'EmbeddedCost.weights', 'EmbeddedCost.weights_at', 'ExpectationConstraint.expectation_cost',
+        'GaussianKernel.evaluate', 'GaussianKernel.evaluate_diag', 'GaussianKernel.length_scales',
+        'GaussianKernel.symbolic', 'GaussianKernel.symbolic_diag', 'InputBox.coerce',
+        'InputBox.contains', 'InputBox.grid', 'InputBox.sample', 'Kernel.diag', 'Kernel.evaluate',
+        'Kernel.evaluate_diag', 'Kernel.get_params', 'Kernel.gram', 'Kernel.set_params',
+        'Kernel.symbolic', 'Kernel.symbolic_diag', 'KernelEmbedding.embedded_cost',
+        'KernelEmbedding.expectation', 'KernelEmbedding.features', 'KernelEmbedding.predict',
+        'KernelEmbedding.rollout', 'KernelEmbedding.save', 'KernelEmbedding.score',
+        'KernelEmbedding.set_params', 'KernelEmbedding.solve', 'KernelEmbedding.support',
+        'KernelEmbedding.symbolic_features', 'KernelEmbedding.symbolic_mean',
+        'KernelEmbedding.symbolic_terms', 'KernelEmbedding.update', 'KernelEmbedding.weights',
+        'MPCProblem.reference_window', 'MPCStepInfo.summary', 'NumericCost.active_outputs',
+        'NumericCost.function', 'NumericCost.hessian', 'NumericCost.values',
+        'ProductKernel.evaluate', 'ProductKernel.evaluate_diag', 'ProductKernel.factors',
+        'ProductKernel.shared_hyperparameter_names', 'ProductKernel.symbolic',
+        'ProductKernel.symbolic_diag', 'ProductKernel.with_hyperparameters',
+        'Signature.parameter_vector', 'Signature.with_parameters', 'SimulationResult.plot',
+        'SimulationResult.tracking_errors', 'StateConstraint.casadi_function', 'Study.run',
+        'StudyTable.column', 'StudyTable.to_csv', 'StudyTable.to_json',
+        'TrackingCost.active_outputs', 'TrackingCost.gradient_values', 'TrackingCost.hessian',
+        'TrackingCost.symbolic', 'TrackingCost.values', 'chance_constraint', 'disk',
+        'greedy_controller', 'grid', 'load', 'sample_transitions', 'save', 'seed_of',
+        'select_by_loo', 'state_box', 'symbolic_features', 'symbolic_mean', 'tracking_errors',
+        'uniform_box',
+    },
+}
+
+
+def _doc(text: str | None):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpydoc warns about sections it does not know
+        return numpydoc_docscrape.NumpyDocString(inspect.cleandoc(text or ""))
+
+
+def _section_names(doc, sections) -> set[str]:
+    names: set[str] = set()
+    for section in sections:
+        for item in doc[section]:
+            for name in item.name.split(","):
+                names.add(name.strip().lstrip("*"))
+    return names
+
+
+def _rejects_kwargs(function) -> bool:
+    try:
+        source = inspect.getsource(function)
+    except (OSError, TypeError):
+        return False
+    return re.search(r"check_kwargs_empty\(\s*kwargs\b", source) is not None
+
+
+def _parameters(function, skip_first: bool) -> list[str]:
+    try:
+        parameters = list(inspect.signature(function).parameters.values())
+    except (TypeError, ValueError):
+        return []
+    if skip_first and parameters:
+        parameters = parameters[1:]
+    names = []
+    for p in parameters:
+        if p.kind is p.VAR_KEYWORD and _rejects_kwargs(function):
+            continue
+        names.append(p.name)
+    return names
+
+
+def _returns_something(function) -> bool:
+    annotation = inspect.signature(function).return_annotation
+    if annotation is inspect.Signature.empty:
+        return False
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", repr(annotation))
+    return text not in ("None", "NoReturn", "Never")
+
+
+def _pikempc_class(klass) -> bool:
+    return klass.__module__.split(".")[0] == "pikempc"
+
+
+def public_callables():
+    """``(name, function or class, kind, owner class or None)`` for the whole public API."""
+    seen: set[int] = set()
+    for name in pikempc.__all__:
+        obj = getattr(pikempc, name)
+        if inspect.isclass(obj):
+            yield name, obj, "class", None
+            if issubclass(obj, BaseException):
+                continue  # errors and warnings: the class docstring is the whole API
+            init = obj.__dict__.get("__init__") or next(
+                (k.__dict__["__init__"] for k in obj.__mro__ if "__init__" in k.__dict__ and _pikempc_class(k)), None
+            )
+            if init is not None and id(init) not in seen:
+                seen.add(id(init))
+                yield f"{name}.__init__", init, "constructor", obj
+            for klass in obj.__mro__:
+                if not _pikempc_class(klass):
+                    continue
+                for attr, value in vars(klass).items():
+                    if attr.startswith("_"):
+                        continue
+                    if isinstance(value, staticmethod):
+                        function, kind = value.__func__, "staticmethod"
+                    elif isinstance(value, classmethod):
+                        function, kind = value.__func__, "classmethod"
+                    elif inspect.isfunction(value):
+                        function, kind = value, "method"
+                    else:
+                        continue  # properties, data attributes
+                    # the attribute as the public class resolves it (an override wins)
+                    resolved = inspect.getattr_static(obj, attr)
+                    resolved = getattr(resolved, "__func__", resolved)
+                    if resolved is not function or id(function) in seen:
+                        continue
+                    seen.add(id(function))
+                    yield f"{name}.{attr}", function, kind, obj
+        elif callable(obj):
+            yield name, obj, "function", None
+
+
+def violations() -> dict[str, dict[str, str]]:
+    """Rule -> {name: what is missing} over the public API."""
+    found: dict[str, dict[str, str]] = {rule: {} for rule in RULES}
+    for name, obj, kind, owner in public_callables():
+        if kind == "class":
+            if not (obj.__doc__ or "").strip():
+                found["docstring"][name] = "no class docstring"
+            continue
+        if kind == "constructor":
+            own = obj.__doc__ if obj.__doc__ and obj.__doc__ != object.__init__.__doc__ else ""
+            documented = _section_names(_doc(owner.__doc__), ("Parameters", "Other Parameters", "Attributes"))
+            documented |= _section_names(_doc(own), ("Parameters", "Other Parameters"))
+            missing = [p for p in _parameters(obj, skip_first=True) if p not in documented]
+            if missing:
+                found["parameters"][name] = ", ".join(missing)
+            continue
+        text = inspect.getdoc(obj) if owner is None else (obj.__doc__ or _inherited_doc(owner, name.rsplit(".", 1)[1]))
+        if not (text or "").strip():
+            found["docstring"][name] = "no docstring"
+            continue
+        doc = _doc(text)
+        documented = _section_names(doc, ("Parameters", "Other Parameters"))
+        missing = [p for p in _parameters(obj, skip_first=kind in ("method", "classmethod")) if p not in documented]
+        if missing:
+            found["parameters"][name] = ", ".join(missing)
+        if _returns_something(obj) and not (doc["Returns"] or doc["Yields"]):
+            found["returns"][name] = "no Returns section"
+    return found
+
+
+def _inherited_doc(owner, attr: str) -> str | None:
+    for klass in owner.__mro__[1:]:
+        value = klass.__dict__.get(attr)
+        if value is not None:
+            value = getattr(value, "__func__", value)
+            if getattr(value, "__doc__", None):
+                return value.__doc__
+    return None
+
+
+FOUND = violations()
+
+
+def test_the_check_sees_the_public_api():
+    names = [name for name, *_ in public_callables()]
+    assert set(pikempc.__all__) <= set(names)
+    assert "KernelEmbedding.fit" in names and "KernelEmbedding.__init__" in names
+    assert len(names) > 150, len(names)
+
+
+def test_every_public_name_has_a_docstring():
+    assert not FOUND["docstring"], FOUND["docstring"]
+
+
+@pytest.mark.parametrize("rule", ["parameters", "returns"])
+def test_numpydoc_sections(rule):
+    allowed = NOT_YET[rule]
+    print(f"{rule}: {len(allowed)} names not yet compliant (NOT_YET[{rule!r}])")
+    new = {name: what for name, what in FOUND[rule].items() if name not in allowed}
+    assert not new, f"document these in numpydoc sections ({rule}): {new}"
+
+
+@pytest.mark.parametrize("rule", ["parameters", "returns"])
+def test_the_not_yet_lists_only_shrink(rule):
+    """A listed name that now complies, or no longer exists, must leave NOT_YET."""
+    names = {name for name, *_ in public_callables()}
+    stale = sorted(name for name in NOT_YET[rule] if name not in FOUND[rule])
+    assert not stale, f"remove from NOT_YET[{rule!r}] (they comply now, or are gone): {stale}"
+    assert NOT_YET[rule] <= names
+
+
+def test_every_public_name_is_in_the_api_reference():
+    listed = set(re.findall(r"^\s{3}(\w+)\s*$", (ROOT / "docs" / "api.rst").read_text(), flags=re.M))
+    assert not set(pikempc.__all__) - listed, sorted(set(pikempc.__all__) - listed)
+
+
+@pytest.mark.parametrize("module", ["unicycle", "spring_mass_damper", "f16"])
+def test_ready_models_have_docstrings(module):
+    import importlib
+
+    mod = importlib.import_module(f"pikempc.models.{module}")
+    assert (mod.__doc__ or "").strip()
+    missing = [
+        name for name in mod.__all__
+        if (inspect.isclass(getattr(mod, name)) or inspect.isfunction(getattr(mod, name))) and not (getattr(mod, name).__doc__ or "").strip()
+    ]
+    assert not missing, missing
