@@ -25,7 +25,7 @@ extensions = [
 # No intersphinx: the build must not touch the network.
 
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "gallery/GALLERY_HEADER.rst", "**.ipynb_checkpoints"]
+exclude_patterns = ["_build", "gallery", "**.ipynb_checkpoints"]
 root_doc = "index"
 default_role = "code"  # `name` in the user guide and in docstrings is inline code
 
@@ -44,13 +44,15 @@ numpydoc_xref_param_type = False
 sphinx_gallery_conf = {
     "examples_dirs": ["gallery"],
     "gallery_dirs": ["auto_examples"],
-    # only the short plot_*.py scripts run at build time; the run_*.py pages show how to run
-    # the long reproductions of examples/ and what they write, without running them
+    # only the short plot_*.py scripts (gallery/short) run at build time; the run_*.py pages
+    # (gallery/reproductions) show how to run the long reproductions of examples/ and what they
+    # write, without running them
     "filename_pattern": re.escape(os.sep) + "plot_",
     "ignore_pattern": r"__init__\.py",
     "download_all_examples": False,
     "remove_config_comments": True,
-    "within_subsection_order": "FileNameSortKey",
+    "subsection_order": ["gallery/short", "gallery/reproductions"],
+    "within_subsection_order": "ExampleTitleSortKey",
     "abort_on_example_error": True,
     "show_memory": False,
     "reset_modules_order": "before",

@@ -27,4 +27,7 @@ def test_docs_build_without_warnings(tmp_path):
 
     generated = {p.stem for p in (html / "generated").glob("pikempc.*.html")}
     assert {f"pikempc.{name}" for name in pikempc.__all__} <= generated
-    assert (html / "auto_examples" / "plot_quickstart.html").exists()
+    gallery = html / "auto_examples"
+    assert (gallery / "short" / "plot_quickstart.html").exists()
+    examples = {p.stem for p in (ROOT / "examples").glob("[!_]*.py") if not p.stem.startswith(("benchmark", "quickstart"))}
+    assert {p.stem.removeprefix("run_") for p in (gallery / "reproductions").glob("run_*.html")} >= examples

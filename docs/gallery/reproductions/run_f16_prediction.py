@@ -1,0 +1,40 @@
+"""
+F-16 trajectory prediction (PAPER.md 5.2)
+=========================================
+
+.. note::
+
+   This reproduction is **not run when the documentation is built** (it takes from under a
+   minute in its ``--quick`` mode to many minutes); run it yourself as shown below.
+
+The embedding maps an initial condition (13 states) to the whole closed-loop trajectory of AeroBench's F-16 under LQR and GCAS (:mod:`pikempc.models.f16`). PIKE, the data-driven embedding and the prior are compared for four prior readings on the same samples, and the data efficiency is swept over M.
+
+**Run** from the repository root (headless; every reproduction accepts ``--out DIR``,
+``--seed N`` and ``--quick``)::
+
+    MPLBACKEND=Agg .venv/bin/python examples/f16_prediction.py --out out --quick
+    MPLBACKEND=Agg .venv/bin/python examples/f16_prediction.py --out out          # the full study
+
+``--quick``: M = 100, 20 test cases, 3 s trajectories, the sweep over M in 25, 50, 100. The data set is cached (``--cache-dir``, default ``pikempc.models.f16.dataset_cache_dir()``).
+
+**Writes** into ``--out``:
+
+* ``f16_prediction.json``: per-state RMSE per method and reading, prior divergence counts, timings, the sweep over M
+* ``f16_prediction_<reading>.png``: states against time (true, prior, PIKE, data-driven) for a few test cases
+* ``f16_prediction_by_M.png``: RMSE against M
+
+**Measured** (full run, seed 0, from the README's "Measured results"): M = 500, 50 held-out initial conditions, prior ``tables``: RMSE of h 22.4 ft (PIKE), 29.5 ft (data-driven), 35.0 ft (prior); ψ 0.0044, 0.0060, 0.0081 rad. PIKE's margin over the data-driven embedding is largest with little data (1.9× in h at M = 50) and shrinks as M grows (1.3× at M = 500).
+"""
+
+# The same from Python: run the script of examples/ (from the repository root).
+import os
+import subprocess
+import sys
+
+subprocess.run([sys.executable, "examples/f16_prediction.py", "--out", "out", "--quick"], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+
+# %%
+# The script, ``examples/f16_prediction.py``:
+#
+# .. literalinclude:: ../../../examples/f16_prediction.py
+#    :language: python

@@ -1,0 +1,39 @@
+"""
+H-step MPC on the tracking problem
+==================================
+
+.. note::
+
+   This reproduction is **not run when the documentation is built** (it takes from under a
+   minute in its ``--quick`` mode to many minutes); run it yourself as shown below.
+
+PIKE (M = 500, σ = 0.75, λ by leave-one-out) as the prediction model of an MPC with continuous inputs for horizons H in {1, 5, 10}, next to the one-step action-set controller on the same embedding, in the residual and the paper form.
+
+**Run** from the repository root (headless; every reproduction accepts ``--out DIR``,
+``--seed N`` and ``--quick``)::
+
+    MPLBACKEND=Agg .venv/bin/python examples/unicycle_mpc.py --out out --quick
+    MPLBACKEND=Agg .venv/bin/python examples/unicycle_mpc.py --out out          # the full study
+
+``--quick``: 2 seeds instead of 5; ``--M`` sets the number of samples.
+
+**Writes** into ``--out``:
+
+* ``unicycle_mpc.json``: E per method, horizon and seed
+* ``unicycle_mpc.png``: the trajectories
+
+**Measured** (full run, seed 0, from the README's "Measured results"): E over 5 seeds, median [min, max], residual form: one-step action set 2.64 [2.06, 3.67]; H = 5 0.283 [0.275, 0.307]; H = 10 0.283 [0.273, 0.313]. The H = 10 MPC on the prior alone gets 0.288, on the oracle 0.272.
+"""
+
+# The same from Python: run the script of examples/ (from the repository root).
+import os
+import subprocess
+import sys
+
+subprocess.run([sys.executable, "examples/unicycle_mpc.py", "--out", "out", "--quick"], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+
+# %%
+# The script, ``examples/unicycle_mpc.py``:
+#
+# .. literalinclude:: ../../../examples/unicycle_mpc.py
+#    :language: python
