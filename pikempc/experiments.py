@@ -45,7 +45,18 @@ EXECUTORS = ("serial", "processes", "dask")
 
 
 def grid(**axes: Iterable[Any]) -> list[dict[str, Any]]:
-    """Every combination of the given values, as configurations: ``grid(seed=range(2), M=[5, 50])`` has 4."""
+    """Every combination of the given values, as configurations: ``grid(seed=range(2), M=[5, 50])`` has 4.
+
+    Parameters
+    ----------
+    **axes : iterable
+        The values of each configuration key.
+
+    Returns
+    -------
+    list of dict
+        One configuration per combination, the last key varying fastest.
+    """
     names = list(axes)
     values = [list(v) for v in axes.values()]
     return [dict(zip(names, combo)) for combo in itertools.product(*values)]
@@ -67,7 +78,17 @@ def _jsonable(value: Any) -> Any:
 
 
 def seed_of(config: Mapping[str, Any]) -> int:
-    """A 63-bit seed derived from the configuration alone (SHA-256 of its canonical JSON)."""
+    """A 63-bit seed derived from the configuration alone (SHA-256 of its canonical JSON).
+
+    Parameters
+    ----------
+    config : mapping
+        A configuration with JSON-serialisable values.
+
+    Returns
+    -------
+    int
+    """
     return int.from_bytes(hashlib.sha256(_canonical(config).encode()).digest()[:8], "little") >> 1
 
 

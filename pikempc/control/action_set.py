@@ -210,6 +210,19 @@ def greedy_controller(
 
     Pass the prior for the prior-only baseline, or the true model at its mean disturbance
     for the oracle. The same :class:`ActionSetController`, fed a model-only cost.
+
+    Parameters
+    ----------
+    model : DiscreteModel
+        The prior or the true model.
+    actions, cost, n_reference, box
+        As for :class:`ActionSetController`.
+    **kwargs
+        Further :class:`ActionSetController` arguments (e.g. ``constraints``, ``jit``).
+
+    Returns
+    -------
+    ActionSetController
     """
     if not isinstance(model, DiscreteModel):
         raise TypeError(f"model: expected a pikempc DiscreteModel, got {type(model).__name__}")

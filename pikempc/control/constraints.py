@@ -105,6 +105,20 @@ def chance_constraint(indicator: Callable[[np.ndarray], Any], delta: float, name
 
     The embedded probability is an estimate: it can leave [0, 1] slightly. For the MPC give the
     set by a signed distance instead: ``ChanceConstraint(signed_distance, delta=delta)``.
+
+    Parameters
+    ----------
+    indicator : callable
+        ``indicator(Y) -> bool (n,)``, vectorised over the rows of Y (n, n_outputs).
+    delta : float
+        The admissible probability, in [0, 1].
+    name : str
+        Name of the constraint (in step details).
+
+    Returns
+    -------
+    ChanceConstraint
+        In its indicator form, for the :class:`ActionSetController`.
     """
     delta = as_probability(delta, "delta")
     if not callable(indicator):

@@ -96,6 +96,11 @@ def save(obj: Any, path: str | os.PathLike[str], *, allow_unstored_prior: bool =
         Save an embedding whose prior cannot be stored (a numpy callable, or a CasADi Function
         that CasADi cannot serialise) without it; :func:`load` then needs ``prior=``.
 
+    Returns
+    -------
+    Path
+        The path written.
+
     Raises
     ------
     NotFittedError
@@ -126,6 +131,11 @@ def load(path: str | os.PathLike[str], *, prior: Any = None, kernels: Iterable[t
         only then).
     kernels : iterable of Kernel classes
         The classes of custom kernels the file names (``module:qualname``); pikempc's own are known.
+
+    Returns
+    -------
+    KernelEmbedding or DiscreteModel
+        As saved: it predicts bit-identically.
 
     Raises
     ------

@@ -240,6 +240,15 @@ def select_by_loo(
         ``gram_for(length_scale) -> Gram matrix (M, M)``.
     targets : ndarray of shape (M, n_outputs)
         Regression targets (Y for the data-driven embedding, Y - F~ for PIKE).
+    length_scales : sequence of float
+        The length scales tried (each passed to ``gram_for``).
+    regularizations : sequence of float
+        The lambda values tried (positive).
+
+    Returns
+    -------
+    LeaveOneOutResult
+        The best pair and every score.
     """
     ells = list(length_scales)
     lams = check_positive(regularizations, "regularizations").ravel()

@@ -46,10 +46,36 @@ class SymbolicForms:
 
 
 def symbolic_features(embedding: "KernelEmbedding", x: Any, u: Any = None) -> Any:
-    """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``."""
+    """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``.
+
+    Parameters
+    ----------
+    embedding : KernelEmbedding
+        Fitted.
+    x : CasADi column of n_states entries
+    u : CasADi column of n_inputs entries, optional
+        None for an autonomous system.
+
+    Returns
+    -------
+    CasADi column of shape (n_features, 1)
+    """
     return embedding.symbolic_features(x, u)
 
 
 def symbolic_mean(embedding: "KernelEmbedding", x: Any, u: Any = None) -> Any:
-    """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
+    """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1).
+
+    Parameters
+    ----------
+    embedding : KernelEmbedding
+        Fitted, with a symbolic prior (a DiscreteModel or casadi.Function) or none.
+    x : CasADi column of n_states entries
+    u : CasADi column of n_inputs entries, optional
+        None for an autonomous system.
+
+    Returns
+    -------
+    CasADi column of shape (n_outputs, 1)
+    """
     return embedding.symbolic_mean(x, u)

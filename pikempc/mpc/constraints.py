@@ -64,6 +64,11 @@ def state_box(
     low, high : array_like of shape (n_states,) or None
     soft, penalty, name
         See :class:`StateConstraint`.
+
+    Returns
+    -------
+    StateConstraint
+        ``h(x) <= 0`` with one row per finite bound.
     """
     if low is None and high is None:
         raise ValidationError("low, high: expected at least one of the bounds, got None for both")
@@ -112,6 +117,11 @@ def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)
         > 0.
     indices : sequence of int
         The coordinates of ``y`` the disk lives in.
+
+    Returns
+    -------
+    callable
+        ``d(y) -> CasADi scalar``, the signed distance (for :class:`~pikempc.ChanceConstraint`).
     """
     idx = [int(i) for i in indices]
     c = as_point(center, "center", len(idx))

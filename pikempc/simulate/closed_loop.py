@@ -104,6 +104,10 @@ def tracking_errors(states: Any, references: Any, indices: tuple[int, ...] | Non
         The reference of each step, compared with the state it leads to.
     indices : sequence of int, optional
         The n_reference state coordinates compared; default the first n_reference.
+
+    Returns
+    -------
+    ndarray of shape (n_steps,)
     """
     states = np.asarray(states, dtype=np.float64)
     references = np.asarray(references, dtype=np.float64)

@@ -35,7 +35,20 @@ class TransitionData:
 
 
 def uniform_box(low: Sequence[float], high: Sequence[float], n: int, rng: Rng = None) -> np.ndarray:
-    """``n`` points uniform in the box ``[low, high]``, array of shape (n, len(low))."""
+    """``n`` points uniform in the box ``[low, high]``, array of shape (n, len(low)).
+
+    Parameters
+    ----------
+    low, high : array_like of shape (d,)
+        The corners of the box (``low <= high``).
+    n : int
+        Number of points.
+    rng : int, Generator or None
+
+    Returns
+    -------
+    ndarray of shape (n, d)
+    """
     lo = as_samples(low, "low", allow_1d="point")[0]
     hi = as_samples(high, "high", n_dim=lo.shape[0], allow_1d="point")[0]
     if np.any(lo > hi):
@@ -64,6 +77,11 @@ def sample_transitions(
         ``parameters(rng, M) -> array (M, n_parameters)``: per-sample parameters, e.g. a
         random disturbance entering the model as a parameter.
     rng : int, Generator or None
+
+    Returns
+    -------
+    TransitionData
+        ``X``, ``U`` and the next states ``Y`` (with the noise).
     """
     gen = np.random.default_rng(rng)
     X = as_samples(X, "X", n_dim=model.n_states, allow_1d="point")
