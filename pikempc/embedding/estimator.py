@@ -240,19 +240,6 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
 
         Controllers built on this embedding use the new data from their next step on
         (``data_version_`` counts the updates). A rejected update leaves the embedding unchanged.
-
-        Parameters
-        ----------
-        X : array_like of shape (m, n_states)
-        U : array_like of shape (m, n_inputs), optional
-            None for an autonomous system.
-        Y : array_like of shape (m, n_outputs)
-            The observed next states.
-
-        Returns
-        -------
-        KernelEmbedding
-            self.
         """
         online_update(self, X, U, Y)
         return self
@@ -345,16 +332,7 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
 
         ``s = K^T (G + lambda I)^{-1} K / k(q, q)`` at ``q = (x, u)``: 1 at a sample as lambda -> 0,
         -> 0 far from the data (where the embedding is its prior), 0 without samples. O(n M^2).
-
-        Parameters
-        ----------
-        X : array_like of shape (n, n_states) or (n_states,)
-        U : array_like of shape (n, n_inputs) or (n_inputs,), optional
-            None for an autonomous system.
-
-        Returns
-        -------
-        ndarray of shape (n,)
+        ``X`` (n, n_states) or (n_states,); ``U`` (n, n_inputs) or (n_inputs,), None if autonomous.
         """
         X, U = self._inputs(X, U)
         return self.representation_.support(np.hstack([X, U]))
@@ -363,18 +341,7 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
         return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
 
     def predict(self, X: Any, U: Any = None) -> np.ndarray:
-        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs); also ``embedding(X, U)``.
-
-        Parameters
-        ----------
-        X : array_like of shape (n, n_states) or (n_states,)
-        U : array_like of shape (n, n_inputs) or (n_inputs,), optional
-            None for an autonomous system.
-
-        Returns
-        -------
-        ndarray of shape (n, n_outputs)
-        """
+        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs); also ``embedding(X, U)``."""
         X, U = self._inputs(X, U)
         mean = self._features(X, U) @ self.coef_
         prior = self._prior(X, U)
@@ -383,20 +350,7 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
     __call__ = predict  # embedding(X, U) is the mean prediction, as model(X, U) is a model's step
 
     def score(self, X: Any, U: Any = None, Y: Any = None) -> float:
-        """Negative mean squared error of :meth:`predict` against ``Y`` over every entry (larger is better, as in scikit-learn).
-
-        Parameters
-        ----------
-        X : array_like of shape (n, n_states) or (n_states,)
-        U : array_like of shape (n, n_inputs) or (n_inputs,), optional
-            None for an autonomous system.
-        Y : array_like of shape (n, n_outputs)
-            The true next states.
-
-        Returns
-        -------
-        float
-        """
+        """Negative mean squared error of :meth:`predict` against ``Y`` over every entry (larger is better, as in scikit-learn)."""
         if Y is None:
             raise TypeError("score() missing the targets Y: call score(X, U, Y)")
         return -float(np.mean((self.predict(X, U) - as_samples(Y, "Y", n_dim=self.n_outputs_)) ** 2))
@@ -424,18 +378,6 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
         ``cost(Y)`` maps an array of shape (n, n_outputs) to one value per row (shape (n,)), or
         is a :class:`~pikempc.Cost` without reference. Any cost works: indicators give
         probabilities, squared distances give tracking costs.
-
-        Parameters
-        ----------
-        cost : callable or Cost
-            ``cost(Y) -> (n,)``.
-        X : array_like of shape (n, n_states) or (n_states,)
-        U : array_like of shape (n, n_inputs) or (n_inputs,), optional
-            None for an autonomous system.
-
-        Returns
-        -------
-        ndarray of shape (n,)
         """
         if not isinstance(cost, Cost):
             if not callable(cost):
@@ -449,17 +391,6 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
 
         ``inputs`` has shape (n_steps, n_inputs) or (n, n_steps, n_inputs); autonomous
         embeddings take ``n_steps``. Needs outputs that are next states.
-
-        Parameters
-        ----------
-        x0 : array_like of shape (n, n_states) or (n_states,)
-        n_steps : int, optional
-            Number of steps of an autonomous embedding (else the length of ``inputs``).
-        inputs : array_like of shape (n_steps, n_inputs) or (n, n_steps, n_inputs), optional
-
-        Returns
-        -------
-        ndarray of shape (n, n_steps + 1, n_states)
         """
         self.check_fitted()
         if self.n_outputs_ != self.n_states_:

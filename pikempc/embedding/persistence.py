@@ -135,7 +135,6 @@ def load(path: str | os.PathLike[str], *, prior: Any = None, kernels: Iterable[t
     Returns
     -------
     KernelEmbedding or DiscreteModel
-        As saved: it predicts bit-identically.
 
     Raises
     ------
