@@ -40,7 +40,7 @@ DEFAULT_STATE_PENALTY = 1e3
 
 @dataclass(frozen=True)
 class StateConstraint:
-    """``h(x) <= 0`` on every predicted state ``x_1 .. x_H``.
+    """``h(x) <= 0`` on every predicted state, ``x_1`` to ``x_H``.
 
     Parameters
     ----------
@@ -105,6 +105,11 @@ def state_box(
     low, high : array_like of shape (n_states,) or None
     hard, penalty, name, soft
         See :class:`StateConstraint` (exact-penalty slacks by default, ``hard=True`` strict).
+
+    Returns
+    -------
+    StateConstraint
+        ``h(x) <= 0`` with one row per finite bound.
     """
     if low is None and high is None:
         raise ValidationError("low, high: expected at least one of the bounds, got None for both")
@@ -153,6 +158,11 @@ def disk(center: Sequence[float], radius: float, indices: Sequence[int] = (0, 1)
         > 0.
     indices : sequence of int
         The coordinates of ``y`` the disk lives in.
+
+    Returns
+    -------
+    callable
+        ``d(y) -> CasADi scalar``, the signed distance (for :class:`~pikempc.ChanceConstraint`).
     """
     idx = [int(i) for i in indices]
     c = as_point(center, "center", len(idx))
