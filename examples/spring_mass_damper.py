@@ -5,7 +5,13 @@ hyperparameters), ``spring_mass_damper_error.png`` (cumulative error versus M, b
 and ``spring_mass_damper.json`` (the error study per M, both settings, and the
 partial-region generalisation check).
 
-    python examples/spring_mass_damper.py --out out --quick
+    python examples/spring_mass_damper.py --out out --quick [--seeds N] [--executor serial|processes|dask]
+        [--workers N] [--scheduler tcp://127.0.0.1:8786] [--cache DIR]
+
+The study runs through ``pikempc.experiments``: one task per setting, M and data seed (both
+embeddings on one sample), one per phase-plot panel and one for the generalisation check, on
+2 worker processes by default. The data streams derive from the seeds explicitly, as in the
+serial script, so every executor writes the same JSON (``elapsed_s`` and ``execution`` aside).
 """
 
 from __future__ import annotations
@@ -15,12 +21,16 @@ import json
 import sys
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 import pikempc as pk
 from pikempc.models import spring_mass_damper as smd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _study  # noqa: E402  examples/_study.py: --executor, --workers, --scheduler, --cache
 
 FULL_M = [5, 10, 20, 50, 75, 100, 200, 300, 400, 500, 600, 700, 800, 900, 1000, 1250, 1500, 2000, 2500, 5000]
 QUICK_M = [5, 10, 20, 50, 100, 200, 500]
@@ -62,56 +72,95 @@ def quartiles(values: np.ndarray) -> dict[str, float]:
     return {"median": float(med), "q1": float(q1), "q3": float(q3)}
 
 
-def error_study(m_list: list[int], seeds: list[int], setting: Setting, base_seed: int, log=print) -> list[dict]:
-    """Cumulative 100-step prediction errors per M (full region), pooled over data seeds."""
+@lru_cache(maxsize=4)
+def _test_set(base_seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The initial states over the full region and their true rollouts (per worker, computed once)."""
     x0 = pk.uniform_box(*smd.INITIAL_STATE_REGION, N_INITIAL_STATES, rng=base_seed)
-    truth = smd.true_model().rollout(x0, HORIZON)
+    return x0, smd.true_model().rollout(x0, HORIZON)
+
+
+def study_task(config: dict, rng: np.random.Generator) -> dict:
+    """One task of the study (a module-level function of its configuration, run by any executor).
+
+    ``config["part"]``: ``"error"`` (one setting, M and data seed: both embeddings' cumulative
+    errors), ``"phase"`` (one region and M of the phase plots) or ``"generalisation"``. The data
+    streams derive from the configuration's seeds explicitly, as ``rng=[base_seed, seed, M]``
+    (``[base_seed, M, 7]`` and ``[base_seed, M, 11]``): the same sample for both embeddings and
+    settings (common random numbers), and the numbers of the serial script. ``rng`` is unused.
+    """
+    base, m = int(config["base_seed"]), int(config["M"])
+    if config["part"] == "error":
+        x0, truth = _test_set(base)
+        data = smd.sample_data(smd.FULL_REGION, m, rng=[base, int(config["seed"]), m])
+        record: dict = {"errors": {}, "hyperparameters": {}}
+        for name, emb in Setting(config["setting"]).embeddings(m).items():
+            emb.fit(data.X, None, data.Y)
+            record["errors"][name] = cumulative_error(emb.rollout(x0, HORIZON), truth).tolist()
+            record["hyperparameters"][name] = {"regularization": emb.regularization_, "length_scale": float(np.ravel(emb.kernel_.length_scale)[0])}
+        return record
+    x0 = np.array([PHASE_X0])
+    if config["part"] == "phase":
+        region = smd.PARTIAL_REGION if config["region"] == "partial" else smd.FULL_REGION
+        data = smd.sample_data(region, m, rng=[base, m, 7])
+        runs = {name: emb.fit(data.X, None, data.Y).rollout(x0, HORIZON)[0].tolist() for name, emb in Setting("paper").embeddings(m).items()}
+        return {"data": data.X.tolist(), **runs}
+    if config["part"] == "generalisation":
+        return generalisation_check(base, m)
+    raise ValueError(f"part: expected 'error', 'phase' or 'generalisation', got {config['part']!r}")
+
+
+def configurations(m_list: list[int], seeds: list[int], base_seed: int) -> list[dict]:
+    """Every task of the study, the costliest (largest M, tuned) first so that workers finish together."""
+    error = [{"part": "error", "setting": st, "M": m, "seed": s, "base_seed": base_seed} for st in ("tuned", "paper") for m in m_list for s in seeds]
+    error.sort(key=lambda c: -c["M"])  # stable: tuned before paper at equal M
+    phase = [{"part": "phase", "region": r, "M": m, "base_seed": base_seed} for r in ("partial", "full") for m in PHASE_M]
+    return error + sorted(phase, key=lambda c: -c["M"]) + [{"part": "generalisation", "M": 100, "base_seed": base_seed}]
+
+
+def error_study(records: dict, m_list: list[int], seeds: list[int], setting: Setting, base_seed: int, log=print) -> list[dict]:
+    """Cumulative 100-step prediction errors per M (full region), pooled over data seeds (from the task records)."""
+    x0, truth = _test_set(base_seed)
     prior_error = cumulative_error(smd.prior_model().rollout(x0, HORIZON), truth)
     rows = []
     for m in m_list:
-        errors: dict[str, list[np.ndarray]] = {"pike": [], "data_driven": []}
-        chosen: dict[str, list[dict]] = {"pike": [], "data_driven": []}
-        start = time.perf_counter()
-        for seed in seeds:
-            data = smd.sample_data(smd.FULL_REGION, m, rng=[base_seed, seed, m])
-            for name, emb in setting.embeddings(m).items():
-                emb.fit(data.X, None, data.Y)
-                errors[name].append(cumulative_error(emb.rollout(x0, HORIZON), truth))
-                chosen[name].append({"regularization": emb.regularization_, "length_scale": float(np.ravel(emb.kernel_.length_scale)[0])})
+        runs = [records[("error", setting.name, m, s)] for s in seeds]
+        errors = {k: [np.array(r["errors"][k]) for r in runs] for k in ("pike", "data_driven")}
         row = {"M": m, **{k: quartiles(np.concatenate(v)) for k, v in errors.items()}, "prior": quartiles(prior_error)}
         row["median_by_seed"] = {k: [float(np.median(e)) for e in v] for k, v in errors.items()}
         if setting.name != "paper":
-            row["hyperparameters"] = chosen
+            row["hyperparameters"] = {k: [r["hyperparameters"][k] for r in runs] for k in ("pike", "data_driven")}
         rows.append(row)
-        log(
-            f"  [{setting.name}] M={m:5d}  pike {row['pike']['median']:.3e}  data-driven {row['data_driven']['median']:.3e}"
-            f"  prior {row['prior']['median']:.3e}  ({time.perf_counter() - start:.1f} s)"
-        )
+        log(f"  [{setting.name}] M={m:5d}  pike {row['pike']['median']:.3e}  data-driven {row['data_driven']['median']:.3e}  prior {row['prior']['median']:.3e}")
     return rows
 
 
-def phase_study(base_seed: int) -> dict:
-    """Rollouts from x0 = [0.1, 0.1] for the phase plots (paper-faithful setting), both regions."""
+def phase_study(records: dict) -> dict:
+    """Rollouts from x0 = [0.1, 0.1] for the phase plots (paper-faithful setting), both regions (from the task records)."""
     x0 = np.array([PHASE_X0])
     out: dict = {"true": smd.true_model().rollout(x0, HORIZON)[0], "prior": smd.prior_model().rollout(x0, HORIZON)[0]}
-    for region_name, region in (("partial", smd.PARTIAL_REGION), ("full", smd.FULL_REGION)):
+    for region_name in ("partial", "full"):
         for m in PHASE_M:
-            data = smd.sample_data(region, m, rng=[base_seed, m, 7])
-            runs = {name: emb.fit(data.X, None, data.Y).rollout(x0, HORIZON)[0] for name, emb in Setting("paper").embeddings(m).items()}
-            out[(region_name, m)] = {"data": data.X, **runs}
+            out[(region_name, m)] = {k: np.array(v) for k, v in records[("phase", region_name, m)].items()}
     return out
 
 
 def generalisation_check(base_seed: int, m: int = 100) -> dict:
     """Fit on the partial region, predict from initial states over the full region."""
-    x0 = pk.uniform_box(*smd.INITIAL_STATE_REGION, N_INITIAL_STATES, rng=base_seed)
-    truth = smd.true_model().rollout(x0, HORIZON)
+    x0, truth = _test_set(base_seed)
     data = smd.sample_data(smd.PARTIAL_REGION, m, rng=[base_seed, m, 11])
     result = {"M": m}
     for name, emb in Setting("paper").embeddings(m).items():
         result[name] = quartiles(cumulative_error(emb.fit(data.X, None, data.Y).rollout(x0, HORIZON), truth))
     result["prior"] = quartiles(cumulative_error(smd.prior_model().rollout(x0, HORIZON), truth))
     return result
+
+
+def _key(config: dict) -> tuple:
+    if config["part"] == "error":
+        return ("error", config["setting"], config["M"], config["seed"])
+    if config["part"] == "phase":
+        return ("phase", config["region"], config["M"])
+    return ("generalisation",)
 
 
 STYLE = {
@@ -177,18 +226,26 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--out", type=Path, default=Path("out"), help="output directory (default: out)")
     parser.add_argument("--seed", type=int, default=0, help="base random seed (default: 0)")
     parser.add_argument("--quick", action="store_true", help="shorter M list and fewer seeds (well under a minute)")
+    parser.add_argument("--seeds", type=int, default=None, help="number of data seeds 0..N-1 (default 5, or 2 with --quick)")
+    _study.add_arguments(parser)
     args = parser.parse_args(argv)
+    if args.seeds is not None and args.seeds < 1:
+        parser.error(f"--seeds: expected a positive integer, got {args.seeds}")
     args.out.mkdir(parents=True, exist_ok=True)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
-    m_list, seeds = (QUICK_M, [0, 1]) if args.quick else (FULL_M, [0, 1, 2, 3, 4])
+    m_list = QUICK_M if args.quick else FULL_M
+    seeds = list(range(args.seeds if args.seeds is not None else (2 if args.quick else 5)))
     start = time.perf_counter()
 
-    log("phase plots (paper-faithful setting) ...")
-    plot_phase(phase_study(args.seed), args.out / "spring_mass_damper_phase.png")
-    log("error study, paper-faithful setting (sigma = 0.2, lambda = 1/M^2) ...")
-    paper = error_study(m_list, seeds, Setting("paper"), args.seed, log)
-    log("error study, tuned setting (leave-one-out lambda and sigma, per embedding) ...")
-    tuned = error_study(m_list, seeds, Setting("tuned"), args.seed, log)
+    configs = configurations(m_list, seeds, args.seed)
+    log(f"{len(configs)} tasks (error study, phase plots, generalisation check) on executor {args.executor!r} ...")
+    table = _study.run(_study.function(__file__, "study_task"), configs, args, name="spring_mass_damper")
+    records = {_key(c): {k: row[k] for k in row if k not in c} for c, row in zip(configs, table.rows)}
+    plot_phase(phase_study(records), args.out / "spring_mass_damper_phase.png")
+    log("error study, paper-faithful setting (sigma = 0.2, lambda = 1/M^2):")
+    paper = error_study(records, m_list, seeds, Setting("paper"), args.seed, log)
+    log("error study, tuned setting (leave-one-out lambda and sigma, per embedding):")
+    tuned = error_study(records, m_list, seeds, Setting("tuned"), args.seed, log)
     plot_errors({"paper-faithful (sigma = 0.2, lambda = 1/M^2)": paper, "tuned (leave-one-out)": tuned}, args.out / "spring_mass_damper_error.png")
     result = {
         "settings": {
@@ -199,7 +256,8 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "error_study": paper,
         "error_study_tuned": tuned,
-        "generalisation_partial_to_full": generalisation_check(args.seed),
+        "generalisation_partial_to_full": {"M": 100, **records[("generalisation",)]},
+        "execution": _study.execution(args, len(configs)),
         "elapsed_s": time.perf_counter() - start,
     }
     (args.out / "spring_mass_damper.json").write_text(json.dumps(result, indent=2))

@@ -1,0 +1,65 @@
+"""The executor options of the example studies, and their run through :class:`pikempc.experiments.Study`.
+
+Usage, in an example script::
+
+    import _study
+    _study.add_arguments(parser)              # --executor, --workers, --scheduler, --cache
+    table = _study.run(_study.function(__file__, "one_task"), configurations, args, name="smd")
+
+A study function must be importable by the workers: :func:`function` imports the script as a
+module by its file name (``examples/`` put on ``sys.path`` and on ``PYTHONPATH``, which the
+worker processes of ``processes`` and of a Dask ``LocalCluster`` inherit). Workers of a remote
+Dask cluster need ``examples/`` on their ``PYTHONPATH`` too (see the README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_arguments", "function", "run", "execution"]
+
+EXAMPLES = Path(__file__).resolve().parent
+EXECUTORS = ("serial", "processes", "dask")
+
+
+def add_arguments(parser: argparse.ArgumentParser, default: str = "processes") -> None:
+    """Add ``--executor``, ``--workers``, ``--scheduler`` and ``--cache`` to ``parser``."""
+    parser.add_argument("--executor", choices=EXECUTORS, default=default, help=f"where the configurations run (default {default})")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes, or Dask workers of a local cluster (default 2)")
+    parser.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 (with --executor dask)")
+    parser.add_argument("--cache", default=None, help="directory of per-configuration records: a rerun computes only the missing ones")
+
+
+def function(script: str, name: str) -> Callable[..., dict]:
+    """``name`` from the example ``script`` imported under its file name, so that workers can import it."""
+    path = Path(script).resolve()
+    folder = str(path.parent)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    parts = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if folder not in parts:
+        os.environ["PYTHONPATH"] = os.pathsep.join([folder, *parts])
+    return getattr(importlib.import_module(path.stem), name)
+
+
+def run(study_function: Callable[..., dict], configurations: Sequence[Mapping[str, Any]], args: argparse.Namespace, name: str) -> Any:
+    """The :class:`~pikempc.experiments.StudyTable` of ``configurations`` on the executor of ``args``."""
+    from pikempc.experiments import Study
+
+    if args.scheduler is not None and args.executor != "dask":
+        raise SystemExit("--scheduler: needs --executor dask")
+    if args.workers < 1:
+        raise SystemExit(f"--workers: expected a positive integer, got {args.workers}")
+    study = Study(study_function, configurations=list(configurations), name=name)
+    return study.run(executor=args.executor, workers=args.workers, scheduler=args.scheduler, cache=args.cache, progress=sys.stderr.isatty())
+
+
+def execution(args: argparse.Namespace, n_tasks: int) -> dict:
+    """How the study ran (for the JSON; not part of the results)."""
+    return {"executor": args.executor, "workers": args.workers, "scheduler": args.scheduler, "tasks": n_tasks}
