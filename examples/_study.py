@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_arguments", "function", "run", "execution"]
+__all__ = ["add_arguments", "function", "run", "execution", "without_timings", "Trajectory"]
 
 EXAMPLES = Path(__file__).resolve().parent
 EXECUTORS = ("serial", "processes", "dask")
@@ -63,3 +63,26 @@ def run(study_function: Callable[..., dict], configurations: Sequence[Mapping[st
 def execution(args: argparse.Namespace, n_tasks: int) -> dict:
     """How the study ran (for the JSON; not part of the results)."""
     return {"executor": args.executor, "workers": args.workers, "scheduler": args.scheduler, "tasks": n_tasks}
+
+
+def without_timings(value: Any) -> Any:
+    """A JSON result less its timings (keys ending in ``_s``) and ``execution``: what every executor must give alike."""
+    if isinstance(value, dict):
+        return {k: without_timings(v) for k, v in value.items() if not k.endswith("_s") and k != "execution"}
+    if isinstance(value, list):
+        return [without_timings(v) for v in value]
+    return value
+
+
+class Trajectory:
+    """The states and per-step tracking errors of a closed-loop run, rebuilt from a record (for the figures)."""
+
+    def __init__(self, states: Sequence[Sequence[float]], tracking_errors: Sequence[float]) -> None:
+        import numpy as np
+
+        self.states = np.asarray(states, dtype=np.float64)
+        self._errors = np.asarray(tracking_errors, dtype=np.float64)
+        self.n_steps = len(self._errors)
+
+    def tracking_errors(self) -> Any:
+        return self._errors

@@ -24,9 +24,17 @@ selection, the fit and the controller's precomputation (everything before the fi
 
 ``--quick``: two seeds, the M = 5000 and the MPC runs on the first seed only.
 
+The runs go through ``pikempc.experiments``: one task per seed and run (``study_task``), on 2
+worker processes by default (``--executor serial|processes|dask``, ``--workers``,
+``--scheduler``, ``--cache``). Every task draws its seed's data sample and disturbance sequence
+from ``np.random.default_rng([base_seed, seed, 0])`` and ``[base_seed, seed, 1]`` explicitly, as
+the serial loop did, so every run of a seed meets the same disturbances (common random numbers)
+and every executor writes the same JSON (timings and ``execution`` aside).
+
 Usage::
 
     MPLBACKEND=Agg python3 examples/unicycle_current.py --out DIR [--quick] [--seed N] [--seeds K]
+        [--executor serial|processes|dask] [--workers N] [--scheduler ADDRESS] [--cache DIR]
 
 Writes ``DIR/unicycle_current.json`` and ``DIR/unicycle_current.png``.
 """
@@ -37,6 +45,7 @@ import argparse
 import os
 
 import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
+import _study  # examples/_study.py: --executor, --workers, --scheduler, --cache
 
 
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -46,6 +55,7 @@ def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
     _blas.add_argument(parser)
+    _study.add_arguments(parser)
     return parser.parse_args(argv)
 
 
@@ -164,38 +174,69 @@ def _hyperparameters(emb: pk.KernelEmbedding | None) -> dict | None:
     return out
 
 
+def study_task(config: dict, rng: np.random.Generator) -> dict:
+    """One run on one seed: the record of a module-level function of its configuration, for any executor.
+
+    The data sample and the disturbance sequence derive from ``(base_seed, seed)`` explicitly, as
+    in the serial protocol (common random numbers across runs); the study's ``rng`` is unused.
+    """
+    spec = RunSpec(config["method"], config["M"], config["sigma"], config["form"])
+    base, s = config["base_seed"], config["seed"]
+    data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([base, s, 0]), current=CURRENT)
+    ref = target(N_STEPS + HORIZON - 1)  # the MPC looks H - 1 rows past the last step
+    start = time.perf_counter()
+    ctrl, emb = build_controller(spec, data)
+    fit_time = time.perf_counter() - start
+    res = pk.simulate(PLANT, ctrl, X0, N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([base, s, 1]))
+    errors = res.tracking_errors()
+    record = {
+        "E": float(errors.sum()), "fit": fit_time, "control": res.control_time, "steps": res.step_times.tolist(),
+        "hyper": _hyperparameters(emb), "fallback": int(res.fallback.sum()), "status": list(res.status),
+    }
+    if s == 0:  # the figure's trajectories
+        record.update(states=res.states.tolist(), tracking_errors=errors.tolist())
+    return record
+
+
+def configurations(base_seed: int, n_seeds: int, quick: bool) -> list[dict]:
+    """One task per seed and run; the costliest (M = 5000, MPC, continuous) first so that workers finish together."""
+    configs = [
+        {"base_seed": base_seed, "seed": s, "method": spec.method, "M": spec.M, "sigma": spec.sigma, "form": spec.form}
+        for s in range(n_seeds) for spec in RUNS
+        if not (quick and s > 0 and (spec.M > LOO_SUBSET or spec.method == "pike_mpc"))
+    ]
+    cost = lambda c: 0 if c["M"] > LOO_SUBSET else 1 if c["method"] == "pike_mpc" else 2 if c["method"] == "pike_continuous" else 3  # noqa: E731
+    return sorted(configs, key=cost)
+
+
 def run(args: argparse.Namespace) -> dict:
     os.makedirs(args.out, exist_ok=True)
     n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
-    ref = target(N_STEPS + HORIZON - 1)  # the MPC looks H - 1 rows past the last step
-    records: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "fit", "control", "steps", "hyper", "fallback", "status", "seed")} for spec in RUNS}
-    first: dict[str, pk.SimulationResult] = {}
-    first_data = None
+    if n_seeds < 1:
+        raise SystemExit(f"--seeds: expected a positive integer, got {n_seeds}")
     t_all = time.perf_counter()
+    configs = configurations(args.seed, n_seeds, args.quick)
+    print(f"{len(configs)} tasks on executor {args.executor!r} ...", flush=True)
+    table = _study.run(_study.function(__file__, "study_task"), configs, args, name="unicycle_current")
+    by_key = {(row["seed"], RunSpec(row["method"], row["M"], row["sigma"], row["form"])): row for row in table.rows}
+    records: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "fit", "control", "steps", "hyper", "fallback", "status", "seed")} for spec in RUNS}
+    first: dict[str, _study.Trajectory] = {}
     for s in range(n_seeds):
-        data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, s, 0]), current=CURRENT)
-        first_data = data if first_data is None else first_data
         for spec in RUNS:
-            if args.quick and s > 0 and (spec.M > LOO_SUBSET or spec.method == "pike_mpc"):
-                continue
-            start = time.perf_counter()
-            ctrl, emb = build_controller(spec, data)
-            fit_time = time.perf_counter() - start
-            res = pk.simulate(PLANT, ctrl, X0, N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
-            E = float(res.tracking_errors().sum())
+            row = by_key.get((s, spec))
+            if row is None:
+                continue  # --quick: not run on this seed
             rec = records[spec]
-            rec["E"].append(E)
-            rec["fit"].append(fit_time)
-            rec["control"].append(res.control_time)
-            rec["steps"].append(res.step_times)
-            rec["hyper"].append(_hyperparameters(emb))
-            rec["fallback"].append(int(res.fallback.sum()))
-            rec["status"].extend(res.status)
+            for k in ("E", "fit", "control", "hyper", "fallback"):
+                rec[k].append(row[k])
+            rec["steps"].append(np.array(row["steps"]))
+            rec["status"].extend(row["status"])
             rec["seed"].append(s)
             if s == 0:
-                first[spec.label] = res
-            lam = "" if emb is None else f", lambda={emb.regularization_:.1e}"
-            print(f"[seed {s + 1}/{n_seeds}] {spec.label:<34} E={E:9.4f}  fit={fit_time * 1e3:8.1f} ms  steps={res.control_time * 1e3:8.1f} ms{lam}", flush=True)
+                first[spec.label] = _study.Trajectory(row["states"], row["tracking_errors"])
+            lam = "" if row["hyper"] is None else f", lambda={row['hyper']['regularization']:.1e}"
+            print(f"[seed {s + 1}/{n_seeds}] {spec.label:<34} E={row['E']:9.4f}  fit={row['fit'] * 1e3:8.1f} ms  steps={row['control'] * 1e3:8.1f} ms{lam}", flush=True)
+    first_data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, 0, 0]), current=CURRENT)
     runs_json = [summarise(spec, records[spec]) for spec in RUNS]
     criterion = success_criterion(runs_json)
     out = {
@@ -214,6 +255,7 @@ def run(args: argparse.Namespace) -> dict:
         "form_note": "form: the KernelEmbedding form of a PIKE run (PAPER.md section 6); null for data_driven (without a prior both forms are the data-driven embedding) and for prior/oracle (no embedding)",
         "runs": runs_json,
         "success_criterion": criterion,
+        "execution": _study.execution(args, len(configs)),
         "wall_time_s": time.perf_counter() - t_all,
     }
     with open(os.path.join(args.out, "unicycle_current.json"), "w") as fh:

@@ -24,9 +24,19 @@ precomputation (everything before the first step); the selection is timed separa
 
 ``--quick``: two seeds, and the M = 5000 runs (both regions) on the first seed only.
 
+The runs go through ``pikempc.experiments``: one task per seed and run (``study_task``), on 2
+worker processes by default (``--executor serial|processes|dask``, ``--workers``,
+``--scheduler``, ``--cache``). Every task draws its seed's data samples and disturbance sequence
+from ``np.random.default_rng([base_seed, seed, 0])``, ``[.., 2]`` (wide region) and ``[.., 1]``
+explicitly, as the serial loop did (common random numbers across runs), and the runs that
+shared one leave-one-out selection of lambda (pike, pike_continuous, pike_paper_form) still use
+the one made with the first of them (the residual-form pike run), each task making it again:
+every executor writes the same JSON (timings and ``execution`` aside).
+
 Usage::
 
-    MPLBACKEND=Agg python3 examples/unicycle_tracking.py --out DIR [--quick] [--seed N] [--blas-threads K]
+    MPLBACKEND=Agg python3 examples/unicycle_tracking.py --out DIR [--quick] [--seed N] [--seeds K] [--blas-threads K]
+        [--executor serial|processes|dask] [--workers N] [--scheduler ADDRESS] [--cache DIR]
 
 Writes ``DIR/unicycle_tracking.json`` and ``DIR/unicycle_tracking.png``.
 """
@@ -37,6 +47,7 @@ import argparse
 import os
 
 import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
+import _study  # examples/_study.py: --executor, --workers, --scheduler, --cache
 
 
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -46,6 +57,7 @@ def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
     _blas.add_argument(parser)
+    _study.add_arguments(parser)
     return parser.parse_args(argv)
 
 
@@ -69,7 +81,7 @@ FORM = "residual"
 #: The data region of the variant that covers the target path (x1 up to 4.9).
 WIDE_LOW = np.array([-1.2, -1.2, -np.pi])
 WIDE_HIGH = np.array([5.2, 1.2, np.pi])
-PRIOR, MEAN_MODEL = uc.prior_model(), uc.mean_model()  # one instance each: their batched steps are built once
+PRIOR, MEAN_MODEL, PLANT = uc.prior_model(), uc.mean_model(), uc.true_model()  # one instance each: their batched steps are built once
 #: Steps whose target lies inside the data region |z_1|, |z_2| <= 1.2 (t = 0..22).
 INSIDE = np.all(np.abs(uc.target(uc.N_STEPS)) <= uc.STATE_HIGH[:2] + 1e-9, axis=1)
 #: The same for the wide data region (every step).
@@ -155,58 +167,89 @@ def _inside(spec: RunSpec) -> np.ndarray:
     return INSIDE_WIDE if spec.wide else INSIDE
 
 
+def _selection_key(spec: RunSpec) -> tuple:
+    """Runs with the same key share one leave-one-out selection of lambda."""
+    return ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma, spec.wide)
+
+
+def study_task(config: dict, rng: np.random.Generator) -> dict:
+    """One run on one seed: the record of a module-level function of its configuration, for any executor.
+
+    The data samples and the disturbance sequence derive from ``(base_seed, seed)`` explicitly, as
+    in the serial protocol (common random numbers across runs); the study's ``rng`` is unused.
+    lambda is selected with the first run of :data:`RUNS` + :data:`WIDE_RUNS` that shares the
+    run's selection key, as the serial loop shared it.
+    """
+    spec = RunSpec(config["method"], config["M"], config["sigma"], config["wide"])
+    base, s = config["base_seed"], config["seed"]
+    if spec.wide:
+        sample = uc.sample_data(max(r.M for r in WIDE_RUNS), rng=np.random.default_rng([base, s, 2]), low=WIDE_LOW, high=WIDE_HIGH)
+    else:
+        sample = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([base, s, 0]))
+    lam, loo_time = (None, 0.0)
+    if spec.method == "pike_auto":
+        lam = "loo"  # selected inside the fit, with the length scales (timed as part of it)
+    elif spec.M:
+        leader = next(r for r in RUNS + WIDE_RUNS if _selection_key(r) == _selection_key(spec))
+        lam, loo_time = select_lambda(leader, sample)
+    ctrl, fit_time = build_controller(spec, sample, lam)
+    lam = ctrl.embedding.regularization_ if lam == "loo" else lam
+    res = pk.simulate(PLANT, ctrl, uc.X0, uc.N_STEPS, reference=uc.target(uc.N_STEPS), disturbance=uc.disturbance, rng=np.random.default_rng([base, s, 1]))
+    per_step = res.tracking_errors()
+    inside = _inside(spec)
+    record = {
+        "E": float(per_step.sum()), "E_in": float(per_step[inside].sum()), "E_out": float(per_step[~inside].sum()),
+        "fit": fit_time, "loo": loo_time, "lam": None if lam is None else float(lam), "steps": res.step_times.tolist(),
+        "control": res.control_time, "fallback": int(res.fallback.sum()), "status": list(res.status),
+    }
+    if s == 0 and not spec.wide:  # the figure's trajectories
+        record.update(states=res.states.tolist(), tracking_errors=per_step.tolist())
+    return record
+
+
+def configurations(base_seed: int, n_seeds: int, quick: bool) -> list[dict]:
+    """One task per seed and run; the costliest (M = 5000, then continuous inputs) first so that workers finish together."""
+    configs = [
+        {"base_seed": base_seed, "seed": s, "method": spec.method, "M": spec.M, "sigma": spec.sigma, "wide": spec.wide}
+        for s in range(n_seeds) for spec in RUNS + WIDE_RUNS
+        if not (quick and spec.M > 1000 and s > 0)
+    ]
+    return sorted(configs, key=lambda c: 0 if c["M"] > 1000 else 1 if c["method"] == "pike_continuous" else 2)
+
+
 def run(args: argparse.Namespace) -> dict:
     os.makedirs(args.out, exist_ok=True)
     n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
+    if n_seeds < 1:
+        raise SystemExit(f"--seeds: expected a positive integer, got {n_seeds}")
     ref = uc.target(uc.N_STEPS)
-    plant = uc.true_model()
     all_runs = RUNS + WIDE_RUNS
-    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "E_in", "E_out", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in all_runs}
-    first_seed: dict[str, pk.SimulationResult] = {}
-    first_data = None
     t_all = time.perf_counter()
+    configs = configurations(args.seed, n_seeds, args.quick)
+    print(f"{len(configs)} tasks on executor {args.executor!r} ...", flush=True)
+    table = _study.run(_study.function(__file__, "study_task"), configs, args, name="unicycle_tracking")
+    by_key = {(row["seed"], RunSpec(row["method"], row["M"], row["sigma"], row["wide"])): row for row in table.rows}
+    per_run: dict[RunSpec, dict[str, list]] = {spec: {k: [] for k in ("E", "E_in", "E_out", "fit", "loo", "lam", "steps", "control", "fallback", "status")} for spec in all_runs}
+    first_seed: dict[str, _study.Trajectory] = {}
     for s in range(n_seeds):
-        data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, s, 0]))
-        wide = uc.sample_data(max(r.M for r in WIDE_RUNS), rng=np.random.default_rng([args.seed, s, 2]), low=WIDE_LOW, high=WIDE_HIGH)
-        first_data = data if first_data is None else first_data
-        lams: dict[tuple[str, int, float | None, bool], tuple[float, float]] = {}
         for spec in all_runs:
-            if args.quick and spec.M > 1000 and s > 0:
-                continue
-            sample = wide if spec.wide else data
-            key = ("pike" if spec.method.startswith("pike") else spec.method, spec.M, spec.sigma, spec.wide)
-            lam, loo_time = (None, 0.0)
-            if spec.method == "pike_auto":
-                lam = "loo"  # selected inside the fit, with the length scales (timed as part of it)
-            elif spec.M:
-                if key not in lams:
-                    lams[key] = select_lambda(spec, sample)
-                lam, loo_time = lams[key]
-            ctrl, fit_time = build_controller(spec, sample, lam)
-            lam = ctrl.embedding.regularization_ if lam == "loo" else lam
-            res = pk.simulate(plant, ctrl, uc.X0, uc.N_STEPS, reference=ref, disturbance=uc.disturbance, rng=np.random.default_rng([args.seed, s, 1]))
-            per_step = res.tracking_errors()
-            E = float(per_step.sum())
-            inside = _inside(spec)
+            row = by_key.get((s, spec))
+            if row is None:
+                continue  # --quick: not run on this seed
             rec = per_run[spec]
-            rec["E"].append(E)
-            rec["E_in"].append(float(per_step[inside].sum()))
-            rec["E_out"].append(float(per_step[~inside].sum()))
-            rec["fit"].append(fit_time)
-            rec["loo"].append(loo_time)
-            rec["lam"].append(lam)
-            rec["steps"].append(res.step_times)
-            rec["control"].append(res.control_time)
-            rec["fallback"].append(int(res.fallback.sum()))
-            rec["status"].extend(res.status)
+            for k in ("E", "E_in", "E_out", "fit", "loo", "lam", "control", "fallback"):
+                rec[k].append(row[k])
+            rec["steps"].append(np.array(row["steps"]))
+            rec["status"].extend(row["status"])
             if s == 0 and not spec.wide:
-                first_seed[spec.label] = res
-            lam_text = "" if lam is None else f", lambda={lam:.1e} (LOO {loo_time:.2f} s)"
+                first_seed[spec.label] = _study.Trajectory(row["states"], row["tracking_errors"])
+            lam_text = "" if row["lam"] is None else f", lambda={row['lam']:.1e} (LOO {row['loo']:.2f} s)"
             print(
-                f"[seed {s + 1}/{n_seeds}] {spec.label:<32} E={E:9.3f}  fit={fit_time * 1e3:8.1f} ms  "
-                f"steps={res.control_time * 1e3:8.1f} ms (median {np.median(res.step_times) * 1e3:.3f} ms){lam_text}",
+                f"[seed {s + 1}/{n_seeds}] {spec.label:<32} E={row['E']:9.3f}  fit={row['fit'] * 1e3:8.1f} ms  "
+                f"steps={row['control'] * 1e3:8.1f} ms (median {np.median(row['steps']) * 1e3:.3f} ms){lam_text}",
                 flush=True,
             )
+    first_data = uc.sample_data(max(r.M for r in RUNS), rng=np.random.default_rng([args.seed, 0, 0]))
     runs_json = [summarise(spec, per_run[spec]) for spec in RUNS]
     wide_json = [summarise(spec, per_run[spec]) for spec in WIDE_RUNS]
     out = {
@@ -226,6 +269,7 @@ def run(args: argparse.Namespace) -> dict:
             "data_region": {"low": WIDE_LOW.tolist(), "high": WIDE_HIGH.tolist()},
             "runs": wide_json,
         },
+        "execution": _study.execution(args, len(configs)),
         "wall_time_s": time.perf_counter() - t_all,
     }
     with open(os.path.join(args.out, "unicycle_tracking.json"), "w") as fh:

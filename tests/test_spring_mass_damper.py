@@ -86,3 +86,20 @@ def test_paper_claim_pike_generalises_from_the_partial_region(quick_run):
     check = result["generalisation_partial_to_full"]
     assert check["pike"]["median"] * 10 <= check["data_driven"]["median"]
     assert check["pike"]["median"] * 10 <= check["prior"]["median"]
+
+
+def load_study_helpers():
+    spec = importlib.util.spec_from_file_location("_study_helpers", EXAMPLE.parent / "_study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_serial_and_process_executors_write_the_same_json(tmp_path):
+    example, helpers = load_example(), load_study_helpers()
+    runs = {e: example.main(["--quick", "--seeds", "1", "--out", str(tmp_path / e), "--executor", e, "--workers", "2"]) for e in ("serial", "processes")}
+    assert runs["serial"]["execution"]["executor"] == "serial" and runs["processes"]["execution"]["executor"] == "processes"
+    assert runs["serial"]["settings"]["data_seeds"] == [0]
+    on_disk = {e: json.loads((tmp_path / e / "spring_mass_damper.json").read_text()) for e in runs}
+    assert helpers.without_timings(on_disk["serial"]) == helpers.without_timings(on_disk["processes"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -71,3 +72,20 @@ def test_example_quick_writes_the_contract(tmp_path):
     crit = data["success_criterion"]
     assert isinstance(crit["holds"], bool) and crit["factor"] == 3.0
     assert {c["against"] for c in crit["checks"]} == {r["label"] for r in runs if r["method"] in ("prior", "data_driven")}
+
+
+@pytest.mark.slow
+def test_serial_and_process_executors_write_the_same_json(tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    for executor in ("serial", "processes"):
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "examples" / "unicycle_current.py"), "--out", str(tmp_path / executor), "--quick", "--seeds", "1", "--seed", "2", "--executor", executor],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+        )
+        assert proc.returncode == 0, proc.stderr
+    spec = importlib.util.spec_from_file_location("_study_helpers", ROOT / "examples" / "_study.py")
+    helpers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(helpers)
+    serial, procs = (json.loads((tmp_path / e / "unicycle_current.json").read_text()) for e in ("serial", "processes"))
+    assert serial["execution"]["executor"] == "serial" and procs["execution"]["executor"] == "processes" and serial["seeds"] == 1
+    assert helpers.without_timings(serial) == helpers.without_timings(procs)
