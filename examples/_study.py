@@ -28,9 +28,9 @@ EXAMPLES = Path(__file__).resolve().parent
 EXECUTORS = ("serial", "processes", "dask")
 
 
-def add_arguments(parser: argparse.ArgumentParser, default: str = "processes") -> None:
-    """Add ``--executor``, ``--workers``, ``--scheduler`` and ``--cache`` to ``parser``."""
-    parser.add_argument("--executor", choices=EXECUTORS, default=default, help=f"where the configurations run (default {default})")
+def add_arguments(parser: argparse.ArgumentParser, default: str = "processes", default_help: str | None = None) -> None:
+    """Add ``--executor``, ``--workers``, ``--scheduler`` and ``--cache`` to ``parser`` (``default`` may be None: the script decides)."""
+    parser.add_argument("--executor", choices=EXECUTORS, default=default, help=f"where the configurations run (default {default_help or default})")
     parser.add_argument("--workers", type=int, default=2, help="worker processes, or Dask workers of a local cluster (default 2)")
     parser.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 (with --executor dask)")
     parser.add_argument("--cache", default=None, help="directory of per-configuration records: a rerun computes only the missing ones")

@@ -10,7 +10,8 @@ partial-region generalisation check).
 
 The study runs through ``pikempc.experiments``: one task per setting, M and data seed (both
 embeddings on one sample), one per phase-plot panel and one for the generalisation check, on
-2 worker processes by default. The data streams derive from the seeds explicitly, as in the
+2 worker processes by default (serially with ``--quick``: the quick study is too short to repay
+the workers' start-up on 2 cores). The data streams derive from the seeds explicitly, as in the
 serial script, so every executor writes the same JSON (``elapsed_s`` and ``execution`` aside).
 """
 
@@ -227,8 +228,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=0, help="base random seed (default: 0)")
     parser.add_argument("--quick", action="store_true", help="shorter M list and fewer seeds (well under a minute)")
     parser.add_argument("--seeds", type=int, default=None, help="number of data seeds 0..N-1 (default 5, or 2 with --quick)")
-    _study.add_arguments(parser)
+    _study.add_arguments(parser, default=None, default_help="serial with --quick, else processes")
     args = parser.parse_args(argv)
+    if args.executor is None:  # the quick study is too short to repay the workers' start-up (README, "Running a study on a Dask cluster")
+        args.executor = "serial" if args.quick else "processes"
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds: expected a positive integer, got {args.seeds}")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -25,8 +25,9 @@ precomputation (everything before the first step); the selection is timed separa
 ``--quick``: two seeds, and the M = 5000 runs (both regions) on the first seed only.
 
 The runs go through ``pikempc.experiments``: one task per seed and run (``study_task``), on 2
-worker processes by default (``--executor serial|processes|dask``, ``--workers``,
-``--scheduler``, ``--cache``). Every task draws its seed's data samples and disturbance sequence
+worker processes by default, serially with ``--quick`` (too short to repay the workers'
+start-up); ``--executor serial|processes|dask``, ``--workers``, ``--scheduler``, ``--cache``.
+Every task draws its seed's data samples and disturbance sequence
 from ``np.random.default_rng([base_seed, seed, 0])``, ``[.., 2]`` (wide region) and ``[.., 1]``
 explicitly, as the serial loop did (common random numbers across runs), and the runs that
 shared one leave-one-out selection of lambda (pike, pike_continuous, pike_paper_form) still use
@@ -57,8 +58,11 @@ def _parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
     _blas.add_argument(parser)
-    _study.add_arguments(parser)
-    return parser.parse_args(argv)
+    _study.add_arguments(parser, default=None, default_help="serial with --quick, else processes")
+    args = parser.parse_args(argv)
+    if args.executor is None:  # a quick study is too short to repay the workers' start-up (README, "Running a study on a Dask cluster")
+        args.executor = "serial" if args.quick else "processes"
+    return args
 
 
 ARGS = _parse() if __name__ == "__main__" else None
