@@ -9,7 +9,7 @@ Usage, in an example script::
 A study function must be importable by the workers: :func:`function` imports the script as a
 module by its file name (``examples/`` put on ``sys.path`` and on ``PYTHONPATH``, which the
 worker processes of ``processes`` and of a Dask ``LocalCluster`` inherit). Workers of a remote
-Dask cluster need ``examples/`` on their ``PYTHONPATH`` too (see the README).
+Dask cluster, and its scheduler, need ``examples/`` on their ``PYTHONPATH`` too (see the README).
 """
 
 from __future__ import annotations
