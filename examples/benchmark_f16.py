@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> dict:
                      f"final states differ by {row['legacy_max_state_difference']:.1e})")
         print(line)
     ab = per.get("aerobench_n1")
-    print(f"  AeroBench n = 1: " + (f"{ab:.1f} ms measured (x{ab / per['n1']['step']:.1f} the step mode)" if ab else
+    print("  AeroBench n = 1: " + (f"{ab:.1f} ms measured (x{ab / per['n1']['step']:.1f} the step mode)" if ab else
           f"not measured ({per.get('aerobench_error', ['no --aerobench'])[0]})") + f"; {AEROBENCH_QUOTED_MS:.0f} ms quoted")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -65,7 +65,7 @@ from threadpoolctl import threadpool_limits
 from ..base.errors import SingularGramError
 from ..blocks.kernels import Kernel
 from .low_rank import low_rank_loo
-from .selection import Coordinate, HyperparameterSelection, loo_profile, output_chunks
+from .selection import Coordinate, HyperparameterSelection, loo_profile
 
 __all__ = ["search_hyperparameters", "nystroem_profile"]
 
