@@ -10,7 +10,7 @@ import numpy as np
 from ..base.validation import as_int, check_positive
 from ..blocks.kernels import Kernel
 from .fallback import with_fallback
-from .low_rank import LowRankRepresentation, low_rank_loo
+from .low_rank import LowRankRepresentation, low_rank_loo, select_landmarks
 from .representation import EmptyRepresentation, ExactRepresentation, Representation
 from .search import DEFAULT_REGULARIZATION_GRID
 from .selection import HyperparameterSelection, LeaveOneOutResult
@@ -56,14 +56,14 @@ def build_representation(
         return with_fallback(base, fallback), selection, float(regularization)
     if isinstance(regularization, str):
         lams = _grid(selection, regularization_grid)
-        probe = LowRankRepresentation.fit(kernel, Z, feature_scale, 1.0, rank)
-        scores = low_rank_loo(kernel, Z, probe.centres, targets, lams)
+        landmarks = select_landmarks(kernel, Z, rank)
+        scores = low_rank_loo(kernel, Z, Z[landmarks], targets, lams)
         lam = float(lams[int(np.nanargmin(scores))])
         if isinstance(selection, HyperparameterSelection):
             selection = dataclasses.replace(selection, regularization=lam, score=float(np.nanmin(scores)), regularizations=lams)
         else:
             selection = LeaveOneOutResult(None, lam, scores[None, :], np.array([np.nan]), lams)
-        base = LowRankRepresentation(kernel, Z, feature_scale, lam, probe.landmark_rows)
+        base = LowRankRepresentation(kernel, Z, feature_scale, lam, landmarks)
     else:
         lam = float(regularization)
         base = LowRankRepresentation.fit(kernel, Z, feature_scale, lam, rank)

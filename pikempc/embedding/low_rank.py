@@ -31,7 +31,7 @@ from ..blocks.kernels import Kernel
 from .landmarks import CHUNK_ROWS, pivoted_cholesky, sample_pool
 from .representation import CentredRepresentation, check_finite
 
-__all__ = ["LowRankRepresentation", "low_rank_loo", "POOL_FACTOR"]
+__all__ = ["LowRankRepresentation", "low_rank_loo", "select_landmarks", "POOL_FACTOR"]
 
 #: Landmarks are chosen among at most this many times r random samples.
 POOL_FACTOR = 4
@@ -64,6 +64,13 @@ def _normal_equations(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray
     return 0.5 * (gram + gram.T), None if cross is None else T.T @ cross
 
 
+def select_landmarks(kernel: Kernel, samples: np.ndarray, rank: int) -> np.ndarray:
+    """Rows of at most ``rank`` landmarks: pivoted Cholesky on a random pool of ``POOL_FACTOR rank`` samples (sorted)."""
+    pool = sample_pool(samples.shape[0], POOL_FACTOR * rank)
+    _, pivots = pivoted_cholesky(kernel, samples[pool], _EXACT_TOLERANCE, rank)
+    return np.sort(pool[pivots])
+
+
 class LowRankRepresentation(CentredRepresentation):
     """The regularised regression on the Nystroem kernel of r landmarks (module notes).
 
@@ -86,9 +93,7 @@ class LowRankRepresentation(CentredRepresentation):
     @classmethod
     def fit(cls, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, rank: int) -> "LowRankRepresentation":
         """Choose at most ``rank`` landmarks by pivoted Cholesky on a pool of ``POOL_FACTOR rank`` samples, and fit."""
-        pool = sample_pool(samples.shape[0], POOL_FACTOR * rank)
-        _, pivots = pivoted_cholesky(kernel, samples[pool], _EXACT_TOLERANCE, rank)
-        return cls(kernel, samples, feature_scale, regularization, np.sort(pool[pivots]))
+        return cls(kernel, samples, feature_scale, regularization, select_landmarks(kernel, samples, rank))
 
     def extended(self, Z: np.ndarray, drop: int = 0) -> "LowRankRepresentation":
         """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
