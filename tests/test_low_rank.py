@@ -149,3 +149,12 @@ def test_bad_rank(data):
     for bad in (0, -3, 2.5, "10", True):
         with pytest.raises(pk.ValidationError, match="rank: expected None .exact. or an integer rank >= 1"):
             pk.KernelEmbedding(uc.prior_model(), rank=bad).fit(data.X, data.U, data.Y)
+
+
+def test_tiny_lambda_on_a_smooth_problem_stays_positive_definite():
+    """Whitening K^T K after the fact lost positive definiteness here (the spring-mass-damper, lambda 1e-12)."""
+    from pikempc.models import spring_mass_damper as smd
+
+    data = smd.sample_data(smd.FULL_REGION, 3000, rng=[0, 0, 3000])
+    emb = pk.KernelEmbedding(smd.prior_model(), kernel=pk.GaussianKernel(0.2), regularization=1e-12, rank=500).fit(data.X, None, data.Y)
+    assert np.all(np.isfinite(emb.predict(data.X[:10])))

@@ -52,16 +52,16 @@ def _whitening(kernel: Kernel, landmarks: np.ndarray) -> np.ndarray:
 
 def _normal_equations(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, T: np.ndarray, targets: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
     """``B^T B`` and ``B^T targets`` with ``B = k(samples, landmarks) T``, accumulated block by block."""
-    r = landmarks.shape[0]
-    gram = np.zeros((r, r))  # K_pM K_Mp, then T^T (K_pM K_Mp) T: one (M, r) x (r, ...) product fewer than forming B
-    cross = None if targets is None else np.zeros((r, targets.shape[1]))
+    # B is formed (not T^T (K^T K) T): whitening K^T K afterwards amplifies its rounding by the
+    # inverse of K_pp's smallest kept eigenvalue and broke positive definiteness for small lambda
+    gram = np.zeros((T.shape[1], T.shape[1]))
+    cross = None if targets is None else np.zeros((T.shape[1], targets.shape[1]))
     for rows in _blocks(samples.shape[0]):
-        K = kernel.evaluate(samples[rows], landmarks)
-        gram += K.T @ K
+        B = kernel.evaluate(samples[rows], landmarks) @ T
+        gram += B.T @ B
         if cross is not None:
-            cross += K.T @ targets[rows]
-    gram = T.T @ gram @ T
-    return 0.5 * (gram + gram.T), None if cross is None else T.T @ cross
+            cross += B.T @ targets[rows]
+    return 0.5 * (gram + gram.T), cross
 
 
 def select_landmarks(kernel: Kernel, samples: np.ndarray, rank: int) -> np.ndarray:
