@@ -372,7 +372,7 @@ def test_searching_a_kernel_without_length_scales_is_a_type_error():
 
 
 def test_loo_profiles_in_output_chunks_equal_the_whole(monkeypatch):
-    from pikempc.embedding import search, selection
+    from pikempc.embedding import low_rank, search, selection
 
     prior, X, U, Y = smd_problem(25)
     kernel = pk.ProductKernel(pk.GaussianKernel(0.8), pk.GaussianKernel(1.5), split=2)
@@ -380,7 +380,7 @@ def test_loo_profiles_in_output_chunks_equal_the_whole(monkeypatch):
     T = np.hstack([Y - prior(X, U), np.sin(Z)])  # 5 outputs
     whole = pk.loo_errors(kernel.gram(Z), T, lams), search.nystroem_profile(kernel, Z, np.arange(0, 25, 2), T, lams)
     monkeypatch.setattr(selection, "output_chunks", lambda rows, n: [slice(i, i + 2) for i in range(0, n, 2)])
-    monkeypatch.setattr(search, "output_chunks", lambda rows, n: [slice(i, i + 2) for i in range(0, n, 2)])
+    monkeypatch.setattr(low_rank, "CHUNK_ROWS", 4)  # the Nystroem profile accumulates blocks of rows
     np.testing.assert_allclose(pk.loo_errors(kernel.gram(Z), T, lams), whole[0], rtol=1e-12)
     np.testing.assert_allclose(search.nystroem_profile(kernel, Z, np.arange(0, 25, 2), T, lams), whole[1], rtol=1e-12)
 
