@@ -40,3 +40,29 @@ def sine_data(m=20, seed=0):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def assert_executors_agree(script: str, tmp_path, seed: int) -> None:
+    """``examples/<script>.py --quick --seeds 1`` on the serial and the process executor writes the same non-timing JSON."""
+    import importlib.util
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    for executor in ("serial", "processes"):
+        proc = subprocess.run(
+            [sys.executable, str(root / "examples" / f"{script}.py"), "--out", str(tmp_path / executor), "--quick", "--seeds", "1", "--seed", str(seed), "--executor", executor],
+            cwd=root, env=env, capture_output=True, text=True, timeout=900,
+        )
+        assert proc.returncode == 0, proc.stderr
+    spec = importlib.util.spec_from_file_location("_study_helpers", root / "examples" / "_study.py")
+    helpers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(helpers)
+    serial, procs = (json.loads((tmp_path / e / f"{script}.json").read_text()) for e in ("serial", "processes"))
+    assert serial["execution"]["executor"] == "serial" and procs["execution"]["executor"] == "processes" and serial["seeds"] == 1
+    assert helpers.without_timings(serial) == helpers.without_timings(procs)
+

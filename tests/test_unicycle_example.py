@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -10,6 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from conftest import assert_executors_agree
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,16 +46,4 @@ def test_example_quick_writes_the_contract(tmp_path):
 
 @pytest.mark.slow
 def test_serial_and_process_executors_write_the_same_json(tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg")
-    for executor in ("serial", "processes"):
-        proc = subprocess.run(
-            [sys.executable, str(ROOT / "examples" / "unicycle_tracking.py"), "--out", str(tmp_path / executor), "--quick", "--seeds", "1", "--seed", "3", "--executor", executor],
-            cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
-        )
-        assert proc.returncode == 0, proc.stderr
-    spec = importlib.util.spec_from_file_location("_study_helpers", ROOT / "examples" / "_study.py")
-    helpers = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(helpers)
-    serial, procs = (json.loads((tmp_path / e / "unicycle_tracking.json").read_text()) for e in ("serial", "processes"))
-    assert serial["execution"]["executor"] == "serial" and procs["execution"]["executor"] == "processes" and serial["seeds"] == 1
-    assert helpers.without_timings(serial) == helpers.without_timings(procs)
+    assert_executors_agree("unicycle_tracking", tmp_path, seed=3)
