@@ -178,8 +178,7 @@ PATHS = {
 def _path(name: str):
     if name == "paper_path":
         return uc.X0, uc.target()
-    s = -1.0 + 0.035 * (np.arange(uc.N_STEPS) + 1.0)
-    return np.array([-1.0, 0.5, 3.0 * np.pi / 4.0]), np.column_stack([s, uc.tri(s)])
+    return uc.CURRENT_X0, uc.current_target()
 
 
 def work_control(cfg: dict) -> dict:

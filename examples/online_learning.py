@@ -73,9 +73,8 @@ import pikempc as pk  # noqa: E402
 from pikempc.models import unicycle as uc  # noqa: E402
 
 CURRENT = uc.CURRENT
-X0 = np.array([-1.0, 0.5, 3.0 * np.pi / 4.0])
+X0 = uc.CURRENT_X0
 LAP_STEPS = uc.N_STEPS  # 60
-SPEED = 0.035  # as examples/unicycle_current.py
 SELECTION_SAMPLES = 500
 LOW_RANK = 100
 REFIT_EVERY = 10
@@ -94,9 +93,8 @@ LABELS = {
 
 
 def target(n_rows: int = LAP_STEPS) -> np.ndarray:
-    """The lap's path (examples/unicycle_current.py): ``z_t = (s_t, tri(s_t))``, ``s_t = -1 + 0.035 (t + 1)``."""
-    s = -1.0 + SPEED * (np.arange(int(n_rows)) + 1.0)
-    return np.column_stack([s, uc.tri(s)])
+    """The lap's path: :func:`pikempc.models.unicycle.current_target` (that of examples/unicycle_current.py)."""
+    return uc.current_target(n_rows)
 
 
 def select_hyperparameters(base_seed: int) -> dict:

@@ -79,9 +79,8 @@ import pikempc as pk  # noqa: E402
 from pikempc.models import unicycle as uc  # noqa: E402
 
 CURRENT = uc.CURRENT
-X0 = np.array([-1.0, 0.5, 3.0 * np.pi / 4.0])
+X0 = uc.CURRENT_X0
 N_STEPS = uc.N_STEPS
-SPEED = 0.035  # of the target along x1 per step (5.3: 0.1)
 HORIZON = 10
 LOO_SUBSET = 1000
 PRIOR = uc.prior_model()
@@ -89,10 +88,7 @@ ORACLE_MODEL = uc.mean_model(current=CURRENT)
 PLANT = uc.true_model(current=CURRENT)
 
 
-def target(n_rows: int) -> np.ndarray:
-    """``z_t = (s_t, tri(s_t))`` with ``s_t = -1 + 0.035 (t + 1)``, t = 0..n_rows-1, shape (n_rows, 2)."""
-    s = -1.0 + SPEED * (np.arange(int(n_rows)) + 1.0)
-    return np.column_stack([s, uc.tri(s)])
+target = uc.current_target  # z_t = (s_t, tri(s_t)), s_t = -1 + 0.035 (t + 1)
 
 
 def stage_cost(x, u, r):

@@ -36,6 +36,7 @@ __all__ = [
     "X0",
     "N_STEPS",
     "CURRENT",
+    "CURRENT_X0",
     "continuous_model",
     "true_model",
     "prior_model",
@@ -46,6 +47,7 @@ __all__ = [
     "action_set",
     "tri",
     "target",
+    "current_target",
     "tracking_error",
 ]
 
@@ -60,6 +62,10 @@ X0 = np.array([-1.0, 0.0, np.pi / 2])
 N_STEPS = 60
 #: The head current of ``examples/unicycle_current.py`` (m/s, along x1), unknown to the prior.
 CURRENT = -0.5
+#: The start of the path in the current (``examples/unicycle_current.py``, ``online_learning.py``).
+CURRENT_X0 = np.array([-1.0, 0.5, 3.0 * np.pi / 4.0])
+#: How far the target of :func:`current_target` moves along x1 per step (5.3: 0.1).
+CURRENT_SPEED = 0.035
 
 
 def _rhs(current: float):
@@ -153,6 +159,12 @@ def tri(s: np.ndarray) -> np.ndarray:
 def target(n_steps: int = N_STEPS) -> np.ndarray:
     """The waypoints ``z_t = (0.1 t - 1, tri(0.1 t - 1))``, t = 0..n_steps-1, shape (n_steps, 2)."""
     s = 0.1 * np.arange(int(n_steps)) - 1.0
+    return np.column_stack([s, tri(s)])
+
+
+def current_target(n_steps: int = N_STEPS) -> np.ndarray:
+    """The 5.3 path slowed to stay in the data region: ``z_t = (s_t, tri(s_t))``, ``s_t = -1 + 0.035 (t + 1)``, shape (n_steps, 2)."""
+    s = -1.0 + CURRENT_SPEED * (np.arange(int(n_steps)) + 1.0)
     return np.column_stack([s, tri(s)])
 
 

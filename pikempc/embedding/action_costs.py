@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import BufferedFunction
+from ..base.memo import LastState
 from ..tools.batched import step_at_actions
 from ..tools.discrete_model import DiscreteModel
 
@@ -59,7 +60,7 @@ class ActionBasis:
                 P, n_out = actions.shape[0], embedding.n_outputs_
                 self._at_actions = lambda x: prior(np.repeat(x[None, :], P, axis=0), actions, n_out, finite=False)
         #: The last state and its prior next states (a step's cost and constraints need them once).
-        self._memo: list[Any] = [None, None]
+        self._memo = LastState()
 
     @property
     def features(self) -> Any:
@@ -84,12 +85,11 @@ class ActionBasis:
         """``f~(x, a_j)`` for every action, shape (P, n_outputs), or None without a prior."""
         if self._at_actions is None:
             return None
-        memo = self._memo
-        if memo[0] is not None and np.array_equal(memo[0], x):
-            return memo[1]
+        return self._memo(x, self._prior_at)
+
+    def _prior_at(self, x: np.ndarray) -> np.ndarray:
         y = self._at_actions(x)
         y.setflags(write=False)
-        memo[0], memo[1] = np.array(x, dtype=np.float64), y
         return y
 
 

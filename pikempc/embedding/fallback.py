@@ -27,6 +27,7 @@ import numpy as np
 import scipy.linalg
 
 from ..base.errors import ValidationError
+from ..base.memo import LastState
 from ..blocks.kernels import Kernel, ProductKernel
 from .landmarks import pivoted_cholesky, sample_pool
 from .representation import ActionFeatures, ExactRepresentation, Representation
@@ -138,13 +139,13 @@ class ActionSupport:
         if P * r * r <= _TENSOR_ENTRIES:
             self._tensor = np.ascontiguousarray((quadratic[None] * (input_gram.T[:, :, None] * input_gram.T[:, None, :])).reshape(P, r * r))
         self._inverse_input_diag = np.divide(1.0, input_diag, out=np.zeros_like(input_diag), where=input_diag > 0)  # 0 where k = 0
-        self._memo: list[Any] = [None, None]
+        self._memo = LastState()
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """The support of every action at state ``x`` (n_states,): shape (P,) (memoised for the last state)."""
-        memo, key = self._memo, np.asarray(x, dtype=np.float64).tobytes()
-        if memo[0] == key:
-            return memo[1]
+        return self._memo(x, self._support_at)
+
+    def _support_at(self, x: np.ndarray) -> np.ndarray:
         xs = (x / self._state_scale)[None, :]
         k = self._state_kernel.evaluate(xs, self._state_landmarks)[0]
         if self._tensor is not None:
@@ -154,9 +155,7 @@ class ActionSupport:
             explained = np.einsum("ij,ij->j", self._quadratic @ q, q)
         state_diag = float(self._state_kernel.evaluate_diag(xs)[0])
         s = explained * (self._inverse_input_diag / state_diag) if state_diag > 0 else np.zeros_like(explained)
-        np.clip(s, 0.0, 1.0, out=s)
-        memo[0], memo[1] = key, s
-        return s
+        return np.clip(s, 0.0, 1.0, out=s)
 
 
 class FallbackRepresentation(Representation):
