@@ -55,14 +55,14 @@ def update(emb: "KernelEmbedding", X: Any, U: Any, Y: Any) -> None:
     X_all, U_all, Y_all = (np.vstack([old, new])[drop:] for old, new in ((emb.X_, X), (emb.U_, U), (emb.Y_, Y)))
     prior_all = None if prior is None else np.vstack([emb.prior_Y_, prior_Y])[drop:]
     targets = Y_all if prior_all is None else Y_all - prior_all
-    Z_raw = np.hstack([X_all, U_all])
+    Z = np.hstack([X_all, U_all]) / emb.feature_scale_
     fallback = emb.fallback if prior is not None else False
     base = getattr(emb.representation_, "base", emb.representation_)
     rank = emb.rank
-    switch = is_low_rank(rank, Z_raw.shape[0]) and not isinstance(base, LowRankRepresentation)
+    switch = is_low_rank(rank, Z.shape[0]) and not isinstance(base, LowRankRepresentation)
     if emb.n_samples_ == 0 or drop >= emb.n_samples_ or switch:
         representation, _, _ = build_representation(
-            emb.kernel_, Z_raw / emb.feature_scale_, emb.feature_scale_, emb.regularization_, rank=rank, fallback=fallback,
+            emb.kernel_, Z, emb.feature_scale_, emb.regularization_, rank=rank, fallback=fallback,
             targets=targets, selection=None, regularization_grid=None,
         )
     else:
@@ -70,7 +70,7 @@ def update(emb: "KernelEmbedding", X: Any, U: Any, Y: Any) -> None:
     coef = representation.solve(targets)
     # nothing above changed the embedding: commit
     emb.X_, emb.U_, emb.Y_, emb.prior_Y_ = X_all, U_all, Y_all, prior_all
-    emb.Z_ = Z_raw / emb.feature_scale_
+    emb.Z_ = Z
     emb.n_samples_ = int(X_all.shape[0])
     emb.representation_, emb.coef_ = representation, coef
     emb.fallback_rank_ = getattr(representation, "fallback_rank", None)
