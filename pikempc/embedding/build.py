@@ -57,7 +57,7 @@ def build_representation(
     if isinstance(regularization, str):
         lams = _grid(selection, regularization_grid)
         landmarks = select_landmarks(kernel, Z, rank)
-        scores = low_rank_loo(kernel, Z, Z[landmarks], targets, lams)
+        scores = low_rank_loo(kernel, Z, Z[landmarks.rows], targets, lams, whitening=landmarks.whitening)
         lam = float(lams[int(np.nanargmin(scores))])
         if isinstance(selection, HyperparameterSelection):
             selection = dataclasses.replace(selection, regularization=lam, score=float(np.nanmin(scores)), regularizations=lams)

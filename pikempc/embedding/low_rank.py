@@ -10,17 +10,25 @@ The regularised regression on this kernel has the feature weights
 for values ``v`` on the samples, and the sample weights ``beta(z) = B (B^T B + lambda I)^{-1} T^T phi(z)``;
 every embedded quantity stays ``a^T phi(z)``. The fit accumulates ``B^T B`` block by block
 (:data:`~pikempc.embedding.landmarks.CHUNK_ROWS` rows), so it takes O(M r^2) time and O(M d + r^2)
-memory: no M x r matrix is kept. A query costs O(r) (features) and a solve O(M r).
+memory: no M x r matrix is kept, except ``B`` itself when the landmarks were drawn from all
+samples (M at most ``POOL_FACTOR r``: at most ``POOL_FACTOR r^2`` numbers), until an update.
+A query costs O(r) (features) and a solve O(M r).
 
-Landmarks: greedy pivoted Cholesky (:func:`~pikempc.embedding.landmarks.pivoted_cholesky`) on a
-random pool of at most ``POOL_FACTOR r`` samples, so that they spread over the data where the
-kernel needs them; it stops early (fewer than r landmarks) when the pool's Gram is reproduced
-to ``1e-10``.
+Landmarks: block randomly pivoted Cholesky
+(:func:`~pikempc.embedding.landmarks.randomly_pivoted_cholesky`) on a random pool of at most
+``POOL_FACTOR r`` samples (all of them when M is at most that), so that they follow the data's
+density where the kernel needs them; it stops early (fewer than r landmarks) when the pool's
+Gram is reproduced to ``1e-10``. Its factor gives the whitening (``T = L^{-T}``, ``L`` the
+pivots' Cholesky factor) and, on a pool of all samples, ``B`` itself: the fit then evaluates no
+kernel matrix twice. Measured on the unicycle (M = 5000, r = 500, 5 data seeds), it predicts
+2-7 % closer to the exact embedding than the greedy rule on a pool of 4 r, in 40 % less time
+(``examples/benchmark_large.py``).
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Iterator
 from typing import Any
 
@@ -28,13 +36,15 @@ import numpy as np
 import scipy.linalg
 
 from ..blocks.kernels import Kernel
-from .landmarks import CHUNK_ROWS, pivoted_cholesky, sample_pool
+from .landmarks import CHUNK_ROWS, randomly_pivoted_cholesky, sample_pool
 from .representation import CentredRepresentation, check_finite
 
-__all__ = ["LowRankRepresentation", "low_rank_loo", "select_landmarks", "POOL_FACTOR"]
+__all__ = ["LowRankRepresentation", "Landmarks", "low_rank_loo", "select_landmarks", "POOL_FACTOR", "LANDMARK_BLOCK"]
 
-#: Landmarks are chosen among at most this many times r random samples.
-POOL_FACTOR = 4
+#: Landmarks are chosen among at most this many times r random samples (all of them below).
+POOL_FACTOR = 16
+#: Candidates drawn per round of the randomly pivoted Cholesky.
+LANDMARK_BLOCK = 50
 _EXACT_TOLERANCE = 1e-10
 
 
@@ -64,11 +74,26 @@ def _normal_equations(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray
     return 0.5 * (gram + gram.T), cross
 
 
-def select_landmarks(kernel: Kernel, samples: np.ndarray, rank: int) -> np.ndarray:
-    """Rows of at most ``rank`` landmarks: pivoted Cholesky on a random pool of ``POOL_FACTOR rank`` samples (sorted)."""
+@dataclasses.dataclass(frozen=True)
+class Landmarks:
+    """Landmark rows among the samples (pivot order), ``T`` with ``T T^T = K_pp^{-1}``, and
+    ``B^T = (K_Mp T)^T`` (r, M) when the landmarks were drawn from all samples (else None)."""
+
+    rows: np.ndarray
+    whitening: np.ndarray
+    features_t: np.ndarray | None
+
+
+def select_landmarks(kernel: Kernel, samples: np.ndarray, rank: int) -> Landmarks:
+    """At most ``rank`` landmarks by randomly pivoted Cholesky on a pool of ``POOL_FACTOR rank`` samples (``default_rng(0)``: deterministic)."""
     pool = sample_pool(samples.shape[0], POOL_FACTOR * rank)
-    _, pivots = pivoted_cholesky(kernel, samples[pool], _EXACT_TOLERANCE, rank)
-    return np.sort(pool[pivots])
+    rows, pivots = randomly_pivoted_cholesky(kernel, samples[pool], _EXACT_TOLERANCE, rank, LANDMARK_BLOCK, np.random.default_rng(0))
+    factor = np.tril(rows[:, pivots].T)  # the pivots' Cholesky factor L (exactly triangular in exact arithmetic)
+    inverse, info = scipy.linalg.lapack.dtrtri(factor, lower=1)
+    if info:  # pragma: no cover - the pivots' diagonal is at least sqrt(1e-10 max k(z, z))
+        raise np.linalg.LinAlgError(f"the landmarks' Cholesky factor is singular (dtrtri info {info})")
+    whitening = inverse.T  # L^{-T}
+    return Landmarks(pool[pivots], whitening, rows if pool.size == samples.shape[0] else None)
 
 
 class LowRankRepresentation(CentredRepresentation):
@@ -78,21 +103,27 @@ class LowRankRepresentation(CentredRepresentation):
     rows of them that carry the features.
     """
 
-    def __init__(self, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, landmarks: np.ndarray) -> None:
+    def __init__(self, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, landmarks: "np.ndarray | Landmarks") -> None:
+        choice = landmarks if isinstance(landmarks, Landmarks) else Landmarks(np.asarray(landmarks), _whitening(kernel, samples[landmarks]), None)
         self.kernel, self.samples, self.feature_scale = kernel, samples, feature_scale
         self.regularization = float(regularization)
-        self.landmark_rows = landmarks
-        self.centres = np.ascontiguousarray(samples[landmarks])
-        self.n_features = int(landmarks.shape[0])
-        self.whitening = _whitening(kernel, self.centres)
-        gram, _ = _normal_equations(kernel, samples, self.centres, self.whitening, None)
+        self.landmark_rows = choice.rows
+        self.centres = np.ascontiguousarray(samples[choice.rows])
+        self.n_features = int(choice.rows.shape[0])
+        self.whitening = choice.whitening
+        if choice.features_t is None:
+            gram, _ = _normal_equations(kernel, samples, self.centres, self.whitening, None)
+        else:
+            gram = choice.features_t @ choice.features_t.T
+            gram = 0.5 * (gram + gram.T)
         self.normal_gram = gram  # B^T B
+        self.features_t = choice.features_t  # B^T (r', M) if kept (module notes), else None
         check_finite(gram, "low-rank normal equations B^T B", samples * feature_scale, kernel)
         self.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
 
     @classmethod
     def fit(cls, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, rank: int) -> "LowRankRepresentation":
-        """Choose at most ``rank`` landmarks by pivoted Cholesky on a pool of ``POOL_FACTOR rank`` samples, and fit."""
+        """Choose at most ``rank`` landmarks (:func:`select_landmarks`) and fit."""
         return cls(kernel, samples, feature_scale, regularization, select_landmarks(kernel, samples, rank))
 
     def extended(self, Z: np.ndarray, drop: int = 0) -> "LowRankRepresentation":
@@ -111,6 +142,7 @@ class LowRankRepresentation(CentredRepresentation):
         if drop:  # fewer or other samples: the fallback is decided again
             out.fallback_declined = False
         out.samples = np.vstack([self.samples[drop:], scaled])
+        out.features_t = None
         out.normal_gram = gram
         out.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
         return out
@@ -118,6 +150,8 @@ class LowRankRepresentation(CentredRepresentation):
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""
         arrays = {"samples": self.samples, "landmark_rows": self.landmark_rows, "centres": self.centres, "whitening": self.whitening}
+        if self.features_t is not None:
+            arrays["features_t"] = self.features_t
         return {"regularization": self.regularization}, {**arrays, "normal_gram": self.normal_gram, "cholesky": self.cholesky[0]}
 
     @classmethod
@@ -127,6 +161,7 @@ class LowRankRepresentation(CentredRepresentation):
         out.kernel, out.feature_scale, out.regularization = kernel, feature_scale, float(meta["regularization"])
         out.samples, out.landmark_rows, out.centres = arrays["samples"], arrays["landmark_rows"], arrays["centres"]
         out.whitening, out.normal_gram, out.cholesky = arrays["whitening"], arrays["normal_gram"], (arrays["cholesky"], True)
+        out.features_t = arrays.get("features_t")
         out.n_features = int(out.centres.shape[0])
         r = out.whitening.shape[1]
         if out.whitening.shape[0] != out.n_features or out.normal_gram.shape != (r, r) or out.cholesky[0].shape != (r, r):
@@ -135,7 +170,9 @@ class LowRankRepresentation(CentredRepresentation):
 
     # -- the Representation interface (features: CentredRepresentation, on the landmarks) -----
     def _cross(self, values: np.ndarray) -> np.ndarray:
-        """``T^T K_pM values`` (r', k) for values on the samples (M, k), block by block."""
+        """``T^T K_pM values = B^T values`` (r', k) for values on the samples (M, k), block by block unless ``B`` is kept."""
+        if self.features_t is not None:
+            return self.features_t @ values
         out = np.zeros((self.whitening.shape[1], values.shape[1]))
         for rows in _blocks(self.samples.shape[0]):
             out += self.whitening.T @ (self.kernel.evaluate(self.centres, self.samples[rows]) @ values[rows])
@@ -149,6 +186,8 @@ class LowRankRepresentation(CentredRepresentation):
 
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         inner = scipy.linalg.cho_solve(self.cholesky, self.whitening.T @ features.T, check_finite=False)  # (r', n)
+        if self.features_t is not None:
+            return inner.T @ self.features_t
         out = np.empty((features.shape[0], self.samples.shape[0]))
         for rows in _blocks(self.samples.shape[0]):
             out[:, rows] = (self.kernel.evaluate(self.samples[rows], self.centres) @ (self.whitening @ inner)).T
@@ -169,16 +208,17 @@ class LowRankRepresentation(CentredRepresentation):
         return np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
 
 
-def low_rank_loo(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, regularizations: np.ndarray) -> np.ndarray:
+def low_rank_loo(kernel: Kernel, samples: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, regularizations: np.ndarray, *, whitening: np.ndarray | None = None) -> np.ndarray:
     r"""Mean squared leave-one-out error over lambda of the regression on the Nystroem kernel of ``landmarks``.
 
     The smoother is ``H = B (B^T B + lambda I)^{-1} B^T`` (module notes); with ``B^T B = W diag(s) W^T``
     and ``U = B W diag(s)^{-1/2}``, ``diag(I - H) = 1 - (U * U) h`` and the residuals are
     ``T - U (h * U^T T)``, ``h = s / (s + lambda)``. Two passes over the samples in blocks:
     O(M r^2) time, O(r^2 + CHUNK_ROWS r) memory besides the data. Same normalisation as
-    :func:`~pikempc.loo_errors`.
+    :func:`~pikempc.loo_errors`. ``whitening``: a ``T`` with ``T T^T = K_pp^{-1}`` (default: from
+    the eigendecomposition of ``K_pp``).
     """
-    T = _whitening(kernel, landmarks)
+    T = _whitening(kernel, landmarks) if whitening is None else whitening
     gram, cross = _normal_equations(kernel, samples, landmarks, T, targets)
     s, W = scipy.linalg.eigh(gram, check_finite=False, driver="evd")
     keep = s > 1e-10 * max(float(s[-1]), 0.0)
