@@ -135,3 +135,14 @@ def test_mpc_rebuilds_after_an_update(data):
     mpc.reset()
     fresh = pk.MPCController(pk.MPCProblem(_emb().fit(X, U, Y), horizon=3, stage_cost=cost, input_box=uc.INPUT_BOX), solver="ipopt")
     np.testing.assert_allclose(mpc.step(x, 0, r).u, fresh.step(x, 0, r).u, rtol=1e-6, atol=1e-8)
+
+
+def test_sample_by_sample_updates_keep_the_coefficients_of_a_refit(data):
+    """60 one-sample updates (each by the bordered system, no full solve): no drift from the refit's coefficients."""
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb(fallback=False).fit(X[:100], U[:100], Y[:100])
+    for i in range(100, 160):
+        emb.update(X[i], U[i], Y[i])
+    ref = _emb(fallback=False).fit(X, U, Y)
+    np.testing.assert_allclose(emb.coef_, ref.coef_, rtol=1e-8, atol=1e-8 * np.abs(ref.coef_).max())
+    np.testing.assert_allclose(emb.coef_, emb.representation_.solve(emb.Y_ - emb.prior_Y_), rtol=1e-9, atol=1e-9 * np.abs(ref.coef_).max())

@@ -2,8 +2,8 @@
 
 :class:`CholeskyFactor` starts from LAPACK's factor of a fit (solved by ``cho_solve``). The first
 append copies it once into a row-major buffer with spare capacity; later appends write only the
-new rows (O(M^2 n) for n samples, no copy of the factor), and solves run blocked on views of the
-buffer. Forgetting the oldest k samples is k rank-one updates of the trailing block (O(k M^2)),
+new rows (O(M^2 n) for n samples, no copy of the factor), and solves read the buffer in place
+(:func:`~pikempc.embedding.triangular.solve_lower_rows`, BLAS with a leading dimension). Forgetting the oldest k samples is k rank-one updates of the trailing block (O(k M^2)),
 into a new buffer. A factor never changes the rows another factor object sees: appending from a
 factor that is not the newest of its buffer copies the buffer first.
 """
@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from .triangular import solve_lower_rows
+
 __all__ = ["CholeskyFactor"]
 
-_BLOCK = 256
 _GROWTH = 1.5
 
 
@@ -45,7 +46,7 @@ class CholeskyFactor:
         """The factor as metadata and arrays (:mod:`pikempc.embedding.persistence`), kept as it is stored.
 
         LAPACK's array (its solves go through ``cho_solve``), or the buffer's written block and
-        capacity (blocked solves on views): a loaded factor solves bit-identically.
+        capacity (solves in place on the buffer): a loaded factor solves bit-identically.
         """
         if self._lapack is not None:
             return {"storage": "lapack"}, {"lower": self._lapack[0]}
@@ -75,17 +76,14 @@ class CholeskyFactor:
         """``A^{-1} values`` for values (size,) or (size, k)."""
         if self._lapack is not None:
             return scipy.linalg.cho_solve(self._lapack, values, check_finite=False)
-        L, x = self.lower(), np.array(values, dtype=np.float64)
-        blocks = [(s, min(s + _BLOCK, self.size)) for s in range(0, self.size, _BLOCK)]
-        for s, e in blocks:  # L y = b, block rows (views of the buffer: no copy of L)
-            if s:
-                x[s:e] -= L[s:e, :s] @ x[:s]
-            x[s:e] = scipy.linalg.solve_triangular(L[s:e, s:e], x[s:e], lower=True, check_finite=False)
-        for s, e in reversed(blocks):  # L^T x = y
-            if e < self.size:
-                x[s:e] -= L[e:, s:e].T @ x[e:]
-            x[s:e] = scipy.linalg.solve_triangular(L[s:e, s:e], x[s:e], lower=True, trans="T", check_finite=False)
-        return x
+        x = solve_lower_rows(self._buffer.array, self.size, np.array(values, dtype=np.float64, order="C"))
+        return solve_lower_rows(self._buffer.array, self.size, x, transpose=True)
+
+    def solve_transposed(self, values: np.ndarray) -> np.ndarray:
+        """``L^{-T} values`` for values (size,) or (size, k)."""
+        if self._lapack is not None:
+            return scipy.linalg.solve_triangular(self._lapack[0], values, lower=True, trans="T", check_finite=False)
+        return solve_lower_rows(self._buffer.array, self.size, np.array(values, dtype=np.float64, order="C"), transpose=True)
 
     def _writable(self, n: int) -> _Buffer:
         """A buffer holding this factor in its first ``size`` rows with room for ``n`` more, owned by the result."""
@@ -117,13 +115,7 @@ class CholeskyFactor:
         """``L^{-1} B`` for B (size, k)."""
         if self._lapack is not None:
             return scipy.linalg.solve_triangular(self._lapack[0], B, lower=True, check_finite=False)
-        L, x = self.lower(), np.array(B, dtype=np.float64)
-        for s in range(0, self.size, _BLOCK):
-            e = min(s + _BLOCK, self.size)
-            if s:
-                x[s:e] -= L[s:e, :s] @ x[:s]
-            x[s:e] = scipy.linalg.solve_triangular(L[s:e, s:e], x[s:e], lower=True, check_finite=False)
-        return x
+        return solve_lower_rows(self._buffer.array, self.size, np.array(B, dtype=np.float64, order="C"))
 
     def without_leading(self, k: int) -> "CholeskyFactor":
         """The factor of ``A[k:, k:]``: ``L22 L22^T + L21 L21^T`` by k rank-one updates, O(k M^2), in a new buffer."""

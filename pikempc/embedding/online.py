@@ -65,9 +65,10 @@ def update(emb: "KernelEmbedding", X: Any, U: Any, Y: Any) -> None:
             emb.kernel_, Z, emb.feature_scale_, emb.regularization_, rank=rank, fallback=fallback,
             targets=targets, selection=None, regularization_grid=None,
         )
+        coef = representation.solve(targets)
     else:
-        representation = with_fallback(base.extended(np.hstack([X, U]), drop), fallback)
-    coef = representation.solve(targets)
+        extended, coef = base.extended_solution(np.hstack([X, U]), drop, targets, emb.coef_)
+        representation = with_fallback(extended, fallback)
     # nothing above changed the embedding: commit
     emb.X_, emb.U_, emb.Y_, emb.prior_Y_ = X_all, U_all, Y_all, prior_all
     emb.Z_ = Z

@@ -142,6 +142,15 @@ class CentredRepresentation(Representation):
     centres: np.ndarray
     feature_scale: np.ndarray
 
+    def extended(self, Z: np.ndarray, drop: int = 0) -> "CentredRepresentation":
+        """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended."""
+        raise NotImplementedError(f"{type(self).__name__} cannot be extended")
+
+    def extended_solution(self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray) -> tuple["CentredRepresentation", np.ndarray]:
+        """:meth:`extended` and the new system's ``solve(targets)`` (``targets``: all its samples'; ``coef``: this system's)."""
+        out = self.extended(Z, drop)
+        return out, out.solve(targets)
+
     def features(self, Z: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):
             features = self.kernel.evaluate(Z / self.feature_scale, self.centres)
@@ -201,6 +210,28 @@ class ExactRepresentation(CentredRepresentation):
 
         The Cholesky factor is downdated (O(drop M^2)) and extended in place (O(M^2 n)), not recomputed.
         """
+        return self._extended(Z, drop)[0]
+
+    def extended_solution(self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray) -> tuple["ExactRepresentation", np.ndarray]:
+        """:meth:`extended` and the new system's ``solve(targets)``, from this one's ``coef = solve(targets[:M])``.
+
+        Without a drop, by the bordered system: with ``C`` the new samples' kernel columns and
+        ``S = L22 L22^T`` the Schur complement of the appended factor,
+        ``x2 = S^{-1} (t2 - C^T coef)`` and ``x1 = coef - A^{-1} C x2``, where
+        ``A^{-1} C = L^{-T} L21^T`` reuses the appended rows: two triangular passes over the
+        factor in all (a full solve of ``targets`` would take two per target column).
+        """
+        if drop:
+            out = self._extended(Z, drop)[0]
+            return out, out.solve(targets)
+        out, cross = self._extended(Z, 0)
+        m = self.n_features
+        lower = out.cholesky.lower()
+        x2 = scipy.linalg.cho_solve((np.array(lower[m:, m:]), True), targets[m:] - cross.T @ coef, check_finite=False)
+        x1 = coef - self.cholesky.solve_transposed(np.ascontiguousarray(lower[m:, :m].T)) @ x2
+        return out, np.concatenate([x1, x2])
+
+    def _extended(self, Z: np.ndarray, drop: int) -> tuple["ExactRepresentation", np.ndarray]:
         scaled = Z / self.feature_scale
         factor, centres = self.cholesky, self.centres
         if drop:
@@ -221,7 +252,7 @@ class ExactRepresentation(CentredRepresentation):
             out.fallback_declined = False
         out.centres = out.samples = np.vstack([centres, scaled])
         out.n_features, out.cholesky = int(out.centres.shape[0]), factor
-        return out
+        return out, cross
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""
