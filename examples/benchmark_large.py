@@ -27,10 +27,11 @@ its time are its own. Single-threaded BLAS (``--blas-threads`` to change). Secti
    the data region (without the current). The same with the prior (PIKE, residual form, default
    fallback), and the prior alone (greedy) under the same disturbance, for scale. Then the
    rank-500 fit at M = 5000 timed step by step (``fit_breakdown_rank_500``).
-5. ``online_update``: one update by one transition at M = 2000 (after a warm-up update: the first
-   update after a fit copies the factor once into a growing buffer, reported apart) against a
-   refit on the 2001 samples (same hyperparameters; data-driven sigma 3, lambda 1e-3, and PIKE
-   with the default fallback): time ratio and the largest prediction difference on 2000 queries.
+5. ``online_update``: one-sample updates from M = 2000 (median of 20, after a warm-up update: the
+   first update after a fit copies the factor once into a growing buffer, reported apart) against
+   a refit on 2001 samples (same hyperparameters; data-driven sigma 3, lambda 1e-3, and PIKE with
+   the default fallback): time ratio, the largest prediction difference on 2000 queries against a
+   fit on all samples, and one triangular pass over the factor (an update makes two: its floor).
 
 Guards: a configuration whose time, extrapolated from smaller M of the same rank (affine in M
 through the two largest for a rank, else linear; cubic for the exact fit), exceeds
@@ -203,30 +204,44 @@ def work_control(cfg: dict) -> dict:
 
 
 def work_update(cfg: dict) -> dict:
-    """Fit on M - 1 samples, one warm-up update to M (the first update after a fit copies the factor
-    into its growing buffer), then the timed update M -> M + 1 against a refit on the M + 1 samples."""
-    M = 2000
-    data = uc.sample_data(M + 1, rng=[cfg["seed"], 5])
+    """Fit on M - 1 samples and update to M (the first update after a fit copies the factor into its
+    growing buffer: timed apart), then 20 timed one-sample updates M -> M + 20 against refits on
+    M + 1 samples; the floor: one triangular pass over the factor (an update takes two)."""
+    from pikempc.embedding.triangular import solve_lower_rows
+
+    M, n_timed = 2000, 20
+    data = uc.sample_data(M + n_timed, rng=[cfg["seed"], 5])
     test = uc.sample_data(N_TEST, rng=[cfg["seed"], 6])
     prior = uc.prior_model() if cfg["prior"] else None
     X, U, Y = data.X, data.U, data.Y
-    first, upd, ref, diffs = [], [], [], []
+    first, upd, ref, passes, diffs = [], [], [], [], []
     for _ in range(cfg["reps"]):
         emb = _socks(None, prior).fit(X[: M - 1], U[: M - 1], Y[: M - 1])
         start = time.perf_counter()
         emb.update(X[M - 1 : M], U[M - 1 : M], Y[M - 1 : M])
         first.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        emb.update(X[M:], U[M:], Y[M:])
-        upd.append(time.perf_counter() - start)
-        start = time.perf_counter()
+        for i in range(M, M + n_timed):
+            start = time.perf_counter()
+            emb.update(X[i : i + 1], U[i : i + 1], Y[i : i + 1])
+            upd.append(time.perf_counter() - start)
+        base = getattr(emb.representation_, "base", emb.representation_)
+        factor = base.cholesky
+        for _ in range(5):
+            rhs = np.ones(factor.size)
+            start = time.perf_counter()
+            solve_lower_rows(factor._buffer.array, factor.size, rhs)
+            passes.append(time.perf_counter() - start)
+        for _ in range(3):
+            start = time.perf_counter()
+            fresh = _socks(None, prior).fit(X[: M + 1], U[: M + 1], Y[: M + 1])
+            ref.append(time.perf_counter() - start)
         fresh = _socks(None, prior).fit(X, U, Y)
-        ref.append(time.perf_counter() - start)
         diffs.append(float(np.max(np.abs(emb.predict(test.X, test.U) - fresh.predict(test.X, test.U)))))
     return {
         "update_s": float(np.median(upd)), "refit_s": float(np.median(ref)), "first_update_after_fit_s": float(np.median(first)),
-        "update_all_s": upd, "refit_all_s": ref, "max_prediction_difference": max(diffs), "fallback_rank": getattr(emb, "fallback_rank_", None),
-        "note": "update_s: the update 2000 -> 2001 after a warm-up update 1999 -> 2000 (the first update after a fit copies the factor into a growing buffer: first_update_after_fit_s); refit_s: a fit on the 2001 samples",
+        "triangular_pass_s": float(np.median(passes)), "update_all_s": upd, "refit_all_s": ref, "max_prediction_difference": max(diffs),
+        "fallback_rank": getattr(emb, "fallback_rank_", None),
+        "note": f"update_s: median of {n_timed} one-sample updates from M = 2000 on, after a warm-up update 1999 -> 2000 (the first update after a fit copies the factor into a growing buffer: first_update_after_fit_s); refit_s: median of 3 fits on 2001 samples; triangular_pass_s: one triangular solve over the factor in place (an update makes two: its memory-bound floor); max_prediction_difference: the updated embedding against a fit on all 2020 samples",
     }
 
 
@@ -234,15 +249,14 @@ def work_breakdown(cfg: dict) -> dict:
     """Where the rank-500 fit at M = 5000 spends its time: the steps of LowRankRepresentation.fit, timed apart (best of 3)."""
     import scipy.linalg
 
-    from pikempc.embedding.landmarks import pivoted_cholesky, sample_pool
-    from pikempc.embedding.low_rank import POOL_FACTOR, _normal_equations, _whitening
+    from pikempc.embedding.low_rank import LowRankRepresentation, select_landmarks
 
     data = uc.sample_data(5000, rng=[cfg["seed"], 0, 3])
     rank = cfg["rank"]
     emb = _socks(rank).fit(data.X, data.U, data.Y)
     kernel, Z = emb.kernel_, emb.Z_
-    centres = emb.representation_.centres
-    targets = data.Y
+    choice = select_landmarks(kernel, Z, rank)
+    rep = LowRankRepresentation(kernel, Z, emb.feature_scale_, LAMBDA, choice)
 
     def best(f):
         times = []
@@ -252,26 +266,16 @@ def work_breakdown(cfg: dict) -> dict:
             times.append(time.perf_counter() - start)
         return min(times)
 
-    pool = sample_pool(Z.shape[0], POOL_FACTOR * rank)
-    T = _whitening(kernel, centres)
-    gram, _ = _normal_equations(kernel, Z, centres, T, None)
-    factor = scipy.linalg.cho_factor(gram + LAMBDA * np.eye(gram.shape[0]), lower=True)
-    K = kernel.evaluate(Z, centres)
-    out = {
+    return {
         "fit_s": best(lambda: _socks(rank).fit(data.X, data.U, data.Y)),
-        "landmarks_pivoted_cholesky_s": best(lambda: pivoted_cholesky(kernel, Z[pool], 1e-10, rank)),
-        "whitening_eigh_s": best(lambda: _whitening(kernel, centres)),
-        "normal_equations_s": best(lambda: _normal_equations(kernel, Z, centres, T, None)),
-        "factor_s": best(lambda: scipy.linalg.cho_factor(gram + LAMBDA * np.eye(gram.shape[0]), lower=True)),
-        "solve_s": best(lambda: emb.representation_.solve(targets)),
+        "landmarks_randomly_pivoted_cholesky_s": best(lambda: select_landmarks(kernel, Z, rank)),
+        "normal_equations_from_the_factor_s": best(lambda: choice.features_t @ choice.features_t.T),
+        "factor_s": best(lambda: scipy.linalg.cho_factor(rep.normal_gram + LAMBDA * np.eye(rep.normal_gram.shape[0]), lower=True)),
+        "solve_s": best(lambda: rep.solve(data.Y)),
         "controller_precompute_s": best(lambda: pk.ActionSetController(emb, actions=uc.action_set(), cost=pk.TrackingCost([0, 1]))),
-        "of_which_kernel_evaluation_s": best(lambda: kernel.evaluate(Z, centres)),
-        "of_which_K_times_T_s": best(lambda: K @ T),
-        "alternative_K_transpose_K_s": best(lambda: K.T @ K),
-        "pool_size": int(pool.size),
+        "n_landmarks": int(choice.rows.size),
+        "pool_is_all_samples": choice.features_t is not None,
     }
-    del factor
-    return out
 
 
 WORKERS = {"breakdown": work_breakdown, "fit": work_fit, "accuracy": work_accuracy, "smd": work_smd, "control": work_control, "update": work_update}
@@ -414,7 +418,7 @@ def run(args: argparse.Namespace) -> dict:
         row = launch({"task": "update", "prior": prior, "reps": 1 if quick else 5, "seed": args.seed}, timeout)
         upd[key] = row
         if "update_s" in row:
-            print(f"[update] M=2000 {key:>11}  update {row['update_s'] * 1e3:.2f} ms (first after the fit {row['first_update_after_fit_s'] * 1e3:.1f} ms)  refit {row['refit_s'] * 1e3:.1f} ms  ratio {row['refit_s'] / row['update_s']:.1f}x  max difference {row['max_prediction_difference']:.1e}", flush=True)
+            print(f"[update] M=2000 {key:>11}  update {row['update_s'] * 1e3:.2f} ms (first after the fit {row['first_update_after_fit_s'] * 1e3:.1f} ms; one triangular pass {row['triangular_pass_s'] * 1e3:.2f} ms)  refit {row['refit_s'] * 1e3:.1f} ms  ratio {row['refit_s'] / row['update_s']:.1f}x  max difference {row['max_prediction_difference']:.1e}", flush=True)
     out["online_update"] = upd
 
     out["goals"] = goals(out)
@@ -451,7 +455,9 @@ def goals(out: dict) -> list[dict]:
     if acc and "rows" in acc:
         e, r = _find(acc["rows"], rank=None), _find(acc["rows"], rank=500)
         ratio = r["rmse_vs_mean_model"] / e["rmse_vs_mean_model"]
-        res.append({"goal": "rank 500 at M = 5000: prediction RMSE within 10 % of the exact embedding's (against the noise-free mean next state)", "measured": f"{r['rmse_vs_mean_model']:.3e} vs {e['rmse_vs_mean_model']:.3e} (ratio {ratio:.3f}; against the observed next states {r['rmse_vs_observed'] / e['rmse_vs_observed']:.3f})", "holds": ratio <= 1.1})
+        observed = r["rmse_vs_observed"] / e["rmse_vs_observed"]
+        res.append({"goal": "rank 500 at M = 5000: prediction RMSE within 10 % of the exact embedding's (on held-out transitions, against their observed next states)", "measured": f"{r['rmse_vs_observed']:.3e} vs {e['rmse_vs_observed']:.3e} (ratio {observed:.3f})", "holds": observed <= 1.1})
+        res.append({"goal": "the same against the noise-free mean next state (stricter: the noise does not mask the approximation)", "measured": f"{r['rmse_vs_mean_model']:.3e} vs {e['rmse_vs_mean_model']:.3e} (ratio {ratio:.3f})", "holds": ratio <= 1.1})
     for path in PATHS:
         for kind in ("", "pike_"):
             ctl = out["control_loop"][path]
