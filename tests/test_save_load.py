@@ -110,6 +110,8 @@ def _assert_same(a, b, data):
         assert getattr(b, name) == getattr(a, name), name
     assert type(b.representation_) is type(a.representation_)
     assert getattr(b.representation_, "base", None).__class__ is getattr(a.representation_, "base", None).__class__
+    declined = [getattr(getattr(e.representation_, "base", e.representation_), "fallback_declined", False) for e in (a, b)]
+    assert declined[0] == declined[1]
 
 
 def _load_kwargs(emb):
@@ -410,3 +412,22 @@ def test_everything_public_pickles_and_behaves_the_same(data):
         np.testing.assert_array_equal(getattr(copy, field), getattr(result, field))
     assert copy.status == result.status and len(copy.infos) == len(result.infos)
     assert copy.infos[0].cost == result.infos[0].cost
+
+
+def test_a_declined_fallback_stays_declined_after_loading(tmp_path, monkeypatch):
+    """``fallback="auto"`` that declined (a narrow kernel) is not re-checked by the first update after a load."""
+    from pikempc.embedding import fallback
+
+    data = uc.sample_data(120, rng=8)
+    emb = pk.KernelEmbedding(uc.prior_model(), kernel=pk.GaussianKernel(0.5), regularization=1e-3).fit(data.X[:100], data.U[:100], data.Y[:100])
+    assert emb.fallback_rank_ is None and emb.representation_.fallback_declined
+    loaded = _roundtrip(emb, tmp_path)
+    assert loaded.representation_.fallback_declined
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the support was recomputed")
+
+    monkeypatch.setattr(fallback.LandmarkSupport, "fit", refuse)
+    for model in (emb, loaded):
+        model.update(data.X[100:], data.U[100:], data.Y[100:])
+    np.testing.assert_array_equal(loaded.predict(data.X[:5], data.U[:5]), emb.predict(data.X[:5], data.U[:5]))

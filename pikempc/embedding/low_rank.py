@@ -152,7 +152,8 @@ class LowRankRepresentation(CentredRepresentation):
         arrays = {"samples": self.samples, "landmark_rows": self.landmark_rows, "centres": self.centres, "whitening": self.whitening}
         if self.features_t is not None:
             arrays["features_t"] = self.features_t
-        return {"regularization": self.regularization}, {**arrays, "normal_gram": self.normal_gram, "cholesky": self.cholesky[0]}
+        state = {"regularization": self.regularization, "fallback_declined": bool(getattr(self, "fallback_declined", False))}
+        return state, {**arrays, "normal_gram": self.normal_gram, "cholesky": self.cholesky[0]}
 
     @classmethod
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], *, kernel: Kernel, feature_scale: np.ndarray) -> "LowRankRepresentation":
@@ -162,6 +163,7 @@ class LowRankRepresentation(CentredRepresentation):
         out.samples, out.landmark_rows, out.centres = arrays["samples"], arrays["landmark_rows"], arrays["centres"]
         out.whitening, out.normal_gram, out.cholesky = arrays["whitening"], arrays["normal_gram"], (arrays["cholesky"], True)
         out.features_t = arrays.get("features_t")
+        out.fallback_declined = bool(meta.get("fallback_declined", False))
         out.n_features = int(out.centres.shape[0])
         r = out.whitening.shape[1]
         if out.whitening.shape[0] != out.n_features or out.normal_gram.shape != (r, r) or out.cholesky[0].shape != (r, r):

@@ -257,7 +257,8 @@ class ExactRepresentation(CentredRepresentation):
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""
         meta, arrays = self.cholesky.to_arrays()
-        return {"regularization": self.regularization, "cholesky": meta}, {"centres": self.centres, **prefixed("cholesky", arrays)}
+        state = {"regularization": self.regularization, "cholesky": meta, "fallback_declined": bool(getattr(self, "fallback_declined", False))}
+        return state, {"centres": self.centres, **prefixed("cholesky", arrays)}
 
     @classmethod
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], *, kernel: Kernel, feature_scale: np.ndarray) -> "ExactRepresentation":
@@ -268,6 +269,7 @@ class ExactRepresentation(CentredRepresentation):
         out.regularization = float(meta["regularization"])
         out.n_features = int(out.centres.shape[0])
         out.cholesky = CholeskyFactor.from_arrays(meta["cholesky"], unprefixed("cholesky", arrays))
+        out.fallback_declined = bool(meta.get("fallback_declined", False))
         if out.cholesky.size != out.n_features:
             raise ValueError(f"the Cholesky factor has {out.cholesky.size} rows for {out.n_features} samples")
         return out
