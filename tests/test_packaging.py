@@ -67,3 +67,13 @@ def test_library_never_imports_the_ready_models():
         if i.target == "pikempc.models" or i.target.startswith("pikempc.models.") or i.target.split(".")[0] == "models"
     ]
     assert not offenders, offenders
+
+
+def test_importing_pikempc_leaves_the_heavy_optional_imports_for_later():
+    """python-control and matplotlib are imported when first used (each worker of a study imports pikempc)."""
+    import subprocess
+    import sys
+
+    code = "import sys, pikempc; print(sorted(m for m in ('control', 'matplotlib', 'matplotlib.pyplot', 'dask', 'distributed') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

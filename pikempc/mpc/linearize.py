@@ -12,7 +12,6 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import casadi as ca
-import control
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
@@ -69,6 +68,8 @@ def linearize(source: Any, x: Any, u: Any) -> Linearization:
     A, B = (np.asarray(m.full(), dtype=np.float64) for m in jac(xp, up))
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise ValidationError(f"x, u: the prediction's Jacobians are not finite at x={xp.tolist()}, u={up.tolist()}")
+    import control  # imported when used: python-control takes most of a second to import
+
     dt = getattr(pred.source, "dt", None)
     system = control.ss(A, B, np.eye(pred.n_states), np.zeros((pred.n_states, pred.n_inputs)), True if dt is None else dt)
     return Linearization(A, B, system)
@@ -113,6 +114,8 @@ def lqr_terminal_cost(source: Any, state: Any, input: Any, Q: Any, R: Any) -> tu
         )
     A, B, _ = linearize(pred, xs, us)
     Qm, Rm = _weight(Q, pred.n_states, "lqr_weights Q"), _weight(R, pred.n_inputs, "lqr_weights R")
+    import control  # imported when used (see linearize)
+
     try:
         _, P, _ = control.dlqr(A, B, Qm, Rm)
     except (ValueError, np.linalg.LinAlgError, control.ControlArgument, control.ControlDimension) as exc:
