@@ -146,3 +146,33 @@ def test_sample_by_sample_updates_keep_the_coefficients_of_a_refit(data):
     ref = _emb(fallback=False).fit(X, U, Y)
     np.testing.assert_allclose(emb.coef_, ref.coef_, rtol=1e-8, atol=1e-8 * np.abs(ref.coef_).max())
     np.testing.assert_allclose(emb.coef_, emb.representation_.solve(emb.Y_ - emb.prior_Y_), rtol=1e-9, atol=1e-9 * np.abs(ref.coef_).max())
+
+
+def test_a_low_rank_update_adds_landmarks_where_the_data_is_new():
+    """Landmarks stop at the tolerance inside the first region; samples of a new region become
+    landmarks (up to the rank), and the result is the regression on the grown landmark set."""
+    gen = np.random.default_rng(4)
+    X = np.vstack([gen.uniform(-1, 1, (150, 1)), gen.uniform(6, 8, (40, 1))])
+    Y = np.sin(X)
+    kw = dict(kernel=pk.GaussianKernel(1.5), regularization=1e-4, rank=60, fallback=False, standardize=False)
+    emb = pk.KernelEmbedding(None, **kw).fit(X[:150], None, Y[:150])
+    first = emb.n_features_
+    assert first < 60  # a smooth Gram: the tolerance stopped the selection
+    emb.update(X[150:151], None, Y[150:151])  # one sample in the new region: the landmarks cannot reproduce it
+    assert emb.n_features_ == first + 1
+    emb.update(X[151:], None, Y[151:])
+    grown = emb.representation_
+    assert first + 1 < emb.n_features_ <= 60
+    assert np.all(grown.centres[first:, 0] > 5.5)  # every new landmark is in the new region
+    np.testing.assert_array_equal(grown.samples[grown.landmark_rows], grown.centres)
+    # the regression on the grown landmark set, in one batch: T = chol(K_pp)^{-T}, B = K_Mp T
+    kernel, P = pk.GaussianKernel(1.5), X[grown.landmark_rows]
+    T = np.linalg.inv(np.linalg.cholesky(kernel(P))).T
+    B = kernel(X, P) @ T
+    Xq = np.linspace(-1, 8, 40)[:, None]
+    expected = kernel(Xq, P) @ T @ np.linalg.solve(B.T @ B + 1e-4 * np.eye(B.shape[1]), B.T @ Y)
+    np.testing.assert_allclose(emb.predict(Xq), expected, rtol=1e-6, atol=1e-7)
+    assert np.max(np.abs(emb.predict(Xq[Xq[:, 0] > 6]) - np.sin(Xq[Xq[:, 0] > 6]))) < 5e-3  # it learned the new region
+    again = emb.n_features_
+    emb.update(X[:20] + 1e-3, None, np.sin(X[:20] + 1e-3))  # old region: already reproduced
+    assert emb.n_features_ == again

@@ -126,11 +126,16 @@ class LowRankRepresentation(CentredRepresentation):
         """Choose at most ``rank`` landmarks (:func:`select_landmarks`) and fit."""
         return cls(kernel, samples, feature_scale, regularization, select_landmarks(kernel, samples, rank))
 
-    def extended(self, Z: np.ndarray, drop: int = 0) -> "LowRankRepresentation":
+    def extended(self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None) -> "LowRankRepresentation":
         """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
 
-        The landmarks stay; ``B^T B`` gains the new rows' and loses the dropped ones' terms
-        (O((n + drop) r^2)), and only its r x r factor is recomputed.
+        ``B^T B`` gains the new rows' and loses the dropped ones' terms (O((n + drop) r^2)), and
+        only its r x r factor is recomputed. The landmarks stay, unless ``max_landmarks`` allows
+        more: then a new sample whose Nystroem residual variance exceeds the fit's tolerance
+        (``1e-10`` of the largest ``k(z, z)``: the landmarks no longer reproduce the Gram there)
+        becomes a landmark, the worst first, until none does or there are ``max_landmarks``
+        (each addition re-forms ``B^T B``, O(M r^2)). An embedding that explores a new region
+        so keeps learning there.
         """
         scaled = Z / self.feature_scale
         added, _ = _normal_equations(self.kernel, scaled, self.centres, self.whitening, None)
@@ -144,8 +149,32 @@ class LowRankRepresentation(CentredRepresentation):
         out.samples = np.vstack([self.samples[drop:], scaled])
         out.features_t = None
         out.normal_gram = gram
-        out.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
+        if max_landmarks is not None:
+            out._add_landmarks(out.samples.shape[0] - scaled.shape[0], max_landmarks)
+        out.cholesky = scipy.linalg.cho_factor(out.normal_gram + self.regularization * np.eye(out.normal_gram.shape[0]), lower=True, check_finite=False)
         return out
+
+    def _add_landmarks(self, first: int, max_landmarks: int) -> None:
+        """Make samples ``first:`` landmarks by the rule of :meth:`extended` (in place, on a fresh copy)."""
+        floor = _EXACT_TOLERANCE * float(np.max(self.kernel.evaluate_diag(self.samples), initial=0.0))
+        grown = False
+        while self.n_features < max_landmarks:
+            candidates = self.samples[first:]
+            projected = self.kernel.evaluate(candidates, self.centres) @ self.whitening  # l_i = T^T k_p(z_i)
+            residual = self.kernel.evaluate_diag(candidates) - np.einsum("ij,ij->i", projected, projected)
+            i = int(np.argmax(residual))
+            if residual[i] <= floor:
+                break
+            d = np.sqrt(residual[i])
+            # T' = [[T, -T l / d], [0, 1 / d]] keeps T' T'^T = K_p'p'^{-1}
+            T = self.whitening
+            self.whitening = np.block([[T, -(T @ projected[i])[:, None] / d], [np.zeros((1, T.shape[1])), np.full((1, 1), 1.0 / d)]])
+            self.centres = np.vstack([self.centres, candidates[i : i + 1]])
+            self.landmark_rows = np.append(self.landmark_rows, first + i)
+            self.n_features += 1
+            grown = True
+        if grown:
+            self.normal_gram = _normal_equations(self.kernel, self.samples, self.centres, self.whitening, None)[0]
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""

@@ -5,7 +5,9 @@ any of it, so that a rejected update leaves the embedding as it was. The hyperpa
 the kernels, ``feature_scale_``) stay those of the fit (an embedding fitted on no data with
 ``regularization="loo"`` has lambda = 1: give lambda and the kernels explicitly to learn from scratch). An exact representation extends its
 Cholesky factor (O(M^2) per sample) and downdates it for a window (O(M^2) per forgotten
-sample); a low-rank one updates its r x r system with fixed landmarks. An estimator with
+sample); a low-rank one updates its r x r system, and makes a new sample a landmark while it has
+fewer than r and the landmarks do not reproduce the Gram matrix at the sample
+(:meth:`~pikempc.embedding.low_rank.LowRankRepresentation.extended`). An estimator with
 ``rank=r`` holds the exact system while it has at most r samples and switches to the low-rank one
 (landmarks chosen then, from the data at hand) when it grows past r. The fallback's support is
 recomputed on the new data (O(min(M, 20000) 50^2)).
@@ -67,7 +69,7 @@ def update(emb: "KernelEmbedding", X: Any, U: Any, Y: Any) -> None:
         )
         coef = representation.solve(targets)
     else:
-        extended, coef = base.extended_solution(np.hstack([X, U]), drop, targets, emb.coef_)
+        extended, coef = base.extended_solution(np.hstack([X, U]), drop, targets, emb.coef_, max_landmarks=rank)
         representation = with_fallback(extended, fallback)
     # nothing above changed the embedding: commit
     emb.X_, emb.U_, emb.Y_, emb.prior_Y_ = X_all, U_all, Y_all, prior_all

@@ -142,13 +142,16 @@ class CentredRepresentation(Representation):
     centres: np.ndarray
     feature_scale: np.ndarray
 
-    def extended(self, Z: np.ndarray, drop: int = 0) -> "CentredRepresentation":
-        """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended."""
+    def extended(self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None) -> "CentredRepresentation":
+        """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended
+        (a low-rank system may add landmarks up to ``max_landmarks``)."""
         raise NotImplementedError(f"{type(self).__name__} cannot be extended")
 
-    def extended_solution(self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray) -> tuple["CentredRepresentation", np.ndarray]:
+    def extended_solution(
+        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
+    ) -> tuple["CentredRepresentation", np.ndarray]:
         """:meth:`extended` and the new system's ``solve(targets)`` (``targets``: all its samples'; ``coef``: this system's)."""
-        out = self.extended(Z, drop)
+        out = self.extended(Z, drop, max_landmarks)
         return out, out.solve(targets)
 
     def features(self, Z: np.ndarray) -> np.ndarray:
@@ -205,14 +208,16 @@ class ExactRepresentation(CentredRepresentation):
                 f"regularization >= {suggestion:g}, remove duplicate samples, or use regularization='loo'"
             ) from None
 
-    def extended(self, Z: np.ndarray, drop: int = 0) -> "ExactRepresentation":
+    def extended(self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None) -> "ExactRepresentation":
         """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
 
         The Cholesky factor is downdated (O(drop M^2)) and extended in place (O(M^2 n)), not recomputed.
         """
         return self._extended(Z, drop)[0]
 
-    def extended_solution(self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray) -> tuple["ExactRepresentation", np.ndarray]:
+    def extended_solution(
+        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
+    ) -> tuple["ExactRepresentation", np.ndarray]:
         """:meth:`extended` and the new system's ``solve(targets)``, from this one's ``coef = solve(targets[:M])``.
 
         Without a drop, by the bordered system: with ``C`` the new samples' kernel columns and
