@@ -47,4 +47,7 @@ def test_benchmark_large_quick_writes_the_contract(tmp_path):
     for key in ("data_driven", "pike"):
         u = data["online_update"][key]
         assert u["update_s"] > 0 and u["refit_s"] > 0 and u["max_prediction_difference"] < 1e-8
+        assert 0 < u["triangular_pass_s"] < u["update_s"] and len(u["update_all_s"]) == 20
+    breakdown = data["control_loop"]["fit_breakdown_rank_500"]
+    assert breakdown["pool_is_all_samples"] and breakdown["n_landmarks"] == 500 and breakdown["landmarks_randomly_pivoted_cholesky_s"] < breakdown["fit_s"]
     assert data["goals"] and all(g["holds"] in (True, False, None) for g in data["goals"])
