@@ -12,7 +12,9 @@ its time are its own. Single-threaded BLAS (``--blas-threads`` to change). Secti
 2. ``accuracy``: prediction RMSE on 2000 held-out uniform transitions, exact and low rank, at
    M = 5000, 10^4, 2 10^4 (data-driven as above; PIKE, with the prior and the default fallback,
    at M = 5000): against the noise-free mean next state (``uc.mean_model()``, the goal's
-   figure), against the observed next states, and the RMS difference to the exact predictions.
+   figure), against the observed next states, and the RMS difference to the exact predictions;
+   for rank 500, data-driven, also on the landmarks of the earlier rule (greedy pivoted Cholesky
+   on a random pool of 4 r = 2000 samples: ``greedy_pool_4r_rank_500``).
 3. ``spring_mass_damper``: the error-vs-M curve of examples/spring_mass_damper.py (cumulative
    100-step rollout error from 100 initial states, median over them and the data seeds) in its
    tuned setting for M > 1000 (sigma 0.2, lambda by leave-one-out over ``TUNED_LAMBDAS``: on the
@@ -137,7 +139,26 @@ def work_accuracy(cfg: dict) -> dict:
             "rmse_vs_mean_model": _rmse(pred, mean), "rmse_vs_observed": _rmse(pred, test.Y),
             "rms_difference_to_exact": _rmse(pred, exact_pred),
         })
-    return {"rows": rows, "prior_rmse_vs_mean_model": _rmse(uc.prior_model()(test.X, test.U), mean)}
+    out = {"rows": rows, "prior_rmse_vs_mean_model": _rmse(uc.prior_model()(test.X, test.U), mean)}
+    if prior is None and 500 in cfg["ranks"]:  # the landmark rule against the earlier greedy one on a pool of 4 r
+        out["greedy_pool_4r_rank_500"] = _greedy_landmarks(data, test, mean, exact_pred)
+    return out
+
+
+def _greedy_landmarks(data, test, mean, exact_pred) -> dict:
+    """Rank 500 on landmarks of a greedy pivoted Cholesky on a random pool of 2000 samples (the rule before the randomly pivoted one)."""
+    from pikempc.embedding.landmarks import pivoted_cholesky, sample_pool
+    from pikempc.embedding.low_rank import LowRankRepresentation
+
+    emb = _socks(500).fit(data.X, data.U, data.Y)  # its kernel and feature scale
+    Z, kernel = emb.Z_, emb.kernel_
+    start = time.perf_counter()
+    pool = sample_pool(Z.shape[0], 2000)
+    _, pivots = pivoted_cholesky(kernel, Z[pool], 1e-10, 500)
+    rep = LowRankRepresentation(kernel, Z, emb.feature_scale_, LAMBDA, pool[pivots])
+    fit = time.perf_counter() - start
+    pred = rep.features(np.hstack([test.X, test.U])) @ rep.solve(data.Y)  # data-driven: the mean is K^T a(Y)
+    return {"fit_s": fit, "rmse_vs_mean_model": _rmse(pred, mean), "rmse_vs_observed": _rmse(pred, test.Y), "rms_difference_to_exact": _rmse(pred, exact_pred)}
 
 
 def work_smd(cfg: dict) -> dict:
@@ -370,6 +391,9 @@ def run(args: argparse.Namespace) -> dict:
             acc.append(row)
             for r in row.get("rows", []):
                 print(f"[accuracy] M={M:>6} {'PIKE' if prior else 'data-driven'} rank={str(r['rank']):>5}  RMSE vs mean model {r['rmse_vs_mean_model']:.3e}  vs observed {r['rmse_vs_observed']:.3e}  to exact {r['rms_difference_to_exact']:.2e}  fit {r['fit_s']:.2f} s", flush=True)
+            if "greedy_pool_4r_rank_500" in row:
+                g = row["greedy_pool_4r_rank_500"]
+                print(f"[accuracy] M={M:>6} data-driven rank=  500 on greedy landmarks (pool of 4 r, the earlier rule)  RMSE vs mean model {g['rmse_vs_mean_model']:.3e}  vs observed {g['rmse_vs_observed']:.3e}  to exact {g['rms_difference_to_exact']:.2e}", flush=True)
             if "skipped" in row:
                 print(f"[accuracy] M={M} skipped: {row['skipped']}", flush=True)
     out["accuracy"] = acc

@@ -30,6 +30,8 @@ def test_benchmark_large_quick_writes_the_contract(tmp_path):
     assert all("fit_s" in r for r in scaling if r["rank"] is not None)  # the quick low-rank fits are well inside the guard
     acc = {(a["M"], a["pike"]): a for a in data["accuracy"]}
     assert set(acc) == {(5000, False), (5000, True)}
+    greedy = acc[(5000, False)]["greedy_pool_4r_rank_500"]
+    assert greedy["rmse_vs_mean_model"] > 0 and greedy["rms_difference_to_exact"] > 0
     for a in acc.values():
         rows = {r["rank"]: r for r in a["rows"]}
         assert set(rows) == {None, 100, 500}

@@ -20,9 +20,10 @@ Landmarks: block randomly pivoted Cholesky
 density where the kernel needs them; it stops early (fewer than r landmarks) when the pool's
 Gram is reproduced to ``1e-10``. Its factor gives the whitening (``T = L^{-T}``, ``L`` the
 pivots' Cholesky factor) and, on a pool of all samples, ``B`` itself: the fit then evaluates no
-kernel matrix twice. Measured on the unicycle (M = 5000, r = 500, 5 data seeds), it predicts
-2-7 % closer to the exact embedding than the greedy rule on a pool of 4 r, in 40 % less time
-(``examples/benchmark_large.py``).
+kernel matrix twice. On the unicycle (M = 5000, r = 500, sigma 3, lambda 1e-3) its RMSE against
+the noise-free mean is 3-9 % lower than on the landmarks of a greedy pivoted Cholesky on a pool
+of 4 r (5 data seeds; ``examples/benchmark_large.py`` compares the two), and the fit takes 0.08 s
+instead of 0.21 s.
 """
 
 from __future__ import annotations
