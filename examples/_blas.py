@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 
-__all__ = ["BLAS_VARIABLES", "add_argument", "configure"]
+__all__ = ["BLAS_VARIABLES", "add_argument", "seeded_parser", "configure"]
 
 BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -27,6 +27,17 @@ BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 def add_argument(parser: argparse.ArgumentParser) -> None:
     """Add ``--blas-threads K`` to ``parser``."""
     parser.add_argument("--blas-threads", type=int, default=None, help="BLAS threads (default 1 unless set in the environment)")
+
+
+def seeded_parser(description: str, quick_help: str) -> argparse.ArgumentParser:
+    """The options of a multi-seed example: ``--out``, ``--quick``, ``--seed``, ``--seeds`` and ``--blas-threads``."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
+    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
+    add_argument(parser)
+    return parser
 
 
 def configure(threads: int | None) -> None:

@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_arguments", "function", "run", "execution", "without_timings", "Trajectory"]
+__all__ = ["add_arguments", "parse_with_executor", "function", "run", "execution", "without_timings", "Trajectory"]
 
 EXAMPLES = Path(__file__).resolve().parent
 EXECUTORS = ("serial", "processes", "dask")
@@ -34,6 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser, default: str = "processes", d
     parser.add_argument("--workers", type=int, default=2, help="worker processes, or Dask workers of a local cluster (default 2)")
     parser.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 (with --executor dask)")
     parser.add_argument("--cache", default=None, help="directory of per-configuration records: a rerun computes only the missing ones")
+
+
+def parse_with_executor(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Add the executor options to ``parser`` and parse; ``--executor`` defaults to serial with ``--quick``, else processes."""
+    add_arguments(parser, default=None, default_help="serial with --quick, else processes")
+    args = parser.parse_args(argv)
+    if args.executor is None:  # a quick study is too short to repay the workers' start-up (README, "Running a study on a Dask cluster")
+        args.executor = "serial" if args.quick else "processes"
+    return args
 
 
 def function(script: str, name: str) -> Callable[..., dict]:

@@ -49,13 +49,8 @@ import _blas  # examples/_blas.py: BLAS threads, set before numpy is imported
 
 
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
-    parser.add_argument("--quick", action="store_true", help="two seeds, three laps")
-    parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
-    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
+    parser = _blas.seeded_parser(__doc__.split("\n")[0], quick_help="two seeds, three laps")
     parser.add_argument("--laps", type=int, default=None, help="laps per seed (default 10, or 3 with --quick)")
-    _blas.add_argument(parser)
     return parser.parse_args(argv)
 
 

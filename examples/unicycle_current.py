@@ -50,17 +50,7 @@ import _study  # examples/_study.py: --executor, --workers, --scheduler, --cache
 
 
 def _parse(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", required=True, help="output directory for the JSON and the figure")
-    parser.add_argument("--quick", action="store_true", help="two seeds, the M=5000 and MPC runs on the first only")
-    parser.add_argument("--seed", type=int, default=0, help="base seed (data and disturbance streams derive from it)")
-    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5, or 2 with --quick)")
-    _blas.add_argument(parser)
-    _study.add_arguments(parser, default=None, default_help="serial with --quick, else processes")
-    args = parser.parse_args(argv)
-    if args.executor is None:  # a quick study is too short to repay the workers' start-up (README, "Running a study on a Dask cluster")
-        args.executor = "serial" if args.quick else "processes"
-    return args
+    return _study.parse_with_executor(_blas.seeded_parser(__doc__.split("\n")[0], quick_help="two seeds, the M=5000 and MPC runs on the first only"), argv)
 
 
 ARGS = _parse() if __name__ == "__main__" else None
