@@ -44,11 +44,12 @@ numpydoc_xref_param_type = False
 sphinx_gallery_conf = {
     "examples_dirs": ["gallery"],
     "gallery_dirs": ["auto_examples"],
-    # only the short plot_*.py scripts (gallery/short) run at build time; the run_*.py pages
-    # (gallery/reproductions) show how to run the long reproductions of examples/ and what they
-    # write, without running them
-    "filename_pattern": re.escape(os.sep) + "plot_",
-    "ignore_pattern": r"__init__\.py",
+    # run at build time: the short plot_*.py scripts (gallery/short) and the reproduction pages
+    # run_*.py (gallery/reproductions), which run the examples/ studies in their --quick mode
+    # (about 75 s in all on 2 cores) and show their figures; run_benchmarks.py only shows how to
+    # run the benchmarks (timings, no figures). _reproduction.py is the pages' helper, not a page.
+    "filename_pattern": re.escape(os.sep) + r"(plot_|run_(?!benchmarks\.py))",
+    "ignore_pattern": r"__init__\.py|^_reproduction\.py$",  # matched against the file name
     "download_all_examples": False,
     "remove_config_comments": True,
     "subsection_order": ["gallery/short", "gallery/reproductions"],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -31,3 +32,11 @@ def test_docs_build_without_warnings(tmp_path):
     assert (gallery / "short" / "plot_quickstart.html").exists()
     examples = {p.stem for p in (ROOT / "examples").glob("[!_]*.py") if not p.stem.startswith(("benchmark", "quickstart"))}
     assert {p.stem.removeprefix("run_") for p in (gallery / "reproductions").glob("run_*.html")} >= examples
+    # every reproduction page shows at least one figure of its --quick run (scraped into _images)
+    without = {}
+    for name in sorted(examples):
+        page = gallery / "reproductions" / f"run_{name}.html"
+        sources = re.findall(r'<img[^>]*\ssrc="([^"]*sphx_glr_run_' + re.escape(name) + r'_\d+\.png)"', page.read_text())
+        if not sources or not all((page.parent / src).resolve().is_file() for src in sources):
+            without[name] = sources
+    assert not without, f"reproduction pages without a figure image (src found: {without})"

@@ -4,8 +4,9 @@ F-16 trajectory prediction (PAPER.md 5.2)
 
 .. note::
 
-   This reproduction is **not run when the documentation is built** (it takes from under a
-   minute in its ``--quick`` mode to many minutes); run it yourself as shown below.
+   The figures on this page are from the ``--quick`` mode, run when the documentation is built
+   (about 5 s on 2 cores); the command and the end of its log are shown below the code. The
+   numbers under **Measured** are from the full study, whose figures differ.
 
 The embedding maps an initial condition (13 states) to the whole closed-loop trajectory of AeroBench's F-16 under LQR and GCAS (:mod:`pikempc.models.f16`). PIKE, the data-driven embedding and the prior are compared for four prior readings on the same samples, and the data efficiency is swept over M.
 
@@ -26,12 +27,12 @@ The embedding maps an initial condition (13 states) to the whole closed-loop tra
 **Measured** (full run, seed 0, from the README's "Measured results"): M = 500, 50 held-out initial conditions, prior ``tables``: RMSE of h 22.4 ft (PIKE), 29.5 ft (data-driven), 35.0 ft (prior); ψ 0.0044, 0.0060, 0.0081 rad. PIKE's margin over the data-driven embedding is largest with little data (1.9× in h at M = 50) and shrinks as M grows (1.3× at M = 500).
 """
 
-# The same from Python: run the script of examples/ (from the repository root).
-import os
-import subprocess
-import sys
+# Run at build time: the quick mode as a user runs it (a subprocess from the repository root,
+# writing into a temporary folder); ``_reproduction.py``, next to this page in docs/gallery/
+# reproductions, prints the end of its log and draws the PNG figures it wrote.
+import _reproduction
 
-subprocess.run([sys.executable, "examples/f16_prediction.py", "--out", "out", "--quick"], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+_reproduction.run("f16_prediction", "--quick")
 
 # %%
 # The script, ``examples/f16_prediction.py``:

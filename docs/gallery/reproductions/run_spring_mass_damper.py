@@ -4,8 +4,9 @@ Spring-mass-damper prediction (PAPER.md 5.1)
 
 .. note::
 
-   This reproduction is **not run when the documentation is built** (it takes from under a
-   minute in its ``--quick`` mode to many minutes); run it yourself as shown below.
+   The figures on this page are from the ``--quick`` mode, run when the documentation is built
+   (about 5 s on 2 cores); the command and the end of its log are shown below the code. The
+   numbers under **Measured** are from the full study, whose figures differ.
 
 PIKE, the data-driven embedding and the prior alone predict a damped oscillator whose prior has no damping, for M from 5 to 5000 samples, with the paper's hyperparameters (σ = 0.2, λ = 1/M²) and with leave-one-out tuning. ``make demo`` runs its quick mode.
 
@@ -26,12 +27,12 @@ PIKE, the data-driven embedding and the prior alone predict a damped oscillator 
 **Measured** (full run, seed 0, from the README's "Measured results"): Median cumulative 100-step error over 100 initial states and 5 data seeds (the prior alone: 5.53): in the paper setting PIKE is 17–48× better than the data-driven embedding for M ≤ 200 (e.g. 0.015 against 0.41 at M = 100), which needs M ≈ 2500 to catch up; fitted on the partial region and tested on the full one PIKE's median error is 0.094 against 1.25. With leave-one-out tuning the two are within 0.8–2.3× of each other from M ≈ 20 on.
 """
 
-# The same from Python: run the script of examples/ (from the repository root).
-import os
-import subprocess
-import sys
+# Run at build time: the quick mode as a user runs it (a subprocess from the repository root,
+# writing into a temporary folder); ``_reproduction.py``, next to this page in docs/gallery/
+# reproductions, prints the end of its log and draws the PNG figures it wrote.
+import _reproduction
 
-subprocess.run([sys.executable, "examples/spring_mass_damper.py", "--out", "out", "--quick"], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+_reproduction.run("spring_mass_damper", "--quick")
 
 # %%
 # The script, ``examples/spring_mass_damper.py``:

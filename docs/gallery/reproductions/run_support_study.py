@@ -4,8 +4,9 @@ Falling back to the prior away from the data
 
 .. note::
 
-   This reproduction is **not run when the documentation is built** (it takes from under a
-   minute in its ``--quick`` mode to many minutes); run it yourself as shown below.
+   The figures on this page are from the ``--quick`` mode, run when the documentation is built
+   (about 10 s on 2 cores); the command and the end of its log are shown below the code. The
+   numbers under **Measured** are from the full study, whose figures differ.
 
 A damped pendulum with a wrong g or no damping, data in a disc of radius R = 0.25 or 1 (M = 400, 5 seeds, with and without ``standardize``): is PIKE's error far from the data (3 and 6 data radii) bounded by the prior's? It compares the library defaults (``fallback="auto"``) with no fallback and with one shared length scale over a user grid.
 
@@ -25,12 +26,12 @@ A damped pendulum with a wrong g or no damping, data in a disc of radius R = 0.2
 **Measured** (full run, seed 0, from the README's "Measured results"): With the defaults PIKE's error at 3 and 6 data radii is at most 1.0× the prior's on every case and seed; without the fallback the same selection reaches 1.34×, and one wide shared length scale 13×. Inside the data the fallback changes PIKE's error by under 5 %.
 """
 
-# The same from Python: run the script of examples/ (from the repository root).
-import os
-import subprocess
-import sys
+# Run at build time: the quick mode as a user runs it (a subprocess from the repository root,
+# writing into a temporary folder); ``_reproduction.py``, next to this page in docs/gallery/
+# reproductions, prints the end of its log and draws the PNG figures it wrote.
+import _reproduction
 
-subprocess.run([sys.executable, "examples/support_study.py", "--out", "out", "--quick"], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+_reproduction.run("support_study", "--quick")
 
 # %%
 # The script, ``examples/support_study.py``:

@@ -4,8 +4,9 @@ H-step MPC on the tracking problem
 
 .. note::
 
-   This reproduction is **not run when the documentation is built** (it takes from under a
-   minute in its ``--quick`` mode to many minutes); run it yourself as shown below.
+   The figures on this page are from the ``--quick`` mode, run when the documentation is built
+   (about 10 s on 2 cores); the command and the end of its log are shown below the code. The
+   numbers under **Measured** are from the full study, whose figures differ.
 
 PIKE (M = 500, σ = 0.75, λ by leave-one-out) as the prediction model of an MPC with continuous inputs for horizons H in {1, 5, 10}, next to the one-step action-set controller on the same embedding, in the residual and the paper form.
 
@@ -25,12 +26,12 @@ PIKE (M = 500, σ = 0.75, λ by leave-one-out) as the prediction model of an MPC
 **Measured** (full run, seed 0, from the README's "Measured results"): E over 5 seeds, median [min, max], residual form: one-step action set 2.64 [2.06, 3.67]; H = 5 0.283 [0.275, 0.307]; H = 10 0.283 [0.273, 0.313]. The H = 10 MPC on the prior alone gets 0.288, on the oracle 0.272.
 """
 
-# The same from Python: run the script of examples/ (from the repository root).
-import os
-import subprocess
-import sys
+# Run at build time: the quick mode as a user runs it (a subprocess from the repository root,
+# writing into a temporary folder); ``_reproduction.py``, next to this page in docs/gallery/
+# reproductions, prints the end of its log and draws the PNG figures it wrote.
+import _reproduction
 
-subprocess.run([sys.executable, "examples/unicycle_mpc.py", "--out", "out", "--quick"], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+_reproduction.run("unicycle_mpc", "--quick")
 
 # %%
 # The script, ``examples/unicycle_mpc.py``:
