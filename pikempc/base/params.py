@@ -23,7 +23,18 @@ class Parameters:
         return [p.name for p in list(signature.parameters.values())[1:] if p.kind not in skip]
 
     def get_params(self, deep: bool = False) -> dict[str, Any]:
-        """The constructor arguments, by name (``deep`` is accepted for scikit-learn and ignored: nested objects are returned as they are)."""
+        """The constructor arguments, by name.
+
+        Parameters
+        ----------
+        deep : bool, default False
+            Accepted for scikit-learn and ignored: nested objects (e.g. kernels) are returned as they are.
+
+        Returns
+        -------
+        dict
+            ``{name: value}`` for every constructor argument; ``type(self)(**params)`` is an unfitted copy.
+        """
         params = {}
         for name in self._param_names():
             try:
@@ -36,7 +47,18 @@ class Parameters:
         return params
 
     def set_params(self, **params: Any) -> Any:
-        """Set constructor arguments and return ``self``; an unknown name is a TypeError."""
+        """Set constructor arguments (learned state is kept until the next fit).
+
+        Parameters
+        ----------
+        **params
+            ``name=value`` for constructor arguments; the new values are validated by building
+            an unfitted copy first, and an unknown name is a TypeError.
+
+        Returns
+        -------
+        self
+        """
         known = self._param_names()
         unknown = sorted(set(params) - set(known))
         if unknown:

@@ -86,23 +86,60 @@ class Kernel(Parameters, ABC):
 
     @abstractmethod
     def evaluate(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-        """Like calling the kernel, without validation: ``a``, ``b`` are finite float arrays (n, d).
+        """Like calling the kernel, without validation (for hot paths whose arrays are already checked).
 
-        For hot paths whose arrays are already checked (an embedding's own samples).
+        Parameters
+        ----------
+        a : ndarray of shape (n_a, d)
+            Finite float samples (rows).
+        b : ndarray of shape (n_b, d), optional
+            Finite float samples; None: ``a`` itself.
+
+        Returns
+        -------
+        ndarray of shape (n_a, n_b)
+            The cross-Gram matrix ``k(a_i, b_j)``.
         """
 
     def gram(self, a: np.ndarray) -> np.ndarray:
-        """Gram matrix of ``a``, shape (n, n): symmetric (to rounding) and positive semi-definite."""
+        """Gram matrix of ``a``: symmetric (to rounding) and positive semi-definite.
+
+        Parameters
+        ----------
+        a : array_like of shape (n, d)
+
+        Returns
+        -------
+        ndarray of shape (n, n)
+        """
         return self(a)
 
     def diag(self, a: np.ndarray) -> np.ndarray:
-        """Diagonal ``k(a_i, a_i)`` of the Gram of ``a`` (n, d) without forming it: shape (n,)."""
+        """Diagonal ``k(a_i, a_i)`` of the Gram of ``a``, without forming the Gram.
+
+        Parameters
+        ----------
+        a : array_like of shape (n, d)
+
+        Returns
+        -------
+        ndarray of shape (n,)
+        """
         return self.evaluate_diag(as_samples(a, "a"))
 
     def evaluate_diag(self, a: np.ndarray) -> np.ndarray:
         """Like :meth:`diag`, without validation.
 
         The default evaluates the kernel one sample at a time; subclasses override it.
+
+        Parameters
+        ----------
+        a : ndarray of shape (n, d)
+            Finite float samples (rows).
+
+        Returns
+        -------
+        ndarray of shape (n,)
         """
         return np.array([self.evaluate(a[i : i + 1])[0, 0] for i in range(a.shape[0])], dtype=np.float64)
 
@@ -117,6 +154,10 @@ class Kernel(Parameters, ABC):
         centres : array_like of shape (n_centres, d)
             Numeric centres (samples are rows).
         z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.SX or casadi.MX of shape (n_centres, 1)
         """
 
     def symbolic_diag(self, z: Any) -> Any:
@@ -124,6 +165,19 @@ class Kernel(Parameters, ABC):
 
         Needed by the symbolic form of an embedding's fallback to its prior (the data support
         divides by it). The default raises; stationary kernels return their constant.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.SX or casadi.MX of shape (1, 1)
+
+        Raises
+        ------
+        NotImplementedError
+            Unless the kernel defines it.
         """
         raise NotImplementedError(
             f"{type(self).__name__} defines no symbolic_diag(z) (the kernel's k(z, z) on a CasADi column), which the "
@@ -172,6 +226,15 @@ class Kernel(Parameters, ABC):
         The new arguments are validated by the constructor first, so an invalid value leaves
         the kernel unchanged. Prefer :meth:`with_hyperparameters`, which returns a new kernel:
         a kernel may be shared (by both factors of a product, or by a fitted embedding).
+
+        Parameters
+        ----------
+        **params
+            ``name=value`` for constructor arguments.
+
+        Returns
+        -------
+        self
 
         Raises
         ------

@@ -65,7 +65,18 @@ class GaussianKernel(Kernel):
         return (Hyperparameter("length_scale", self.length_scale, LENGTH_SCALE_BOUNDS),)
 
     def length_scales(self, d: int) -> np.ndarray:
-        """The length scale of each of ``d`` dimensions, shape (d,)."""
+        """The length scale of each of ``d`` dimensions.
+
+        Parameters
+        ----------
+        d : int
+            The number of dimensions; a per-dimension ``length_scale`` must have ``d`` entries.
+
+        Returns
+        -------
+        ndarray of shape (d,)
+            A read-only view.
+        """
         ell = self.length_scale
         if ell.ndim == 1 and ell.shape[0] != d:
             raise ValidationError(f"length_scale: expected {d} entries (one per dimension), got {ell.shape[0]}")
@@ -95,12 +106,30 @@ class GaussianKernel(Kernel):
         return np.exp(out, out=out)
 
     def evaluate_diag(self, a: np.ndarray) -> np.ndarray:
-        """Ones, shape (n,)."""
+        """Ones: ``k(a_i, a_i) = 1``.
+
+        Parameters
+        ----------
+        a : ndarray of shape (n, d)
+
+        Returns
+        -------
+        ndarray of shape (n,)
+        """
         self.length_scales(a.shape[1])  # the same dimension check as evaluate
         return np.ones(a.shape[0])
 
     def symbolic_diag(self, z: Any) -> Any:
-        """``k(z, z) = 1``."""
+        """``k(z, z) = 1``.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.DM of shape (1, 1)
+        """
         return ca.DM.ones(1, 1)
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
@@ -112,6 +141,15 @@ class GaussianKernel(Kernel):
         differences ``C_i - v`` (for SX; for MX one product node instead of elementwise ones).
         When the mean of the centres lies more than 10 length scales from the origin, both are
         first shifted by it (``C_i - m``, ``v - m``), so that the expansion does not cancel.
+
+        Parameters
+        ----------
+        centres : array_like of shape (n_centres, d)
+        z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.SX or casadi.MX of shape (n_centres, 1)
         """
         centres = as_samples(centres, "centres")
         n, d = centres.shape
@@ -185,7 +223,13 @@ class ProductKernel(Kernel):
         )
 
     def shared_hyperparameter_names(self) -> list[str]:
-        """Unprefixed names :meth:`with_hyperparameters` sets on every factor accepting them."""
+        """Unprefixed names :meth:`with_hyperparameters` sets on every factor accepting them.
+
+        Returns
+        -------
+        list of str
+            Sorted, e.g. ``["length_scale"]`` for two Gaussian factors.
+        """
         return sorted({name for factor in (self.first, self.second) for name in _accepted(factor) if "__" not in name})
 
     def with_hyperparameters(self, **values: Any) -> ProductKernel:
@@ -197,6 +241,11 @@ class ProductKernel(Kernel):
             A prefixed name (``first__length_scale=0.5``) sets one factor's hyperparameter; a
             shared unprefixed name (``length_scale=0.5``) sets it on every factor that accepts
             it. For its factor a prefixed name takes precedence over the shared one.
+
+        Returns
+        -------
+        ProductKernel
+            A new kernel (its factors rebuilt where they change); this one is unchanged.
 
         Raises
         ------
@@ -249,7 +298,17 @@ class ProductKernel(Kernel):
 
         ``K_first = first(a[:, :split], b[:, :split])`` and ``K_second`` likewise on the
         remaining columns; their elementwise product is the kernel. Unvalidated, like
-        :meth:`evaluate`; ``b=None`` gives the factors' Grams of ``a``.
+        :meth:`evaluate`.
+
+        Parameters
+        ----------
+        a : ndarray of shape (n_a, d)
+        b : ndarray of shape (n_b, d), optional
+            None: the factors' Grams of ``a``.
+
+        Returns
+        -------
+        tuple of two ndarray of shape (n_a, n_b)
         """
         self._check_dim(a.shape[1])
         s = self.split
@@ -268,7 +327,16 @@ class ProductKernel(Kernel):
         return out
 
     def evaluate_diag(self, a: np.ndarray) -> np.ndarray:
-        """The product of the factors' diagonals on the split columns, shape (n,)."""
+        """The product of the factors' diagonals on the split columns.
+
+        Parameters
+        ----------
+        a : ndarray of shape (n, d)
+
+        Returns
+        -------
+        ndarray of shape (n,)
+        """
         self._check_dim(a.shape[1])
         s = self.split
         return self.first.evaluate_diag(a[:, :s]) * self.second.evaluate_diag(a[:, s:])
@@ -276,7 +344,16 @@ class ProductKernel(Kernel):
     # -- symbolic ------------------------------------------------------------------------------
 
     def symbolic_diag(self, z: Any) -> Any:
-        """The product of the factors' ``k(z, z)`` on the split rows of ``z``."""
+        """The product of the factors' ``k(z, z)`` on the split rows of ``z``.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.SX, casadi.MX or casadi.DM of shape (1, 1)
+        """
         return self.first.symbolic_diag(z[: self.split]) * self.second.symbolic_diag(z[self.split :])
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
@@ -284,6 +361,15 @@ class ProductKernel(Kernel):
 
         Two Gaussian factors are fused into one Gaussian (one exponential per centre); other
         factors are evaluated symbolically on their columns and multiplied.
+
+        Parameters
+        ----------
+        centres : array_like of shape (n_centres, d)
+        z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.SX or casadi.MX of shape (n_centres, 1)
         """
         centres = as_samples(centres, "centres")
         n, d = centres.shape

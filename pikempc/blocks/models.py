@@ -37,7 +37,17 @@ def parameter_defaults(parameters: Mapping[str, float] | None) -> dict[str, floa
 
 
 class Signature:
-    """Names of the states, inputs and parameters of a model, with parameter defaults."""
+    """Names of the states, inputs and parameters of a model, with parameter defaults.
+
+    Parameters
+    ----------
+    states : int or sequence of str
+        State names, or their number (named ``x0``, ``x1``, ...); at least one.
+    inputs : int or sequence of str, default ()
+        Input names, or their number (``u0``, ...); empty for an autonomous model.
+    parameters : mapping of str to float, optional
+        Parameter names and their default values, in declaration order.
+    """
 
     def __init__(
         self,
@@ -69,7 +79,17 @@ class Signature:
         return len(self.parameters)
 
     def parameter_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Parameter values in declaration order, shape (n_parameters,), with ``overrides`` applied."""
+        """Parameter values in declaration order, with ``overrides`` applied.
+
+        Parameters
+        ----------
+        overrides : mapping of str to float, optional
+            Values replacing the defaults of the named parameters (an unknown name is a ValidationError).
+
+        Returns
+        -------
+        ndarray of shape (n_parameters,)
+        """
         values = dict(self.parameters)
         for name, value in (overrides or {}).items():
             if name not in values:
@@ -81,7 +101,17 @@ class Signature:
         return np.array(list(values.values()), dtype=np.float64)
 
     def with_parameters(self, overrides: Mapping[str, float]) -> "Signature":
-        """A copy whose parameter defaults are replaced by ``overrides``."""
+        """A copy whose parameter defaults are replaced by ``overrides``.
+
+        Parameters
+        ----------
+        overrides : mapping of str to float
+            New defaults of some parameters (an unknown name is a TypeError).
+
+        Returns
+        -------
+        Signature
+        """
         unknown = sorted(set(overrides) - set(self.parameters))
         if unknown:
             raise TypeError(
@@ -178,7 +208,26 @@ class ContinuousModel(NamedDimensions):
     ) -> "ContinuousModel":
         """Build a model from a CasADi expression ``xdot`` of the symbols ``t, x, u, p``.
 
-        ``parameters`` gives the names and defaults of the entries of ``p`` in order.
+        Parameters
+        ----------
+        xdot : casadi.SX or casadi.MX
+            The right-hand side, a column of the same length as ``x``.
+        x : casadi.SX or casadi.MX
+            The state symbol (a column).
+        u, p : casadi.SX or casadi.MX, optional
+            The input and parameter symbols (columns); None: no inputs, no parameters.
+        t : casadi.SX or casadi.MX, optional
+            The time symbol; None for a time-invariant ``xdot``.
+        states, inputs : sequence of str, optional
+            Names of the entries of ``x`` and ``u``; default ``x0, x1, ...`` and ``u0, ...``.
+        parameters : mapping of str to float, optional
+            Names and defaults of the entries of ``p``, in order (one per entry).
+        name : str, default "model"
+            Name of the model and of its CasADi functions.
+
+        Returns
+        -------
+        ContinuousModel
         """
         u = ca.SX(0, 1) if u is None else u
         p = ca.SX(0, 1) if p is None else p
@@ -202,7 +251,18 @@ class ContinuousModel(NamedDimensions):
         )
 
     def with_parameters(self, **overrides: float) -> "ContinuousModel":
-        """The same right-hand side with other parameter defaults (e.g. a wrong prior)."""
+        """The same right-hand side with other parameter defaults (e.g. a wrong prior).
+
+        Parameters
+        ----------
+        **overrides : float
+            ``name=value`` for parameters of the model (an unknown name is a TypeError).
+
+        Returns
+        -------
+        ContinuousModel
+            A new model; this one is unchanged.
+        """
         return self._from_function(self.function, self.signature.with_parameters(overrides), self.name)
 
     @classmethod

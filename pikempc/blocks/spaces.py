@@ -33,6 +33,12 @@ class InputBox:
     An unbounded dimension can be used by the continuous controllers and MPC, but not by
     :meth:`grid` or :meth:`sample` (they need finite bounds; pass ``low`` / ``high`` to ``grid``).
 
+    Parameters
+    ----------
+    low, high : array_like of shape (n_inputs,)
+        Lower and upper bounds, ``low <= high`` in every dimension; ``-inf`` / ``inf`` leave a
+        dimension unbounded below / above (never NaN).
+
     Examples
     --------
     >>> box = InputBox([0.2, -10.1], [1.5, 10.1])
@@ -56,7 +62,25 @@ class InputBox:
     def coerce(cls, value: Any, name: str = "box", n_inputs: int | None = None) -> "InputBox | None":
         """``value`` as an InputBox: an InputBox, a pair ``(low, high)``, or None (returned as None).
 
-        Raises ``TypeError`` for anything else and ``ShapeError`` when ``n_inputs`` is given and differs.
+        Parameters
+        ----------
+        value : InputBox, pair of array_like, or None
+        name : str, default "box"
+            The argument's name in error messages.
+        n_inputs : int, optional
+            The number of inputs the box must have.
+
+        Returns
+        -------
+        InputBox or None
+            ``value`` itself if it is an InputBox, a new one from a pair, None for None.
+
+        Raises
+        ------
+        TypeError
+            For anything else.
+        ShapeError
+            When ``n_inputs`` is given and the box has another number of inputs.
         """
         if value is None:
             return None
@@ -82,18 +106,54 @@ class InputBox:
         return f"InputBox(low={self.low.tolist()}, high={self.high.tolist()})"
 
     def contains(self, u: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-        """Boolean array of shape (n,) telling which rows of ``u`` lie in the box."""
+        """Which rows of ``u`` lie in the box.
+
+        Parameters
+        ----------
+        u : array_like of shape (n, n_inputs) or (n_inputs,)
+        tol : float, default 1e-12
+            How far outside a bound a value may lie and still count as inside.
+
+        Returns
+        -------
+        ndarray of bool, shape (n,)
+        """
         u = as_samples(u, "u", n_dim=self.n_inputs, allow_1d="point")
         return np.all((u >= self.low - tol) & (u <= self.high + tol), axis=1)
 
     def sample(self, n: int, rng: int | np.random.Generator | None = None) -> np.ndarray:
-        """``n`` inputs drawn uniformly from the box, shape (n, n_inputs)."""
+        """``n`` inputs drawn uniformly from the box (every bound must be finite).
+
+        Parameters
+        ----------
+        n : int
+            The number of inputs, ``n >= 0``.
+        rng : int, numpy.random.Generator or None
+            Seed or generator (``numpy.random.default_rng(rng)``).
+
+        Returns
+        -------
+        ndarray of shape (n, n_inputs)
+        """
         n = as_int(n, "n", description="a non-negative integer number of samples")
         self._require_bounded(self.low, self.high, "InputBox.sample", "sample from a bounded InputBox")
         return np.random.default_rng(rng).uniform(self.low, self.high, size=(n, self.n_inputs))
 
     def grid(self, counts: Sequence[int], low: Sequence[float] | None = None, high: Sequence[float] | None = None) -> "ActionSet":
-        """A regular grid of actions, ``counts[i]`` points per dimension, over the box or a sub-box."""
+        """A regular grid of actions over the box or a sub-box.
+
+        Parameters
+        ----------
+        counts : sequence of int
+            Points per dimension (one entry per input), bounds included.
+        low, high : array_like of shape (n_inputs,), optional
+            The bounds of the grid, finite; default the box's (which must then be finite).
+
+        Returns
+        -------
+        ActionSet
+            The ``prod(counts)`` grid points (the last input varying fastest), checked against this box.
+        """
         lo = self.low if low is None else np.asarray(low, dtype=float)
         hi = self.high if high is None else np.asarray(high, dtype=float)
         if len(counts) != self.n_inputs:
@@ -104,7 +164,15 @@ class InputBox:
 
 
 class ActionSet:
-    """A finite set of P actions, array of shape (P, n_inputs), optionally checked against a box."""
+    """A finite set of P actions, array of shape (P, n_inputs), optionally checked against a box.
+
+    Parameters
+    ----------
+    actions : array_like of shape (P, n_inputs)
+        At least one action, one per row.
+    box : InputBox, optional
+        Every action must lie in it; it is kept as ``box`` (the continuous controllers use it).
+    """
 
     def __init__(self, actions: np.ndarray, *, box: InputBox | None = None) -> None:
         actions = as_samples(actions, "actions", n_dim=None if box is None else box.n_inputs)

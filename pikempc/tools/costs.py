@@ -70,9 +70,8 @@ class Cost:
         return f"{type(self).__name__}({self.name!r}, n_reference={self.n_reference})"
 
     def __getstate__(self) -> dict[str, Any]:
-        """Pickle state: the batched and derivative caches are dropped (rebuilt lazily). An
-        expression that does not pickle (a lambda or a nested function) is replaced by the CasADi Function built
-        from it when exactly one output width was built (then the unpickled cost has that width)."""
+        """Pickle state: the caches dropped (rebuilt lazily); an expression that does not pickle (a lambda or a nested
+        function) replaced by its CasADi Function when exactly one output width was built (the unpickled cost has that width)."""
         state = {**vars(self), "_batch": {}, "_gradient_batch": {}, "_derivatives": {}}
         local = "<" in getattr(self.expression, "__qualname__", "")  # a lambda or a nested function
         if local and not isinstance(self.expression, ca.Function) and len(self._functions) == 1:
@@ -85,7 +84,18 @@ class Cost:
         return True
 
     def function(self, n_outputs: int) -> ca.Function:
-        """``(y, reference) -> c`` for columns of ``n_outputs`` and ``n_reference`` entries (built once)."""
+        """The cost as a CasADi Function, built once per output width (a :class:`NumericCost` raises TypeError).
+
+        Parameters
+        ----------
+        n_outputs : int
+            The number of entries of ``y``.
+
+        Returns
+        -------
+        casadi.Function
+            ``(y, reference) -> c`` on columns of ``n_outputs`` and ``n_reference`` entries.
+        """
         if n_outputs not in self._functions:
             y, reference = ca.SX.sym("y", n_outputs), ca.SX.sym("reference", self.n_reference)
             value = self._call(y, reference, n_outputs)
@@ -108,14 +118,33 @@ class Cost:
             ) from None
 
     def symbolic(self, y: Any, reference: Any) -> Any:
-        """The cost on CasADi columns (or numeric vectors) ``y`` and ``reference``."""
+        """The cost on CasADi columns (or numeric vectors) ``y`` and ``reference``.
+
+        Parameters
+        ----------
+        y, reference : casadi.SX, casadi.MX or array_like, columns of n_outputs and n_reference entries
+
+        Returns
+        -------
+        casadi.SX, casadi.MX or casadi.DM
+            A scalar.
+        """
         return self.function(int(y.shape[0]))(y, reference)
 
     def values(self, Y: np.ndarray, reference: np.ndarray, finite: bool = True) -> np.ndarray:
-        """The cost of every row of ``Y`` (n, n_outputs) against ``reference`` (n_reference,): shape (n,).
+        """The cost of every row of ``Y`` against one reference.
 
-        ``finite=True`` (costs on samples) raises :class:`~pikempc.NonFiniteError` on NaN or inf;
-        ``finite=False`` (costs of predicted next states in a control step) returns them.
+        Parameters
+        ----------
+        Y : ndarray of shape (n, n_outputs)
+        reference : ndarray of shape (n_reference,)
+        finite : bool, default True
+            True (costs on samples): NaN or inf raise :class:`~pikempc.NonFiniteError`. False
+            (costs of predicted next states in a control step): they are returned.
+
+        Returns
+        -------
+        ndarray of shape (n,)
         """
         n_outputs = Y.shape[1]
         if n_outputs not in self._batch:
@@ -126,8 +155,7 @@ class Cost:
         return values
 
     def _derivative(self, n_outputs: int) -> tuple[ca.Function, np.ndarray | None, ca.Function]:
-        """The gradient Function ``(y, reference) -> dc/dy``, the Hessian in y if it is constant, and
-        the Hessian Function ``(y, reference) -> d^2c/dy^2``."""
+        """The gradient Function ``(y, reference) -> dc/dy``, the Hessian in y if constant, the Hessian Function."""
         if n_outputs not in self._derivatives:
             f = self.function(n_outputs)
             y, reference = ca.SX.sym("y", n_outputs), ca.SX.sym("reference", self.n_reference)
@@ -142,36 +170,96 @@ class Cost:
         return self._derivatives[n_outputs]
 
     def hessian(self, n_outputs: int) -> np.ndarray | None:
-        """The Hessian ``d^2 c / dy^2`` (n_outputs, n_outputs) when it is constant (c quadratic in y), else None."""
+        """The Hessian ``d^2 c / dy^2`` when it is constant (c quadratic in y), detected symbolically.
+
+        Parameters
+        ----------
+        n_outputs : int
+            The number of entries of ``y``.
+
+        Returns
+        -------
+        ndarray of shape (n_outputs, n_outputs) or None
+            None when the Hessian depends on ``y`` or the reference (always for a :class:`NumericCost`).
+        """
         return self._derivative(n_outputs)[1]
 
     def active_outputs(self, n_outputs: int) -> np.ndarray:
-        """The outputs the cost depends on (structurally), sorted indices."""
+        """The outputs the cost depends on (structurally).
+
+        Parameters
+        ----------
+        n_outputs : int
+            The number of entries of ``y``.
+
+        Returns
+        -------
+        ndarray of int
+            Sorted indices into ``y`` (all of them for a :class:`NumericCost`).
+        """
         f = self.function(n_outputs)
         y, reference = ca.SX.sym("y", n_outputs), ca.SX.sym("reference", self.n_reference)
         return np.flatnonzero(ca.which_depends(f(y, reference), y, 1, False))
 
     def gradient(self, y: Any, reference: Any) -> Any:
-        """``dc/dy`` on CasADi columns (or numeric vectors) ``y`` and ``reference``: a column."""
+        """The gradient ``dc/dy`` on CasADi columns (or numeric vectors) ``y`` and ``reference``.
+
+        Parameters
+        ----------
+        y, reference : casadi.SX, casadi.MX or array_like, columns of n_outputs and n_reference entries
+
+        Returns
+        -------
+        casadi.SX, casadi.MX or casadi.DM of shape (n_outputs, 1)
+        """
         return self._derivative(int(y.shape[0]))[0](y, reference)
 
     def hessian_expression(self, y: Any, reference: Any) -> Any:
-        """``d^2c/dy^2`` on CasADi columns (or numeric vectors): (n_outputs, n_outputs)."""
+        """The Hessian ``d^2c/dy^2`` on CasADi columns (or numeric vectors) ``y`` and ``reference``.
+
+        Parameters
+        ----------
+        y, reference : casadi.SX, casadi.MX or array_like, columns of n_outputs and n_reference entries
+
+        Returns
+        -------
+        casadi.SX, casadi.MX or casadi.DM of shape (n_outputs, n_outputs)
+        """
         return self._derivative(int(y.shape[0]))[2](y, reference)
 
     def gradient_values(self, Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """``dc/dy`` at every row of ``Y`` (n, n_outputs): shape (n, n_outputs)."""
+        """The gradient ``dc/dy`` at every row of ``Y``, for one reference.
+
+        Parameters
+        ----------
+        Y : ndarray of shape (n, n_outputs)
+        reference : ndarray of shape (n_reference,)
+
+        Returns
+        -------
+        ndarray of shape (n, n_outputs)
+        """
         n_outputs = Y.shape[1]
         if n_outputs not in self._gradient_batch:
             self._gradient_batch[n_outputs] = BatchFunction(self._derivative(n_outputs)[0])
         return self._gradient_batch[n_outputs](Y, np.asarray(reference, dtype=np.float64).reshape(1, -1))
 
     def check_outputs(self, n_outputs: int) -> None:
-        """Raise a clear error unless the cost applies to next states of ``n_outputs`` entries."""
+        """Raise a clear error unless the cost applies to next states of ``n_outputs`` entries.
+
+        Parameters
+        ----------
+        n_outputs : int
+        """
         self.function(n_outputs)
 
     def check_on(self, Y: np.ndarray) -> None:
-        """Raise a clear error unless the cost applies to the rows of ``Y`` (e.g. an embedding's samples)."""
+        """Raise a clear error unless the cost applies to the rows of ``Y`` (e.g. an embedding's samples).
+
+        Parameters
+        ----------
+        Y : ndarray of shape (n, n_outputs)
+        """
         self.check_outputs(Y.shape[1])
 
 
@@ -180,6 +268,16 @@ class NumericCost(Cost):
 
     Accepted where a numeric cost was accepted before (the action-set controller,
     :meth:`~pikempc.KernelEmbedding.expectation`); it has no CasADi form.
+
+    Parameters
+    ----------
+    function : callable
+        ``function(Y, reference) -> (n,)`` on an array Y of shape (n, n_outputs) and a
+        reference of shape (n_reference,).
+    n_reference : int, default 0
+        Width of the reference (0: the cost takes none).
+    name : str, default "cost"
+        Used in error messages.
     """
 
     def __init__(self, function: Callable[[np.ndarray, np.ndarray], Any], *, n_reference: int = 0, name: str = "cost") -> None:
@@ -304,9 +402,8 @@ def evaluate_cost(
 ) -> np.ndarray:
     """A numeric ``cost(Y, reference)`` checked to have one value per row: shape (n,).
 
-    With ``finite=True`` (sample costs) non-finite values raise :class:`~pikempc.NonFiniteError`;
-    with ``finite=False`` (costs of predicted next states inside a control step) they are
-    returned, for the controller to report and fall back on.
+    With ``finite=True`` (sample costs) non-finite values raise :class:`~pikempc.NonFiniteError`; with
+    ``finite=False`` (predicted next states in a control step) they are returned, for the controller to handle.
     """
     n = Y.shape[0]
     try:

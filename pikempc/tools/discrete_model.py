@@ -60,7 +60,25 @@ class DiscreteModel(NamedDimensions):
     ) -> "DiscreteModel":
         """A discrete model from ``step(x, u, p) -> x_next`` called once on CasADi symbols.
 
-        ``x`` and ``u`` are SX columns, ``p`` a dict of named scalar symbols.
+        Parameters
+        ----------
+        step : callable
+            ``step(x, u, p) -> x_next``: ``x`` and ``u`` are SX columns, ``p`` a dict of named
+            scalar symbols; it returns a column of n_states entries (a list is accepted).
+        states : int or sequence of str
+            State names (or their number).
+        inputs : int or sequence of str, default ()
+            Input names; empty for an autonomous model.
+        parameters : mapping of str to float, optional
+            Parameter names and their default values.
+        dt : float, optional
+            The sampling time, recorded (None: unknown).
+        name : str, default "model"
+            Name of the model and of its CasADi step.
+
+        Returns
+        -------
+        DiscreteModel
         """
         if not callable(step):
             raise TypeError(f"step: expected a callable (x, u, p) -> x_next, got {type(step).__name__}")
@@ -77,8 +95,14 @@ class DiscreteModel(NamedDimensions):
         )
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """The model as JSON metadata (names, parameter defaults, dt, name) and its step serialised by CasADi
-        (``casadi.Function.serialize``, as bytes), for :func:`pikempc.save`.
+        """The model as JSON metadata and its step serialised by CasADi, for :func:`pikempc.save`.
+
+        Returns
+        -------
+        meta : dict
+            Name, dt, state and input names, parameter defaults (JSON-friendly).
+        arrays : dict of str to ndarray
+            ``{"function": ...}``: the ``casadi.Function.serialize`` text as bytes (uint8).
 
         Raises
         ------
@@ -96,17 +120,53 @@ class DiscreteModel(NamedDimensions):
 
     @classmethod
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "DiscreteModel":
-        """The model :meth:`to_arrays` gave (its step deserialised: ``casadi.Function.deserialize``)."""
+        """The model :meth:`to_arrays` gave (its step deserialised: ``casadi.Function.deserialize``).
+
+        Parameters
+        ----------
+        meta, arrays : dict
+            The two parts :meth:`to_arrays` returns.
+
+        Returns
+        -------
+        DiscreteModel
+        """
         step = ca.Function.deserialize(arrays["function"].tobytes().decode("utf-8"))
         signature = Signature(meta["states"], inputs=meta["inputs"], parameters=meta["parameters"])
         return cls(step, signature=signature, dt=meta["dt"], name=meta["name"])
 
     def with_parameters(self, **overrides: float) -> "DiscreteModel":
-        """The same step with other parameter defaults (e.g. a wrong prior)."""
+        """The same step with other parameter defaults (e.g. a wrong prior).
+
+        Parameters
+        ----------
+        **overrides : float
+            ``name=value`` for parameters of the model (an unknown name is a TypeError).
+
+        Returns
+        -------
+        DiscreteModel
+            A new model; this one is unchanged.
+        """
         return DiscreteModel(self.function, signature=self.signature.with_parameters(overrides), dt=self.dt, name=self.name)
 
     def symbolic(self, x: Any, u: Any = None, p: Any = None) -> Any:
-        """The step applied to CasADi symbols; ``p=None`` uses the default parameters."""
+        """The step applied to CasADi symbols (or numeric columns).
+
+        Parameters
+        ----------
+        x : casadi.SX, casadi.MX or array_like
+            A column of n_states entries.
+        u : casadi.SX, casadi.MX or array_like, optional
+            A column of n_inputs entries; None for an autonomous model.
+        p : casadi.SX, casadi.MX or array_like, optional
+            A column of n_parameters entries; None: the default parameters.
+
+        Returns
+        -------
+        casadi.SX, casadi.MX or casadi.DM
+            ``x_next``, a column of n_states entries.
+        """
         u = ca.DM(0, 1) if u is None else u
         p = ca.DM(self.signature.parameter_vector()) if p is None else p
         return self.function(x, u, p)
@@ -156,10 +216,20 @@ class DiscreteModel(NamedDimensions):
         return u
 
     def rollout(self, x0: Any, n_steps: int | None = None, inputs: Any = None) -> np.ndarray:
-        """Trajectories from each row of ``x0``: array of shape (n, n_steps + 1, n_states).
+        """Trajectories from each row of ``x0``.
 
-        ``inputs`` has shape (n_steps, n_inputs) (shared by all rows) or (n, n_steps, n_inputs);
-        autonomous models take ``n_steps`` instead.
+        Parameters
+        ----------
+        x0 : array_like of shape (n, n_states) or (n_states,)
+        n_steps : int, optional
+            The number of steps: needed by an autonomous model, else checked against ``inputs``.
+        inputs : array_like of shape (n_steps, n_inputs) or (n, n_steps, n_inputs), optional
+            The inputs of every step, shared by all rows or one sequence per row.
+
+        Returns
+        -------
+        ndarray of shape (n, n_steps + 1, n_states)
+            ``[:, 0]`` is ``x0``.
         """
         x = as_samples(x0, "x0", n_dim=self.n_states, allow_1d="point")
         steps = input_sequence(inputs, x.shape[0], self.n_inputs, n_steps)
