@@ -103,7 +103,13 @@ def _run_one(function: Callable[..., Any], config: dict[str, Any], blas_threads:
 
 @dataclass
 class StudyTable:
-    """The records of a study, one row per configuration (the configuration's keys, then the record's)."""
+    """The records of a study, one row per configuration (the configuration's keys, then the record's).
+
+    Parameters
+    ----------
+    rows : list of dict
+        One dict per configuration, in configuration order.
+    """
 
     rows: list[dict[str, Any]]
 
@@ -114,17 +120,48 @@ class StudyTable:
         return iter(self.rows)
 
     def column(self, name: str) -> list[Any]:
-        """One column over the rows."""
+        """One column over the rows.
+
+        Parameters
+        ----------
+        name : str
+            A key of the rows.
+
+        Returns
+        -------
+        list
+            The value of ``name`` in every row (None where a row lacks it).
+        """
         return [row.get(name) for row in self.rows]
 
     def to_json(self, path: str | Path) -> Path:
-        """Write the rows as a JSON list; returns the path."""
+        """Write the rows as a JSON list.
+
+        Parameters
+        ----------
+        path : str or Path
+
+        Returns
+        -------
+        Path
+            The path written.
+        """
         path = Path(path)
         path.write_text(json.dumps(self.rows, indent=1, default=_jsonable))
         return path
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write the rows as CSV (non-scalar values JSON-encoded); returns the path."""
+        """Write the rows as CSV, one column per key of any row (non-scalar values JSON-encoded).
+
+        Parameters
+        ----------
+        path : str or Path
+
+        Returns
+        -------
+        Path
+            The path written.
+        """
         path = Path(path)
         names = list(dict.fromkeys(k for row in self.rows for k in row))
         with path.open("w", newline="") as f:
@@ -211,6 +248,11 @@ class Study:
             A progress bar (tqdm) of the completed configurations.
         blas_threads : int, default 1
             BLAS threads inside every task.
+
+        Returns
+        -------
+        StudyTable
+            One row per configuration, in configuration order (cached records included).
         """
         if executor not in EXECUTORS:
             raise ValidationError(f"executor: expected one of {list(EXECUTORS)}, got {executor!r}")

@@ -138,7 +138,20 @@ class ActionSetController(ControllerBase):
         return f"ActionSetController({type(self.values).__name__}, n_actions={self.n_actions}, {mode}, constraints={len(self.constraints)})"
 
     def action_costs(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Expected cost of every action, shape (P,), for validated ``x`` and ``reference``."""
+        """Expected cost of every action, from the controller's action values.
+
+        Parameters
+        ----------
+        x : ndarray of shape (n_states,)
+            The current state, already validated.
+        reference : ndarray of shape (n_reference,)
+            The cost's reference at this step, already validated.
+
+        Returns
+        -------
+        ndarray of shape (P,)
+            One cost per action; NaN or inf where the model (or prior) is undefined at ``x``.
+        """
         return self.values.values(x, reference)
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:

@@ -96,7 +96,21 @@ class ExpectationConstraint:
         object.__setattr__(self, "upper", upper)
 
     def expectation_cost(self, n_outputs: int, n_reference: int) -> Cost:
-        """``g`` as a numeric Cost, taking the controller's reference when :attr:`uses_reference`."""
+        """``g`` as a numeric Cost, taking the controller's reference when :attr:`uses_reference`.
+
+        Parameters
+        ----------
+        n_outputs : int
+            The embedding's number of outputs (unused here: ``g`` is numeric and vectorised).
+        n_reference : int
+            The length of the controller's reference vector.
+
+        Returns
+        -------
+        Cost
+            A numeric cost ``(Y, reference) -> (n,)`` with ``n_reference`` reference entries
+            (0 when ``uses_reference`` is False).
+        """
         return as_cost(self.function, n_reference if self.uses_reference else 0, numeric=True)
 
 
@@ -205,11 +219,40 @@ class ChanceConstraint:
         return False
 
     def expectation_cost(self, n_outputs: int, n_reference: int = 0) -> Cost:
-        """The exact indicator of the set as a Cost (what the action-set LP embeds)."""
+        """The exact indicator of the set as a Cost (what the action-set LP embeds).
+
+        Parameters
+        ----------
+        n_outputs : int
+            The embedding's number of outputs (the length of the column the signed distance takes).
+        n_reference : int, default 0
+            Ignored: a chance constraint takes no reference.
+
+        Returns
+        -------
+        NumericCost
+            ``1{y in A}``, from the indicator or from ``1{d(y) > 0}``.
+        """
         return self.indicator_cost(None if self.indicator is not None else self.distance_function(n_outputs))
 
     def distance_function(self, n_states: int) -> ca.Function:
-        """``d`` as a Function (y) -> scalar."""
+        """The signed distance ``d`` as a CasADi Function.
+
+        Parameters
+        ----------
+        n_states : int
+            The length of the column ``y`` it takes (the embedding's outputs).
+
+        Returns
+        -------
+        casadi.Function
+            ``(y) -> d(y)``, a scalar.
+
+        Raises
+        ------
+        ValidationError
+            For a chance constraint given by a numeric indicator (no signed distance).
+        """
         if self.signed_distance is None:
             raise ValidationError(
                 f"{self.name}: this chance constraint is given by a numeric indicator; the MPC needs a signed distance "
@@ -225,6 +268,18 @@ class ChanceConstraint:
 
         An upper bound of ``(1 - eps) 1{d(y) > 0}``: ``>= 1 - eps`` inside the set, ``1 - eps``
         on its boundary (module notes).
+
+        Parameters
+        ----------
+        y : casadi.SX or casadi.MX
+            A column of n_outputs entries.
+        distance : casadi.Function
+            The signed distance, as from :meth:`distance_function`.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX
+            A scalar expression in (0, 1).
         """
         return 1.0 / (1.0 + ca.exp(-(self.sharpness * distance(y) + self.offset)))
 
@@ -240,13 +295,30 @@ class ChanceConstraint:
         return self.delta / (1.0 - self.eps)
 
     def smoothed_cost(self, distance: ca.Function) -> Cost:
-        """The smoothed indicator as a :class:`~pikempc.Cost` without reference (what the NLP embeds)."""
+        """The smoothed indicator as a :class:`~pikempc.Cost` without reference (what the NLP embeds).
+
+        Parameters
+        ----------
+        distance : casadi.Function
+            The signed distance, as from :meth:`distance_function`.
+
+        Returns
+        -------
+        Cost
+        """
         return Cost(lambda y, reference: self.smoothed(y, distance), name=f"{self.name}_smoothed")
 
     def indicator_cost(self, distance: ca.Function | None) -> NumericCost:
         """The exact indicator ``1{y in A}`` as a numeric :class:`~pikempc.Cost` (vectorised over rows).
 
-        From the signed distance Function (``1{d(y) > 0}``), or ``None`` for the numeric indicator.
+        Parameters
+        ----------
+        distance : casadi.Function or None
+            The signed distance (the cost is then ``1{d(y) > 0}``), or None for the numeric indicator.
+
+        Returns
+        -------
+        NumericCost
         """
         name = f"{self.name}_indicator"
         return NumericCost(_Indicator(self.indicator) if distance is None else _Inside(distance), name=name)

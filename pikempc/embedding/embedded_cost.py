@@ -56,6 +56,13 @@ class EmbeddedCost:
     the reference through :attr:`function` hold the weights fixed. In the residual form the
     expression takes no weights (``n_weights == 0``).
 
+    Parameters
+    ----------
+    embedding : KernelEmbedding
+        Fitted; the embedded cost follows its :meth:`~KernelEmbedding.update` calls (:meth:`sync`).
+    cost : Cost
+        Checked on the embedding's samples.
+
     Attributes
     ----------
     cost : Cost
@@ -89,7 +96,13 @@ class EmbeddedCost:
         self._function: ca.Function | None = None
 
     def sync(self) -> bool:
-        """Catch up with the embedding's updates: True (and the solved parts dropped) if it changed since."""
+        """Catch up with the embedding's updates (every public method calls it).
+
+        Returns
+        -------
+        bool
+            True if the embedding changed since (the solved parts are then dropped), else False.
+        """
         if self._version == self.embedding.data_version_:
             return False
         self._forget()
@@ -109,11 +122,31 @@ class EmbeddedCost:
 
         Solved once for a cost without reference; affine in the reference for a quadratic cost
         (``B`` solved once, O(n_weights n_reference) per call); otherwise one solve per call.
+
+        Parameters
+        ----------
+        reference : array_like of shape (n_reference,), optional
+            None for a cost without reference.
+
+        Returns
+        -------
+        ndarray of shape (n_weights,)
+            Empty in the residual form.
         """
         return self.weights_at(self._reference(reference))
 
     def weights_at(self, reference: np.ndarray) -> np.ndarray:
-        """:meth:`weights` for an already validated reference (hot path of the controllers)."""
+        """:meth:`weights` for an already validated reference (hot path of the controllers).
+
+        Parameters
+        ----------
+        reference : ndarray of shape (n_reference,)
+
+        Returns
+        -------
+        ndarray of shape (n_weights,)
+            Read-only for a cost without reference (solved once); empty in the residual form.
+        """
         self.sync()
         if self.form == "residual":
             return _NO_WEIGHTS
@@ -186,13 +219,27 @@ class EmbeddedCost:
         features: Callable[[], np.ndarray],
         finite: bool = True,
     ) -> np.ndarray:
-        """The residual form at n queries: shape (n,).
+        """The residual form at n queries.
 
-        ``prior`` are their prior predictions (n, n_outputs); ``project(B)`` gives ``K^T B`` for
-        their features (n, k) (a cost quadratic in y needs only that: exactly
-        ``c(f~) + dc/dy(f~) . m + v`` with the mean correction ``m`` (on the outputs the cost depends on) and the embedded spread
-        ``v``); ``features()`` gives their feature rows (n, n_features) (any other cost needs
-        ``beta = W K``, O(n_features^2) per query).
+        Parameters
+        ----------
+        prior : ndarray of shape (n, n_outputs)
+            The queries' prior predictions.
+        reference : ndarray of shape (n_reference,)
+        project : callable
+            ``project(B)`` gives ``K^T B`` (n, k) for the queries' features and a basis B
+            (n_features, k). A cost quadratic in y needs only that: exactly
+            ``c(f~) + dc/dy(f~) . m + v``, with the mean correction ``m`` (on the outputs the
+            cost depends on) and the embedded spread ``v``.
+        features : callable
+            ``features()`` gives the queries' feature rows (n, n_features); any other cost needs
+            ``beta = W K``, O(n_features^2) per query.
+        finite : bool, default True
+            Passed to :meth:`Cost.values`: False returns non-finite costs instead of raising.
+
+        Returns
+        -------
+        ndarray of shape (n,)
         """
         self.sync()
         emb = self.embedding
@@ -229,8 +276,22 @@ class EmbeddedCost:
     def expression(self, x: Any, u: Any, reference: Any, weights: Any, terms: tuple[Any, Any] | None = None) -> Any:
         """``J`` on CasADi columns (for building an NLP).
 
-        ``terms`` reuses ``(K(x, u), f~(x, u))`` from :meth:`KernelEmbedding.symbolic_terms`,
-        so that an NLP needing them for several expressions builds each once.
+        Parameters
+        ----------
+        x, u : casadi.SX or casadi.MX
+            Columns of n_states and n_inputs entries.
+        reference : casadi.SX, casadi.MX or array_like
+            A column of n_reference entries.
+        weights : casadi.SX, casadi.MX or array_like
+            The feature weights (n_weights entries; see :meth:`weights`), unused in the residual form.
+        terms : tuple, optional
+            ``(K(x, u), f~(x, u))`` from :meth:`KernelEmbedding.symbolic_terms`, so that an NLP
+            needing them for several expressions builds each once.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX
+            A scalar.
         """
         self.sync()
         features, prior = self.embedding.symbolic_terms(x, u) if terms is None else terms
@@ -287,8 +348,20 @@ class EmbeddedCost:
         return self.cost.function(self.embedding.n_outputs_)
 
     def check_same(self, other: "EmbeddedCost", n_rows: int = 5, seed: int = 0) -> None:
-        """Raise ValidationError unless ``other`` embeds the same cost: equal weights and equal values
-        on a few samples, at reference 0 and at two seeded random references."""
+        """Raise ValidationError unless ``other`` embeds the same cost.
+
+        Compares the weights (paper form) or the embedded values (residual form), and the costs
+        on a few samples, at reference 0 and at two seeded random references.
+
+        Parameters
+        ----------
+        other : EmbeddedCost
+            On the same embedding (e.g. a warm start's numeric cost against this CasADi one).
+        n_rows : int, default 5
+            The number of samples compared (evenly spaced).
+        seed : int, default 0
+            Seed of the random references.
+        """
         gen = np.random.default_rng(seed)
         references = [np.zeros(self.n_reference)] + [gen.standard_normal(self.n_reference) for _ in range(2)]
         Y = self.embedding.Y_
@@ -318,10 +391,22 @@ class EmbeddedCost:
 
     # ----------------------------------------------------------------- action sets
     def over_actions(self, actions: np.ndarray, jit: bool = False, *, share: ActionCosts | None = None) -> ActionCosts:
-        """The factored evaluator of this cost over a finite action set (P, n_inputs).
+        """The factored evaluator of this cost over a finite action set.
 
-        ``share`` reuses the step-invariant parts (input Gram, batched prior) of another
-        evaluator on the same embedding and actions.
+        Parameters
+        ----------
+        actions : ndarray of shape (P, n_inputs)
+            Validated actions.
+        jit : bool, default False
+            Compile the prior's batched step with CasADi's JIT.
+        share : ActionCosts, optional
+            Reuse the step-invariant parts (input Gram, batched prior) of another evaluator on
+            the same embedding and actions.
+
+        Returns
+        -------
+        ActionCosts
+            Its ``values(x, reference)`` gives the expected cost of every action, shape (P,).
         """
         basis = share.basis if share is not None else ActionBasis(self.embedding, actions, jit)
         return ActionCosts(self, basis)

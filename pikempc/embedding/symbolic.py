@@ -26,17 +26,52 @@ class SymbolicForms:
 
         Every symbolic embedded quantity is built from these two terms; an NLP that needs several
         of them builds the terms once and passes them on.
+
+        Parameters
+        ----------
+        x : CasADi column of n_states entries
+        u : CasADi column of n_inputs entries, optional
+            None for an autonomous system.
+
+        Returns
+        -------
+        features : CasADi column of shape (n_features, 1)
+        prior : CasADi column of shape (n_outputs, 1) or None
         """
         prior = None if self.prior_ is None else self.prior_.symbolic(x, u if u is not None else ca.DM(0, 1))
         return self.symbolic_features(x, u), prior
 
     def symbolic_features(self, x: Any, u: Any = None) -> Any:
-        """``K(x, u)`` as a CasADi column of shape (n_features, 1) for CasADi columns ``x``, ``u``."""
+        """``K(x, u)`` on CasADi columns (:func:`pikempc.symbolic_features` as a method).
+
+        Parameters
+        ----------
+        x : CasADi column of n_states entries
+        u : CasADi column of n_inputs entries, optional
+            None for an autonomous system.
+
+        Returns
+        -------
+        CasADi column of shape (n_features, 1)
+        """
         self.check_fitted()
         return self.representation_.symbolic_features(x if self.n_inputs_ == 0 else ca.vertcat(x, u))
 
     def symbolic_mean(self, x: Any, u: Any = None, terms: tuple[Any, Any] | None = None) -> Any:
-        """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` as a CasADi column of shape (n_outputs, 1)."""
+        """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` on CasADi columns.
+
+        Parameters
+        ----------
+        x : CasADi column of n_states entries
+        u : CasADi column of n_inputs entries, optional
+            None for an autonomous system.
+        terms : tuple, optional
+            ``(K(x, u), f~(x, u))`` from :meth:`symbolic_terms`, reused instead of rebuilt.
+
+        Returns
+        -------
+        CasADi column of shape (n_outputs, 1)
+        """
         features, prior = self.symbolic_terms(x, u) if terms is None else terms
         if self.representation_.n_features:
             mean = ca.mtimes(ca.DM(self.coef_).T, features)

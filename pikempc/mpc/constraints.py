@@ -85,7 +85,18 @@ class StateConstraint:
         object.__setattr__(self, "penalty", check_penalty(self.penalty))
 
     def casadi_function(self, n_states: int) -> ca.Function:
-        """``h`` as a Function (y) -> value of shape (m, 1)."""
+        """``h`` as a CasADi Function.
+
+        Parameters
+        ----------
+        n_states : int
+            The length of the state column it takes.
+
+        Returns
+        -------
+        casadi.Function
+            ``(x) -> h(x)``, a column of shape (m, 1) (feasible where every entry is ``<= 0``).
+        """
         return column_function(self.function, n_states, f"{self.name}_constraint")
 
 

@@ -184,10 +184,19 @@ class MPCProblem:
         return as_samples(arr, "reference", n_dim=self.n_reference)
 
     def reference_window(self, t: int, reference: Any = None) -> np.ndarray:
-        """The H reference rows of step ``t``, shape (H, n_reference).
+        """The H reference rows of step ``t``.
 
-        ``reference`` given: validated, it must have shape (H, n_reference). None: rows
-        ``t..t+H-1`` of the stored reference (the last row repeated past its end).
+        Parameters
+        ----------
+        t : int
+            The step (the index of the first row taken from a stored reference).
+        reference : array_like of shape (H, n_reference), optional
+            Given: validated and returned. None: rows ``t..t+H-1`` of the stored reference (the
+            last row repeated past its end), or ``reference(t + k)`` of a stored callable.
+
+        Returns
+        -------
+        ndarray of shape (H, n_reference)
         """
         H, n = self.horizon, self.n_reference
         if reference is not None:

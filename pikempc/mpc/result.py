@@ -54,7 +54,14 @@ class MPCStepInfo(StepInfo):
     max_slack: float = 0.0
 
     def summary(self) -> dict[str, Any]:
-        """A JSON-friendly summary (no arrays except the short probability lists)."""
+        """A JSON-friendly summary of the step.
+
+        Returns
+        -------
+        dict
+            Status, cost, solve time, fallback flag, iterations, solver status, the embedded
+            probabilities (a list of floats), largest slack and state violation: plain Python values only.
+        """
         return {
             "status": self.status,
             "cost": float(self.cost),

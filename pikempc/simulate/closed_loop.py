@@ -82,16 +82,35 @@ class SimulationResult:
         return float(np.sum(self.step_times))
 
     def tracking_errors(self, indices: tuple[int, ...] | None = None) -> np.ndarray:
-        """Per-step squared error ``||states[k + 1][indices] - references[k]||^2``, shape (n_steps,).
+        """Per-step squared error ``||states[k + 1][indices] - references[k]||^2``; see :func:`pikempc.tracking_errors`.
 
-        ``indices`` default to the first ``n_reference`` states.
+        Parameters
+        ----------
+        indices : sequence of int, optional
+            The n_reference state coordinates compared; default the first n_reference.
+
+        Returns
+        -------
+        ndarray of shape (n_steps,)
+            Its sum is the run's tracking error E.
         """
         if self.references.shape[1] == 0:
             raise ValidationError("tracking_errors: the run has no reference")
         return tracking_errors(self.states, self.references, indices)
 
     def plot(self, **kwargs: Any) -> Any:
-        """Figure of states, inputs, costs, step times and the data support (if recorded); see :func:`pikempc.plotting.closed_loop.plot_simulation`."""
+        """Figure of states, inputs, costs, step times and the data support (if recorded).
+
+        Parameters
+        ----------
+        **kwargs
+            ``axes`` (to overlay several runs) and ``label``, passed on to
+            :func:`pikempc.plotting.closed_loop.plot_simulation`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
         from ..plotting.closed_loop import plot_simulation
 
         return plot_simulation(self, **kwargs)
