@@ -18,10 +18,10 @@ returns
     A function or method annotated as returning something other than ``None`` has a ``Returns``
     (or ``Yields``) section (``fit`` returning ``self`` too). Unannotated ones are not checked.
 
-Every public function of ``pikempc.__all__`` complies. Methods and constructors that do not
-comply yet are listed in ``NOT_YET`` per rule, so that the rules hold for everything else: a new
-public name must comply, and a listed name that complies (or no longer exists) must be removed
-from the list (the test fails on a stale entry), so the lists can only shrink.
+Every public name complies except nine query methods of ``KernelEmbedding``, listed in
+``NOT_YET`` per rule (reason below), so that the rules hold for everything else: a new public
+name must comply, and a listed name that complies (or no longer exists) must be removed from the
+list (the test fails on a stale entry), so the lists can only shrink.
 """
 
 from __future__ import annotations
@@ -40,21 +40,23 @@ import pikempc  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ("docstring", "parameters", "returns")
 
-# The one reason for every entry: written before this test existed, with the parameters and the
-# return value described in the one-line summary or the prose of the docstring, not yet in numpydoc
-# sections. Fix a name, then delete it here (test_the_not_yet_lists_only_shrink insists).
+# The one reason for every entry: these methods of pikempc/embedding/estimator.py describe their
+# parameters and return value in the summary or the prose, not in numpydoc sections, because the
+# sections (about 95 lines) would take the module past the 420-line limit of tests/test_structure.py
+# (it is at 416); they need the query methods moved into a module of their own first (a code move,
+# like pikempc/embedding/symbolic.py). Fix a name, then delete it here (test_the_not_yet_lists_only_shrink insists).
 NOT_YET: dict[str, set[str]] = {
     "parameters": {
         'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
         'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
-        'KernelEmbedding.save', 'KernelEmbedding.score', 'KernelEmbedding.support',
-        'KernelEmbedding.update', 'KernelEmbedding.weights',
+        'KernelEmbedding.score', 'KernelEmbedding.support', 'KernelEmbedding.update',
+        'KernelEmbedding.weights',
     },
     "returns": {
         'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
         'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
-        'KernelEmbedding.save', 'KernelEmbedding.score', 'KernelEmbedding.solve',
-        'KernelEmbedding.support', 'KernelEmbedding.update', 'KernelEmbedding.weights',
+        'KernelEmbedding.score', 'KernelEmbedding.support', 'KernelEmbedding.update',
+        'KernelEmbedding.weights',
     },
 }
 

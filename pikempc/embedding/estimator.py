@@ -263,11 +263,8 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
         return result
 
     def _joint(self, kernels: tuple[Kernel, Kernel]) -> Kernel:
-        """The joint kernel on ``[x, u]``: the state kernel alone, or its product with the input kernel.
-
-        Built from copies of the given kernels (``type(k)(**k.get_params())``), so that changing a
-        kernel after ``fit`` does not change the fitted embedding.
-        """
+        """The joint kernel on ``[x, u]``: the state kernel alone, or its product with the input kernel, built from
+        copies of the given kernels (``type(k)(**k.get_params())``): changing a kernel after ``fit`` changes nothing fitted."""
         first, second = (type(k)(**k.get_params()) for k in kernels)
         return first if self.n_inputs_ == 0 else ProductKernel(first, second, split=self.n_states_)
 
@@ -277,8 +274,11 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
         Parameters
         ----------
         rhs : ndarray of shape (n_samples,) or (n_samples, k)
-            E.g. a cost evaluated on the samples. Controllers do not call this: they ask
-            :meth:`embed` for an :class:`~pikempc.EmbeddedCost`, which solves its weights once.
+            E.g. a cost on the samples. Controllers ask :meth:`embed` for an :class:`~pikempc.EmbeddedCost` instead.
+
+        Returns
+        -------
+        ndarray of shape (n_features,) or (n_features, k)
         """
         self.check_fitted()
         return self.representation_.solve(rhs)

@@ -2,29 +2,23 @@ r"""Saving and loading fitted embeddings and discrete models: one portable, vers
 
 The file is one ``.npz`` archive (``numpy.savez``; read with ``numpy.load(allow_pickle=False)``):
 
-* the member ``pikempc`` holds the metadata, a 0-d unicode array with one JSON document:
-  ``format`` (``"pikempc"``), ``format_version`` (:data:`FORMAT_VERSION`), ``library_version``,
-  ``class`` (``"KernelEmbedding"`` or ``"DiscreteModel"``), ``content`` (below) and ``arrays``
-  (the dtype and shape of every other member, checked at load);
-* every other member is one array, named by its place in ``content`` (e.g.
-  ``embedding/fitted/representation_/base/cholesky/lower``).
+* the member ``pikempc`` holds the metadata, a 0-d unicode array with one JSON document: ``format`` (``"pikempc"``),
+  ``format_version`` (:data:`FORMAT_VERSION`), ``library_version``, ``class`` (``"KernelEmbedding"`` or
+  ``"DiscreteModel"``), ``content`` (below) and ``arrays`` (the dtype and shape of every other member, checked at load);
+* every other member is one array, named by its place in ``content`` (e.g. ``embedding/fitted/representation_/base/cholesky/lower``).
 
-For an embedding, ``content`` has its constructor parameters (``params``, the kernels as
-``{"__kernel__": class, "params": ...}``), the prior (``prior``: ``kind`` ``"none"``,
-``"DiscreteModel"``, ``"casadi.Function"`` (serialised by CasADi, as bytes in the member
-``prior/function``) or ``"unstored"``), a readable ``summary`` (kernel, hyperparameters, lambda,
-form, representation kind, dimensions) and the fitted state (``fitted``: every attribute ending in
-``_``, the representation as its own arrays (each representation class's ``to_arrays`` /
-``from_arrays``), not refitted at load, so predictions are bit-identical whatever the BLAS). Small
-1-D arrays are written inline in the JSON (``{"__ndarray__": [...], "dtype": ..., "shape": ...}``,
-exact: floats are written with their shortest round-tripping repr), larger ones as members
-(``{"__array__": name}``); tuples as ``{"__tuple__": [...]}``, non-finite floats as
-``{"__float__": "nan"}``.
+For an embedding, ``content`` has its constructor parameters (``params``, the kernels as ``{"__kernel__": class,
+"params": ...}``), the prior (``prior``: ``kind`` ``"none"``, ``"DiscreteModel"``, ``"casadi.Function"`` (serialised by
+CasADi, as bytes in the member ``prior/function``) or ``"unstored"``), a readable ``summary`` (kernel, hyperparameters,
+lambda, form, representation kind, dimensions) and the fitted state (``fitted``: every attribute ending in ``_``, the
+representation as its own arrays (each representation class's ``to_arrays`` / ``from_arrays``), not refitted at load,
+so predictions are bit-identical whatever the BLAS). Small 1-D arrays are written inline in the JSON (``{"__ndarray__":
+[...], "dtype": ..., "shape": ...}``, exact: floats are written with their shortest round-tripping repr), larger ones
+as members (``{"__array__": name}``); tuples as ``{"__tuple__": [...]}``, non-finite floats as ``{"__float__": "nan"}``.
 
-A prior that is a numpy callable (or a CasADi Function that CasADi cannot serialise) is not
-stored: :func:`save` raises unless ``allow_unstored_prior=True``, and :func:`load` then needs it
-as ``prior=``. Custom kernel classes are named ``module:qualname`` and given to :func:`load` as
-``kernels=[MyKernel]`` (no class is imported by name from a file).
+A prior that is a numpy callable (or a CasADi Function that CasADi cannot serialise) is not stored: :func:`save`
+raises unless ``allow_unstored_prior=True``, and :func:`load` then needs it as ``prior=``. Custom kernel classes are
+named ``module:qualname`` and given to :func:`load` as ``kernels=[MyKernel]`` (no class is imported by name from a file).
 """
 
 from __future__ import annotations
@@ -73,10 +67,17 @@ class Persistent:
     """The ``save`` method of an estimator that :func:`load` can read back (a base class of :class:`~pikempc.KernelEmbedding`)."""
 
     def save(self, path: str | os.PathLike[str], *, allow_unstored_prior: bool = False) -> Path:
-        """Write this fitted embedding to ``path`` (one ``.npz`` file; read it with :func:`pikempc.load`); returns the path.
+        """Write this fitted embedding to ``path``: one ``.npz`` file (:func:`pikempc.save`; read it with :func:`pikempc.load`).
 
-        See :func:`pikempc.save`: ``allow_unstored_prior=True`` saves an embedding whose prior
-        cannot be stored (a numpy callable), which :func:`pikempc.load` then needs as ``prior=``.
+        Parameters
+        ----------
+        path : str or path-like
+        allow_unstored_prior : bool, default False
+            Save an embedding whose prior cannot be stored (a numpy callable) without it; :func:`pikempc.load` then needs ``prior=``.
+
+        Returns
+        -------
+        Path
         """
         return save(self, path, allow_unstored_prior=allow_unstored_prior)
 
@@ -85,8 +86,7 @@ class Persistent:
 def save(obj: Any, path: str | os.PathLike[str], *, allow_unstored_prior: bool = False) -> Path:
     """Write a fitted :class:`~pikempc.KernelEmbedding` or a :class:`~pikempc.DiscreteModel` to ``path``.
 
-    One ``.npz`` file (the name is used as given), written atomically; the layout is described in
-    :mod:`pikempc.embedding.persistence`. Read it back with :func:`load`.
+    One ``.npz`` file (the name used as given), written atomically (layout: :mod:`pikempc.embedding.persistence`); read it with :func:`load`.
 
     Parameters
     ----------
