@@ -48,6 +48,8 @@ sphinx_gallery_conf = {
     # run_*.py (gallery/reproductions), which run the examples/ studies in their --quick mode
     # (about 75 s in all on 2 cores) and show their figures; run_benchmarks.py only shows how to
     # run the benchmarks (timings, no figures). _reproduction.py is the pages' helper, not a page.
+    # sphinx-gallery reruns a page only when the page itself changed: after editing a script of
+    # examples/, `make clean` (or delete docs/auto_examples) so that its page runs it again.
     "filename_pattern": re.escape(os.sep) + r"(plot_|run_(?!benchmarks\.py))",
     "ignore_pattern": r"__init__\.py|^_reproduction\.py$",  # matched against the file name
     "download_all_examples": False,

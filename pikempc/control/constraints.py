@@ -108,8 +108,8 @@ class ExpectationConstraint:
         Returns
         -------
         Cost
-            A numeric cost ``(Y, reference) -> (n,)`` with ``n_reference`` reference entries
-            (0 when ``uses_reference`` is False).
+            ``g(Y, reference)`` (a :class:`~pikempc.NumericCost` for a numpy callable) with
+            ``n_reference`` reference entries (0 when ``uses_reference`` is False).
         """
         return as_cost(self.function, n_reference if self.uses_reference else 0, numeric=True)
 

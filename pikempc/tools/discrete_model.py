@@ -72,7 +72,7 @@ class DiscreteModel(NamedDimensions):
         parameters : mapping of str to float, optional
             Parameter names and their default values.
         dt : float, optional
-            The sampling time, recorded (None: unknown).
+            The sampling time the step represents (informative).
         name : str, default "model"
             Name of the model and of its CasADi step.
 
