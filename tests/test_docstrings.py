@@ -18,10 +18,10 @@ returns
     A function or method annotated as returning something other than ``None`` has a ``Returns``
     (or ``Yields``) section (``fit`` returning ``self`` too). Unannotated ones are not checked.
 
-Every public function of ``pikempc.__all__`` complies. Methods and constructors that do not
-comply yet are listed in ``NOT_YET`` per rule, so that the rules hold for everything else: a new
-public name must comply, and a listed name that complies (or no longer exists) must be removed
-from the list (the test fails on a stale entry), so the lists can only shrink.
+Every public name complies except nine query methods of ``KernelEmbedding``, listed in
+``NOT_YET`` per rule (reason below), so that the rules hold for everything else: a new public
+name must comply, and a listed name that complies (or no longer exists) must be removed from the
+list (the test fails on a stale entry), so the lists can only shrink.
 """
 
 from __future__ import annotations
@@ -40,74 +40,23 @@ import pikempc  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ("docstring", "parameters", "returns")
 
-# The one reason for every entry: written before this test existed, with the parameters and the
-# return value described in the one-line summary or the prose of the docstring, not yet in numpydoc
-# sections. Fix a name, then delete it here (test_the_not_yet_lists_only_shrink insists).
+# The one reason for every entry: these methods of pikempc/embedding/estimator.py describe their
+# parameters and return value in the summary or the prose, not in numpydoc sections, because the
+# sections (about 95 lines) would take the module past the 420-line limit of tests/test_structure.py
+# (it is at 416); they need the query methods moved into a module of their own first (a code move,
+# like pikempc/embedding/symbolic.py). Fix a name, then delete it here (test_the_not_yet_lists_only_shrink insists).
 NOT_YET: dict[str, set[str]] = {
     "parameters": {
-        'ActionSet.__init__', 'ActionSetController.action_costs',
-        'ChanceConstraint.distance_function', 'ChanceConstraint.expectation_cost',
-        'ChanceConstraint.indicator_cost', 'ChanceConstraint.smoothed',
-        'ChanceConstraint.smoothed_cost', 'ContinuousModel.from_expression',
-        'ContinuousModel.with_parameters', 'Cost.active_outputs', 'Cost.check_on',
-        'Cost.check_outputs', 'Cost.function', 'Cost.gradient', 'Cost.gradient_values',
-        'Cost.hessian', 'Cost.hessian_expression', 'Cost.symbolic', 'Cost.values',
-        'DiscreteModel.from_arrays', 'DiscreteModel.from_function', 'DiscreteModel.rollout',
-        'DiscreteModel.symbolic', 'DiscreteModel.with_parameters', 'EmbeddedCost.__init__',
-        'EmbeddedCost.check_same', 'EmbeddedCost.expression', 'EmbeddedCost.over_actions',
-        'EmbeddedCost.residual_values', 'EmbeddedCost.weights', 'EmbeddedCost.weights_at',
-        'ExpectationConstraint.expectation_cost', 'GaussianKernel.evaluate',
-        'GaussianKernel.evaluate_diag', 'GaussianKernel.length_scales', 'GaussianKernel.symbolic',
-        'GaussianKernel.symbolic_diag', 'InputBox.__init__', 'InputBox.coerce', 'InputBox.contains',
-        'InputBox.grid', 'InputBox.sample', 'Kernel.diag', 'Kernel.evaluate',
-        'Kernel.evaluate_diag', 'Kernel.get_params', 'Kernel.gram', 'Kernel.set_params',
-        'Kernel.symbolic_diag', 'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
+        'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
         'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
-        'KernelEmbedding.save', 'KernelEmbedding.score', 'KernelEmbedding.set_params',
-        'KernelEmbedding.support', 'KernelEmbedding.symbolic_features',
-        'KernelEmbedding.symbolic_mean', 'KernelEmbedding.symbolic_terms', 'KernelEmbedding.update',
-        'KernelEmbedding.weights', 'MPCProblem.reference_window', 'NumericCost.__init__',
-        'NumericCost.active_outputs', 'NumericCost.check_on', 'NumericCost.check_outputs',
-        'NumericCost.function', 'NumericCost.hessian', 'NumericCost.values',
-        'ProductKernel.evaluate', 'ProductKernel.evaluate_diag', 'ProductKernel.factors',
-        'ProductKernel.symbolic', 'ProductKernel.symbolic_diag', 'Signature.__init__',
-        'Signature.parameter_vector', 'Signature.with_parameters', 'SimulationResult.plot',
-        'SimulationResult.tracking_errors', 'StateConstraint.casadi_function',
-        'StudyTable.__init__', 'StudyTable.column', 'StudyTable.to_csv', 'StudyTable.to_json',
-        'TrackingCost.active_outputs', 'TrackingCost.check_outputs', 'TrackingCost.gradient_values',
-        'TrackingCost.hessian', 'TrackingCost.symbolic', 'TrackingCost.values',
+        'KernelEmbedding.score', 'KernelEmbedding.support', 'KernelEmbedding.update',
+        'KernelEmbedding.weights',
     },
     "returns": {
-        'ActionSetController.action_costs', 'ChanceConstraint.distance_function',
-        'ChanceConstraint.expectation_cost', 'ChanceConstraint.indicator_cost',
-        'ChanceConstraint.smoothed', 'ChanceConstraint.smoothed_cost',
-        'ContinuousModel.from_expression', 'ContinuousModel.with_parameters', 'Cost.active_outputs',
-        'Cost.function', 'Cost.gradient', 'Cost.gradient_values', 'Cost.hessian',
-        'Cost.hessian_expression', 'Cost.symbolic', 'Cost.values', 'DiscreteModel.from_arrays',
-        'DiscreteModel.from_function', 'DiscreteModel.rollout', 'DiscreteModel.symbolic',
-        'DiscreteModel.to_arrays', 'DiscreteModel.with_parameters', 'EmbeddedCost.expression',
-        'EmbeddedCost.over_actions', 'EmbeddedCost.residual_values', 'EmbeddedCost.sync',
-        'EmbeddedCost.weights', 'EmbeddedCost.weights_at', 'ExpectationConstraint.expectation_cost',
-        'GaussianKernel.evaluate', 'GaussianKernel.evaluate_diag', 'GaussianKernel.length_scales',
-        'GaussianKernel.symbolic', 'GaussianKernel.symbolic_diag', 'InputBox.coerce',
-        'InputBox.contains', 'InputBox.grid', 'InputBox.sample', 'Kernel.diag', 'Kernel.evaluate',
-        'Kernel.evaluate_diag', 'Kernel.get_params', 'Kernel.gram', 'Kernel.set_params',
-        'Kernel.symbolic', 'Kernel.symbolic_diag', 'KernelEmbedding.embedded_cost',
-        'KernelEmbedding.expectation', 'KernelEmbedding.features', 'KernelEmbedding.predict',
-        'KernelEmbedding.rollout', 'KernelEmbedding.save', 'KernelEmbedding.score',
-        'KernelEmbedding.set_params', 'KernelEmbedding.solve', 'KernelEmbedding.support',
-        'KernelEmbedding.symbolic_features', 'KernelEmbedding.symbolic_mean',
-        'KernelEmbedding.symbolic_terms', 'KernelEmbedding.update', 'KernelEmbedding.weights',
-        'MPCProblem.reference_window', 'MPCStepInfo.summary', 'NumericCost.active_outputs',
-        'NumericCost.function', 'NumericCost.hessian', 'NumericCost.values',
-        'ProductKernel.evaluate', 'ProductKernel.evaluate_diag', 'ProductKernel.factors',
-        'ProductKernel.shared_hyperparameter_names', 'ProductKernel.symbolic',
-        'ProductKernel.symbolic_diag', 'ProductKernel.with_hyperparameters',
-        'Signature.parameter_vector', 'Signature.with_parameters', 'SimulationResult.plot',
-        'SimulationResult.tracking_errors', 'StateConstraint.casadi_function', 'Study.run',
-        'StudyTable.column', 'StudyTable.to_csv', 'StudyTable.to_json',
-        'TrackingCost.active_outputs', 'TrackingCost.gradient_values', 'TrackingCost.hessian',
-        'TrackingCost.symbolic', 'TrackingCost.values',
+        'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
+        'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
+        'KernelEmbedding.score', 'KernelEmbedding.support', 'KernelEmbedding.update',
+        'KernelEmbedding.weights',
     },
 }
 
