@@ -18,10 +18,7 @@ returns
     A function or method annotated as returning something other than ``None`` has a ``Returns``
     (or ``Yields``) section (``fit`` returning ``self`` too). Unannotated ones are not checked.
 
-Every public name complies except nine query methods of ``KernelEmbedding``, listed in
-``NOT_YET`` per rule (reason below), so that the rules hold for everything else: a new public
-name must comply, and a listed name that complies (or no longer exists) must be removed from the
-list (the test fails on a stale entry), so the lists can only shrink.
+Every public name complies; a new one must too.
 """
 
 from __future__ import annotations
@@ -39,27 +36,6 @@ import pikempc  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ("docstring", "parameters", "returns")
-
-# The one reason for every entry: these methods of pikempc/embedding/estimator.py describe their
-# parameters and return value in the summary or the prose, not in numpydoc sections, because the
-# sections (about 95 lines) would take the module past the 420-line limit of tests/test_structure.py
-# (it is at 416); they need the query methods moved into a module of their own first (a code move,
-# like pikempc/embedding/symbolic.py). Fix a name, then delete it here (test_the_not_yet_lists_only_shrink insists).
-NOT_YET: dict[str, set[str]] = {
-    "parameters": {
-        'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
-        'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
-        'KernelEmbedding.score', 'KernelEmbedding.support', 'KernelEmbedding.update',
-        'KernelEmbedding.weights',
-    },
-    "returns": {
-        'KernelEmbedding.embedded_cost', 'KernelEmbedding.expectation',
-        'KernelEmbedding.features', 'KernelEmbedding.predict', 'KernelEmbedding.rollout',
-        'KernelEmbedding.score', 'KernelEmbedding.support', 'KernelEmbedding.update',
-        'KernelEmbedding.weights',
-    },
-}
-
 
 def _doc(text: str | None):
     with warnings.catch_warnings():
@@ -207,19 +183,7 @@ def test_every_public_name_has_a_docstring():
 
 @pytest.mark.parametrize("rule", ["parameters", "returns"])
 def test_numpydoc_sections(rule):
-    allowed = NOT_YET[rule]
-    print(f"{rule}: {len(allowed)} names not yet compliant (NOT_YET[{rule!r}])")
-    new = {name: what for name, what in FOUND[rule].items() if name not in allowed}
-    assert not new, f"document these in numpydoc sections ({rule}): {new}"
-
-
-@pytest.mark.parametrize("rule", ["parameters", "returns"])
-def test_the_not_yet_lists_only_shrink(rule):
-    """A listed name that now complies, or no longer exists, must leave NOT_YET."""
-    names = {name for name, *_ in public_callables()}
-    stale = sorted(name for name in NOT_YET[rule] if name not in FOUND[rule])
-    assert not stale, f"remove from NOT_YET[{rule!r}] (they comply now, or are gone): {stale}"
-    assert NOT_YET[rule] <= names
+    assert not FOUND[rule], f"document these in numpydoc sections ({rule}): {FOUND[rule]}"
 
 
 def test_every_public_name_is_in_the_api_reference():

@@ -2,24 +2,23 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..base.errors import NotFittedError, ShapeError, ValidationError
+from ..base.errors import ValidationError
 from ..base.params import Parameters
-from ..base.validation import as_samples, check_kwargs_empty, input_sequence
+from ..base.validation import as_samples, check_kwargs_empty
 from ..blocks.kernels import GaussianKernel, Kernel, ProductKernel
-from ..tools.costs import Cost, NumericCost, as_cost
-from .embedded_cost import EmbeddedCost
 from .build import build_representation, check_rank, is_low_rank
 from .fallback import check_fallback
 from .online import check_max_samples, window
 from .online import update as online_update
 from .persistence import Persistent
 from .prior import as_prior
+from .queries import EmbeddingQueries
 from .search import SUBSAMPLE
 from .selection import HyperparameterSelection, LeaveOneOutResult
 from .symbolic import SymbolicForms
@@ -34,7 +33,7 @@ __all__ = ["KernelEmbedding"]
 FORMS = ("paper", "residual")
 
 
-class KernelEmbedding(Parameters, SymbolicForms, Persistent):
+class KernelEmbedding(Parameters, EmbeddingQueries, SymbolicForms, Persistent):
     r"""Conditional kernel embedding of a transition kernel, optionally biased by a prior model.
 
     With samples :math:`(x_i, u_i, y_i)`, prior :math:`\tilde f`, Gram matrix
@@ -235,10 +234,19 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
         return self
 
     def update(self, X: Any, U: Any = None, Y: Any = None) -> "KernelEmbedding":
-        """Append transitions without refitting (hyperparameters kept; :mod:`pikempc.embedding.online`); returns self.
+        """Append transitions without refitting (hyperparameters kept; :mod:`pikempc.embedding.online`).
 
         Controllers built on this embedding use the new data from their next step on
         (``data_version_`` counts the updates). A rejected update leaves the embedding unchanged.
+
+        Parameters
+        ----------
+        X, U, Y : array_like
+            New samples, as for :meth:`fit` (``U`` None for an autonomous system).
+
+        Returns
+        -------
+        self
         """
         online_update(self, X, U, Y)
         return self
@@ -286,131 +294,3 @@ class KernelEmbedding(Parameters, SymbolicForms, Persistent):
     def _forget(self) -> None:
         for name in [n for n in vars(self) if n.endswith("_") and not n.startswith("_")]:
             delattr(self, name)
-
-    # ------------------------------------------------------------------------- queries
-    def check_fitted(self) -> None:
-        """Raise :class:`NotFittedError` unless ``fit`` has been called."""
-        if not hasattr(self, "coef_"):
-            raise NotFittedError("this KernelEmbedding is not fitted yet: call fit(X, U, Y) first")
-
-    def _inputs(self, X: Any, U: Any) -> tuple[np.ndarray, np.ndarray]:
-        self.check_fitted()
-        X = as_samples(X, "X", n_dim=self.n_states_, allow_1d="point")
-        if U is None:
-            if self.n_inputs_:
-                raise ShapeError(f"U: expected inputs of shape ({X.shape[0]}, {self.n_inputs_}), got None")
-            return X, np.zeros((X.shape[0], 0))
-        U = as_samples(U, "U", n_dim=self.n_inputs_, allow_1d="point")
-        if U.shape[0] == 1 and X.shape[0] > 1:
-            U = np.repeat(U, X.shape[0], axis=0)
-        if U.shape[0] != X.shape[0]:
-            raise ShapeError(f"U: expected {X.shape[0]} rows (one per row of X), got shape {U.shape}")
-        return X, U
-
-    def features(self, X: Any, U: Any = None) -> np.ndarray:
-        """Feature vectors ``K(x, u)``, array of shape (n, n_samples)."""
-        X, U = self._inputs(X, U)
-        return self._features(X, U)
-
-    def _features(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        return self.representation_.features(np.hstack([X, U]))
-
-    @property
-    def n_features_(self) -> int:
-        """Length of the feature vector ``K(x, u)`` (the number of samples for the exact embedding)."""
-        self.check_fitted()
-        return self.representation_.n_features
-
-    def weights(self, X: Any, U: Any = None) -> np.ndarray:
-        """The weights ``beta(x, u) = W K(x, u)`` over the samples, array of shape (n, n_samples)."""
-        X, U = self._inputs(X, U)
-        return self.representation_.sample_weights(self._features(X, U))
-
-    def support(self, X: Any, U: Any = None) -> np.ndarray:
-        r"""Data support in [0, 1], array of shape (n,): one minus the kernel ridge posterior variance over the prior's.
-
-        ``s = K^T (G + lambda I)^{-1} K / k(q, q)`` at ``q = (x, u)``: 1 at a sample as lambda -> 0,
-        -> 0 far from the data (where the embedding is its prior), 0 without samples. O(n M^2).
-        ``X`` (n, n_states) or (n_states,); ``U`` (n, n_inputs) or (n_inputs,), None if autonomous.
-        """
-        X, U = self._inputs(X, U)
-        return self.representation_.support(np.hstack([X, U]))
-
-    def _prior(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
-        return None if self.prior_ is None else self.prior_(X, U, self.n_outputs_)
-
-    def predict(self, X: Any, U: Any = None) -> np.ndarray:
-        """Mean prediction ``E[y | x, u]``, array of shape (n, n_outputs); also ``embedding(X, U)``."""
-        X, U = self._inputs(X, U)
-        mean = self._features(X, U) @ self.coef_
-        prior = self._prior(X, U)
-        return mean if prior is None else mean + prior
-
-    __call__ = predict  # embedding(X, U) is the mean prediction, as model(X, U) is a model's step
-
-    def score(self, X: Any, U: Any = None, Y: Any = None) -> float:
-        """Negative mean squared error of :meth:`predict` against ``Y`` over every entry (larger is better, as in scikit-learn)."""
-        if Y is None:
-            raise TypeError("score() missing the targets Y: call score(X, U, Y)")
-        return -float(np.mean((self.predict(X, U) - as_samples(Y, "Y", n_dim=self.n_outputs_)) ** 2))
-
-    def embed(self, cost: Cost) -> EmbeddedCost:
-        """The embedded expectation of ``cost``: weights, numeric values, CasADi form, action-set evaluator.
-
-        Parameters
-        ----------
-        cost : Cost
-            E.g. a :class:`~pikempc.TrackingCost` or ``pikempc.Cost(lambda y, reference: ...)``.
-
-        Returns
-        -------
-        EmbeddedCost
-        """
-        self.check_fitted()
-        if not isinstance(cost, Cost):
-            raise TypeError(f"cost: expected a pikempc Cost (e.g. Cost(lambda y, reference: ...)), got {type(cost).__name__}")
-        return EmbeddedCost(self, cost=cost)
-
-    def expectation(self, cost: Callable[[np.ndarray], Any], X: Any, U: Any = None) -> np.ndarray:
-        """Embedded expectation ``E[c(y) | x, u]`` of a vectorised cost, array of shape (n,).
-
-        ``cost(Y)`` maps an array of shape (n, n_outputs) to one value per row (shape (n,)), or
-        is a :class:`~pikempc.Cost` without reference. Any cost works: indicators give
-        probabilities, squared distances give tracking costs.
-        """
-        if not isinstance(cost, Cost):
-            if not callable(cost):
-                raise TypeError(f"cost: expected a callable cost(Y) -> (n,), got {type(cost).__name__}")
-            numeric = cost
-            cost = NumericCost(lambda Y, reference: numeric(Y))
-        return self.embed(cost)(X, U)
-
-    def rollout(self, x0: Any, n_steps: int | None = None, inputs: Any = None) -> np.ndarray:
-        """Roll the mean prediction forward: array of shape (n, n_steps + 1, n_states).
-
-        ``inputs`` has shape (n_steps, n_inputs) or (n, n_steps, n_inputs); autonomous
-        embeddings take ``n_steps``. Needs outputs that are next states.
-        """
-        self.check_fitted()
-        if self.n_outputs_ != self.n_states_:
-            raise ShapeError(
-                f"rollout needs outputs that are next states ({self.n_states_} columns), got {self.n_outputs_} outputs"
-            )
-        x = as_samples(x0, "x0", n_dim=self.n_states_, allow_1d="point")
-        traj = [x]
-        for u in input_sequence(inputs, x.shape[0], self.n_inputs_, n_steps):
-            traj.append(self.predict(traj[-1], u))
-        return np.stack(traj, axis=1)
-
-    def embedded_cost(self, cost: Any, n_params: int = 0) -> EmbeddedCost:
-        """The embedded cost of a CasADi cost ``cost(y, reference)`` with ``n_params`` reference entries.
-
-        Shorthand for ``embed(Cost(cost, n_reference=n_params))`` that also builds its CasADi
-        :attr:`~pikempc.EmbeddedCost.function` (so that a cost or prior without a symbolic
-        form is reported here).
-        """
-        self.check_fitted()
-        embedded = self.embed(as_cost(cost, n_params, what="n_params"))
-        _ = embedded.function
-        return embedded
-
