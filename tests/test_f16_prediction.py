@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -11,10 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import assert_executors_agree
+
 import pikempc.models.f16 as f16
 import pikempc as pk
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("f16_prediction_example", ROOT / "examples" / "f16_prediction.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def _prior(sim, reading, n_steps):
@@ -41,13 +52,61 @@ def test_perfect_prior_reproduces_true_trajectories_and_bad_prior_is_corrected()
     assert err_pike < 0.5 * err_prior
 
 
+def test_study_tasks_rebuild_generate_dataset_and_one_batch_runs(tmp_path, monkeypatch):
+    """Chunked simulation tasks (through a cached serial Study) give generate_dataset's data set and the one-batch runs."""
+    ex = load_example()
+    monkeypatch.setattr(ex, "CHUNK", 7)  # several chunks, one of them straddling samples and test set
+    seed, M, n_test, n_steps = 5, 30, 4, 300
+    configs = [c for c in ex.configurations([seed], M, n_test, n_steps) if c["plant"] in ("true", "literal")]
+    assert len(configs) == 10 and configs[4] == {"seed": seed, "M": M, "n_test": n_test, "n_steps": n_steps,
+                                                 "plant": "true", "start": 28, "stop": 34}
+    study = pk.Study(ex.simulate_task, configurations=configs, name="f16_test")
+    runs = ex.collect_runs(study.run(executor="serial", cache=tmp_path, progress=False).rows)
+    again = ex.collect_runs(study.run(executor="serial", cache=tmp_path, progress=False).rows)  # from the JSON cache
+    x_all = ex.initial_conditions(seed, M, n_test)
+    sim = f16.ClosedLoopSimulator(dt=0.01)
+    for plant in ("true", "literal"):
+        batch = sim.simulate(x_all, n_steps, params=plant)
+        states, status = runs[(seed, plant)]
+        assert np.array_equal(states, batch.states[:, 1:, :13]) and np.array_equal(status, batch.status)
+        assert all(np.array_equal(a, b) for a, b in zip(runs[(seed, plant)], again[(seed, plant)]))
+    # the literal reading drops runs, so the drop logic is exercised too
+    states, status = runs[(seed, "literal")]
+    ours = ex.sample_dataset(seed, M, states[:M], status[:M])
+    ref = f16.generate_dataset(M, n_steps=n_steps, rng=seed, noise=0.01, params="literal", cache_dir=False, simulator=sim)
+    assert sum(ref.dropped.values()) > 0 and ours.dropped == ref.dropped and ours.n_requested == ref.n_requested
+    for name in ("x0", "y", "y_clean", "t"):
+        assert np.array_equal(getattr(ours, name), getattr(ref, name)), name
+
+
+@pytest.mark.slow
+def test_serial_and_process_executors_write_the_same_json(tmp_path):
+    assert_executors_agree("f16_prediction", tmp_path, seed=3)
+
+
+@pytest.mark.slow
+def test_seeds_are_the_single_seed_runs_and_a_cached_rerun_simulates_nothing(tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    script, cache = str(ROOT / "examples" / "f16_prediction.py"), str(tmp_path / "cache")
+    for out, extra in (("two", ["--seed", "3", "--seeds", "2"]), ("one", ["--seed", "4"])):
+        subprocess.run([sys.executable, script, "--out", str(tmp_path / out), "--quick", "--cache", cache, *extra],
+                       check=True, env=env, capture_output=True, text=True, timeout=900)
+    two, one = (json.loads((tmp_path / o / "f16_prediction.json").read_text()) for o in ("two", "one"))
+    assert two["seeds"] == 2 and two["data_seeds"] == [3, 4] and [r["seed"] for r in two["by_seed"]] == [3, 4]
+    assert not two["dataset_from_cache"] and one["dataset_from_cache"]  # seed 4's runs were all in the cache
+    assert two["by_seed"][1]["rmse"] == one["rmse"] and two["by_seed"][1]["claims_primary"] == one["claims_primary"]
+    assert two["across_seeds"]["seeds"] == 2 and set(two["across_seeds"]["median_rmse"]) == {"pike", "data_driven", "prior"}
+
+
 @pytest.mark.slow
 def test_example_quick_writes_the_json_contract(tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg", PIKEMPC_F16_DATA=str(tmp_path / "cache"))
+    env = dict(os.environ, MPLBACKEND="Agg")
     subprocess.run([sys.executable, str(ROOT / "examples" / "f16_prediction.py"), "--out", str(tmp_path), "--quick",
                     "--seed", "3"], check=True, env=env, capture_output=True, text=True, timeout=900)
     rep = json.loads((tmp_path / "f16_prediction.json").read_text())
-    assert rep["M"] == 100 and rep["n_test"] == 20 and rep["dataset_time_s"] > 0
+    assert rep["M"] == 100 and rep["n_test"] == 20 and rep["dataset_time_s"] > 0 and not rep["dataset_from_cache"]
+    assert rep["seeds"] == 1 and rep["execution"]["executor"] == "serial" and rep["execution"]["tasks"] == 10
+    assert rep["by_seed"][0]["rmse"] == rep["rmse"] and rep["by_seed"][0]["seed"] == 3
     for method in ("pike", "data_driven", "prior"):
         assert set(rep["rmse"][method]) == set(f16.STATE_NAMES)
     assert set(rep["rmse_by_prior"]) == {"tables", "gravity", "tables+gravity", "literal"}
