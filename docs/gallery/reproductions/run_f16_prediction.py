@@ -15,11 +15,15 @@ The embedding maps an initial condition (13 states) to the whole closed-loop tra
     MPLBACKEND=Agg .venv/bin/python examples/f16_prediction.py --out out --quick
     MPLBACKEND=Agg .venv/bin/python examples/f16_prediction.py --out out          # the full study
 
-``--quick``: M = 100, 20 test cases, 3 s trajectories, the sweep over M in 25, 50, 100. The data set is cached (``--cache-dir``, default ``pikempc.models.f16.dataset_cache_dir()``).
+``--quick``: M = 100, 20 test cases, 3 s trajectories, the sweep over M in 25, 50, 100.
+
+The closed-loop runs (the true plant and the four prior readings, from the samples and the test set) are tasks of :mod:`pikempc.experiments`, 100 initial conditions each, on ``--executor serial|processes|dask`` (default processes, serial with ``--quick``), ``--workers N`` and ``--scheduler ADDRESS``; ``--cache DIR`` keeps their records, so a rerun simulates only what is missing; ``--seeds K`` repeats the study on the data seeds ``--seed`` to ``--seed`` + K - 1 (``by_seed`` and ``across_seeds`` in the JSON). Every executor writes the same JSON, timings aside::
+
+    MPLBACKEND=Agg .venv/bin/python examples/f16_prediction.py --out out --seeds 3 --executor processes --workers 2 --cache out/f16_cache
 
 **Writes** into ``--out``:
 
-* ``f16_prediction.json``: per-state RMSE per method and reading, prior divergence counts, timings, the sweep over M
+* ``f16_prediction.json``: per-state RMSE per method and reading, prior divergence counts, timings, the sweep over M, the per-seed summaries
 * ``f16_prediction_<reading>.png``: states against time (true, prior, PIKE, data-driven) for a few test cases
 * ``f16_prediction_by_M.png``: RMSE against M
 
