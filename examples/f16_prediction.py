@@ -25,8 +25,9 @@ true plant and the four prior readings, each from the M sample and the held-out 
 conditions) is a task of at most ``CHUNK`` initial conditions (``simulate_task``), run on
 ``--executor serial|processes|dask`` (default processes; serial with ``--quick``, whose few
 seconds of simulation do not repay the workers' start-up) with ``--workers N``, ``--scheduler
-ADDRESS`` (a running Dask scheduler) and ``--cache DIR`` (the tasks' records: a rerun simulates
-only what is missing; it replaces the former ``--cache-dir`` data-set cache). A task redraws its
+ADDRESS`` (a running Dask scheduler) and ``--cache DIR`` (the tasks' records, float64 states in
+base64, 24 MB per data seed with ``--quick`` and 0.55 GB without: a rerun simulates only what is
+missing; it replaces the former ``--cache-dir`` data-set cache). A task redraws its
 initial conditions from its configuration's seed (``default_rng(seed)`` for the samples,
 ``default_rng([seed, 1])`` for the test set, as ``generate_dataset`` and the serial script did)
 and uses no other randomness; the 1 % observation noise is drawn afterwards from the samples'
@@ -49,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import functools
 import json
 import sys
 import time
@@ -87,7 +89,10 @@ def initial_conditions(seed: int, M: int, n_test: int) -> np.ndarray:
                       f16.sample_initial_conditions(n_test, np.random.default_rng([seed, 1]))])
 
 
-_SIMULATORS: dict[float, f16.ClosedLoopSimulator] = {}
+@functools.lru_cache(maxsize=1)
+def simulator() -> f16.ClosedLoopSimulator:
+    """The closed-loop simulator of the study (dt = DT, reference gains), built once per process."""
+    return f16.ClosedLoopSimulator(dt=DT)
 
 
 def simulate_task(config: dict, rng: np.random.Generator) -> dict:
@@ -98,11 +103,8 @@ def simulate_task(config: dict, rng: np.random.Generator) -> dict:
     the simulation is deterministic, so ``rng`` is unused. The record holds the 13 plant states
     after the initial one (float64, base64, shape (stop - start, n_steps, 13)) and the status bits.
     """
-    sim = _SIMULATORS.get(DT)
-    if sim is None:  # one simulator (and its compiled step) per process
-        sim = _SIMULATORS[DT] = f16.ClosedLoopSimulator(dt=DT)
     x0 = initial_conditions(config["seed"], config["M"], config["n_test"])[config["start"]:config["stop"]]
-    res = sim.simulate(x0, int(config["n_steps"]), params=config["plant"])
+    res = simulator().simulate(x0, int(config["n_steps"]), params=config["plant"])
     states = np.ascontiguousarray(res.states[:, 1:, :13], dtype="<f8")
     return {"states": {"shape": list(states.shape), "float64": base64.b64encode(states.tobytes()).decode("ascii")},
             "status": [int(v) for v in res.status], "simulation_s": res.wall_time_s}
@@ -115,16 +117,23 @@ def configurations(seeds: list[int], M: int, n_test: int, n_steps: int) -> list[
 
 
 def collect_runs(rows: list[dict]) -> dict[tuple[int, str], tuple[np.ndarray, np.ndarray]]:
-    """``(seed, plant) -> (states (M + n_test, N, 13), status (M + n_test,))`` from the task rows."""
+    """``(seed, plant) -> (states (M + n_test, N, 13), status (M + n_test,))`` from the task rows.
+
+    Each row's encoded states are removed from it once decoded (they are the bulk of the memory).
+    """
     parts: dict[tuple[int, str], list[dict]] = {}
     for row in rows:
         parts.setdefault((row["seed"], row["plant"]), []).append(row)
     runs = {}
     for key, chunks in parts.items():
         chunks.sort(key=lambda r: r["start"])
-        states = [np.frombuffer(base64.b64decode(r["states"]["float64"]), dtype="<f8").reshape(r["states"]["shape"]) for r in chunks]
+        states = [_decode(r.pop("states")) for r in chunks]
         runs[key] = (np.concatenate(states), np.concatenate([np.asarray(r["status"], dtype=int) for r in chunks]))
     return runs
+
+
+def _decode(encoded: dict) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(encoded["float64"]), dtype="<f8").reshape(encoded["shape"])
 
 
 def sample_dataset(seed: int, M: int, states: np.ndarray, status: np.ndarray, from_cache: bool = False,
@@ -447,7 +456,8 @@ def main(argv: list[str] | None = None) -> dict:
     for k, seed in enumerate(seeds):
         if len(seeds) > 1:
             log(f"=== data seed {seed} ({k + 1} of {len(seeds)}) ===")
-        reports.append(analyse(seed, runs, M, n_test, n_steps, sweep, args.out if k == 0 else None, (dataset_time, from_cache)))
+        seed_runs = {key: runs.pop(key) for key in [key for key in runs if key[0] == seed]}
+        reports.append(analyse(seed, seed_runs, M, n_test, n_steps, sweep, args.out if k == 0 else None, (dataset_time, from_cache)))
     first = reports[0]
     report = {
         **{k: first[k] for k in ("M", "n_test", "n_steps", "dt", "seed")}, "quick": bool(args.quick),
