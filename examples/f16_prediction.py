@@ -429,10 +429,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=0, help="data seed (of the first seed with --seeds)")
     ap.add_argument("--seeds", type=int, default=1, help="number of data seeds seed, seed + 1, ... (default 1)")
     ap.add_argument("--quick", action="store_true", help="M = 100, 20 test cases, 3 s trajectories, sweep M in 25, 50, 100")
-    _study.add_arguments(ap, default=None, default_help="serial with --quick, else processes")
-    args = ap.parse_args(argv)
-    if args.executor is None:  # the quick simulations take well under a second: the workers' start-up would not repay
-        args.executor = "serial" if args.quick else "processes"
+    args = _study.parse_with_executor(ap, argv)  # the quick simulations take well under a second: serial by default
     if args.seeds < 1:
         ap.error(f"--seeds: expected a positive integer, got {args.seeds}")
     M, n_test, n_steps = (100, 20, 300) if args.quick else (500, 50, 1500)
