@@ -67,8 +67,9 @@ def randomly_pivoted_cholesky(kernel: Kernel, centres: np.ndarray, tolerance: fl
         G = kernel.evaluate(centres[candidates], centres)
         G -= rows[:k, candidates].T @ rows[:k]  # the candidates' residual rows (c, M)
         inner, accepted = pivoted_cholesky_of(G[:, candidates], floor)
-        inverse = scipy.linalg.solve_triangular(inner, np.eye(accepted.size), lower=True, check_finite=False)
-        new = np.matmul(inverse, G[accepted], out=rows[k : k + accepted.size])  # a GEMM: faster than a triangular solve on C-ordered rows
+        gather = np.zeros((accepted.size, candidates.size))
+        gather[:, accepted] = scipy.linalg.solve_triangular(inner, np.eye(accepted.size), lower=True, check_finite=False)
+        new = np.matmul(gather, G, out=rows[k : k + accepted.size])  # L^{-1} G[accepted] as one GEMM (no copy of the rows)
         residual -= np.einsum("ij,ij->j", new, new)
         np.maximum(residual, 0.0, out=residual)
         residual[candidates[accepted]] = 0.0
