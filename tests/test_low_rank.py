@@ -158,3 +158,23 @@ def test_tiny_lambda_on_a_smooth_problem_stays_positive_definite():
     data = smd.sample_data(smd.FULL_REGION, 3000, rng=[0, 0, 3000])
     emb = pk.KernelEmbedding(smd.prior_model(), kernel=pk.GaussianKernel(0.2), regularization=1e-12, rank=500).fit(data.X, None, data.Y)
     assert np.all(np.isfinite(emb.predict(data.X[:10])))
+
+
+def test_the_fit_weights_stay_consistent_with_the_normal_equations_at_a_tiny_lambda():
+    """With landmarks from a pool (M > 16 r), B^T targets is formed with B^T B from the same whitened
+    rows: the fit equals the regression on the kept feature matrix of the same landmarks, which a
+    solve through ``T^T (K_pM targets)`` does not at lambda = 1e-9 (its rounding meets the whitening)."""
+    from pikempc.embedding.low_rank import Landmarks
+    from pikempc.models import spring_mass_damper as smd
+
+    data = smd.sample_data(smd.FULL_REGION, 1000, rng=3)
+    emb = pk.KernelEmbedding(None, kernel=pk.GaussianKernel(0.2), regularization=1e-9, rank=40, standardize=False).fit(data.X, None, data.Y)
+    rep = emb.representation_
+    assert isinstance(rep, LowRankRepresentation) and rep.features_t is None  # the pool (640) is a subset
+    B_t = np.ascontiguousarray((rep.kernel.evaluate(rep.samples, rep.centres) @ rep.whitening).T)
+    kept = LowRankRepresentation(rep.kernel, rep.samples, rep.feature_scale, 1e-9, Landmarks(rep.landmark_rows, rep.whitening, B_t), data.Y)
+    Xq = data.X[::10] + 0.01
+    reference = kept.features(Xq) @ kept.coefficients(data.Y)
+    scale = np.abs(reference).max()
+    assert np.abs(emb.predict(Xq) - reference).max() < 1e-6 * scale
+    assert np.abs(kept.features(Xq) @ rep.solve(data.Y) - reference).max() > 1e-6 * scale  # the O(M r) solve of the same targets

@@ -63,10 +63,10 @@ def build_representation(
             selection = dataclasses.replace(selection, regularization=lam, score=float(np.nanmin(scores)), regularizations=lams)
         else:
             selection = LeaveOneOutResult(None, lam, scores[None, :], np.array([np.nan]), lams)
-        base = LowRankRepresentation(kernel, Z, feature_scale, lam, landmarks)
+        base = LowRankRepresentation(kernel, Z, feature_scale, lam, landmarks, targets)
     else:
         lam = float(regularization)
-        base = LowRankRepresentation.fit(kernel, Z, feature_scale, lam, rank)
+        base = LowRankRepresentation.fit(kernel, Z, feature_scale, lam, rank, targets)
     return with_fallback(base, fallback), selection, lam
 
 

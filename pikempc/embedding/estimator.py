@@ -229,7 +229,7 @@ class KernelEmbedding(Parameters, EmbeddingQueries, SymbolicForms, Persistent):
             targets=targets, selection=self.selection_, regularization_grid=self.regularization_grid,
         )
         self.fallback_rank_ = getattr(self.representation_, "fallback_rank", None)
-        self.coef_ = self.representation_.solve(targets)
+        self.coef_ = self.representation_.coefficients(targets)
         self.data_version_ = 0
         return self
 

@@ -198,6 +198,9 @@ class FallbackRepresentation(Representation):
     def solve(self, values: np.ndarray) -> np.ndarray:
         return self.base.solve(values)
 
+    def coefficients(self, targets: np.ndarray) -> np.ndarray:
+        return self.base.coefficients(targets)
+
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         return self.base.sample_weights(features)
 

@@ -104,7 +104,10 @@ class LowRankRepresentation(CentredRepresentation):
     rows of them that carry the features.
     """
 
-    def __init__(self, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, landmarks: "np.ndarray | Landmarks") -> None:
+    def __init__(
+        self, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, landmarks: "np.ndarray | Landmarks",
+        targets: np.ndarray | None = None,
+    ) -> None:
         choice = landmarks if isinstance(landmarks, Landmarks) else Landmarks(np.asarray(landmarks), _whitening(kernel, samples[landmarks]), None)
         self.kernel, self.samples, self.feature_scale = kernel, samples, feature_scale
         self.regularization = float(regularization)
@@ -113,21 +116,44 @@ class LowRankRepresentation(CentredRepresentation):
         self.n_features = int(choice.rows.shape[0])
         self.whitening = choice.whitening
         if choice.features_t is None:
-            gram, _ = _normal_equations(kernel, samples, self.centres, self.whitening, None)
+            gram, cross = _normal_equations(kernel, samples, self.centres, self.whitening, targets)
         else:
             gram = choice.features_t @ choice.features_t.T
             gram = 0.5 * (gram + gram.T)
+            cross = None if targets is None else choice.features_t @ targets
         self.normal_gram = gram  # B^T B
+        self.target_cross = cross  # B^T targets, formed with B^T B (see coefficients), or None
         self.features_t = choice.features_t  # B^T (r', M) if kept (module notes), else None
         check_finite(gram, "low-rank normal equations B^T B", samples * feature_scale, kernel)
         self.cholesky = scipy.linalg.cho_factor(gram + self.regularization * np.eye(gram.shape[0]), lower=True, check_finite=False)
 
     @classmethod
-    def fit(cls, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, rank: int) -> "LowRankRepresentation":
-        """Choose at most ``rank`` landmarks (:func:`select_landmarks`) and fit."""
-        return cls(kernel, samples, feature_scale, regularization, select_landmarks(kernel, samples, rank))
+    def fit(
+        cls, kernel: Kernel, samples: np.ndarray, feature_scale: np.ndarray, regularization: float, rank: int, targets: np.ndarray | None = None
+    ) -> "LowRankRepresentation":
+        """Choose at most ``rank`` landmarks (:func:`select_landmarks`) and fit (with the regression ``targets``, see :meth:`coefficients`)."""
+        return cls(kernel, samples, feature_scale, regularization, select_landmarks(kernel, samples, rank), targets)
 
-    def extended(self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None) -> "LowRankRepresentation":
+    def coefficients(self, targets: np.ndarray) -> np.ndarray:
+        """``solve(targets)`` for the regression targets of the fit (and of the updates since).
+
+        Their ``B^T targets`` was formed in the same pass as ``B^T B``, from the same whitened
+        rows: a solve forms ``T^T (K_pM v)`` in O(M r) instead, whose rounding (amplified by the
+        whitening, up to ``1e5`` at the landmark tolerance) does not cancel against that of
+        ``B^T B`` and costs accuracy at a small lambda.
+        """
+        if self.target_cross is None or self.target_cross.shape[1] != targets.shape[1]:
+            return self.solve(targets)
+        return self.whitening @ scipy.linalg.cho_solve(self.cholesky, self.target_cross, check_finite=False)
+
+    def extended_solution(
+        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
+    ) -> tuple["LowRankRepresentation", np.ndarray]:
+        """:meth:`extended` with the regression ``targets`` of all its samples, and its :meth:`coefficients`."""
+        out = self.extended(Z, drop, max_landmarks, targets=targets)
+        return out, out.coefficients(targets)
+
+    def extended(self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None, targets: np.ndarray | None = None) -> "LowRankRepresentation":
         """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
 
         ``B^T B`` gains the new rows' and loses the dropped ones' terms (O((n + drop) r^2)), and
@@ -136,27 +162,34 @@ class LowRankRepresentation(CentredRepresentation):
         (``1e-10`` of the largest ``k(z, z)``: the landmarks no longer reproduce the Gram there)
         becomes a landmark, the worst first, until none does or there are ``max_landmarks``
         (each addition re-forms ``B^T B``, O(M r^2)). An embedding that explores a new region
-        so keeps learning there.
+        so keeps learning there. ``targets`` (of all the new system's samples) keep ``B^T targets``
+        up to date (:meth:`coefficients`); without them, or after a drop, it is formed again.
         """
         scaled = Z / self.feature_scale
-        added, _ = _normal_equations(self.kernel, scaled, self.centres, self.whitening, None)
+        track = targets is not None and self.target_cross is not None and not drop
+        added, added_cross = _normal_equations(self.kernel, scaled, self.centres, self.whitening, targets[-scaled.shape[0]:] if track else None)
         check_finite(added, "low-rank normal equations of the new samples", Z, self.kernel)
         gram = self.normal_gram + added
         if drop:
             gram = gram - _normal_equations(self.kernel, self.samples[:drop], self.centres, self.whitening, None)[0]
         out = copy.copy(self)
+        out.target_cross = self.target_cross + added_cross if track else None
         if drop:  # fewer or other samples: the fallback is decided again
             out.fallback_declined = False
         out.samples = np.vstack([self.samples[drop:], scaled])
         out.features_t = None
         out.normal_gram = gram
-        if max_landmarks is not None:
-            out._add_landmarks(out.samples.shape[0] - scaled.shape[0], max_landmarks)
+        grown = max_landmarks is not None and out._add_landmarks(out.samples.shape[0] - scaled.shape[0], max_landmarks)
+        if grown or (targets is not None and out.target_cross is None):  # one pass over the samples, as at the fit
+            out.normal_gram, out.target_cross = _normal_equations(self.kernel, out.samples, out.centres, out.whitening, targets)
         out.cholesky = scipy.linalg.cho_factor(out.normal_gram + self.regularization * np.eye(out.normal_gram.shape[0]), lower=True, check_finite=False)
         return out
 
-    def _add_landmarks(self, first: int, max_landmarks: int) -> None:
-        """Make samples ``first:`` landmarks by the rule of :meth:`extended` (in place, on a fresh copy)."""
+    def _add_landmarks(self, first: int, max_landmarks: int) -> bool:
+        """Make samples ``first:`` landmarks by the rule of :meth:`extended` (in place, on a fresh copy); whether any was added.
+
+        The caller forms ``B^T B`` again on the grown features.
+        """
         floor = _EXACT_TOLERANCE * float(np.max(self.kernel.evaluate_diag(self.samples), initial=0.0))
         grown = False
         while self.n_features < max_landmarks:
@@ -174,14 +207,14 @@ class LowRankRepresentation(CentredRepresentation):
             self.landmark_rows = np.append(self.landmark_rows, first + i)
             self.n_features += 1
             grown = True
-        if grown:
-            self.normal_gram = _normal_equations(self.kernel, self.samples, self.centres, self.whitening, None)[0]
+        return grown
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """Metadata and arrays of the fitted system (:mod:`pikempc.embedding.persistence`); the kernel is the embedding's."""
         arrays = {"samples": self.samples, "landmark_rows": self.landmark_rows, "centres": self.centres, "whitening": self.whitening}
-        if self.features_t is not None:
-            arrays["features_t"] = self.features_t
+        for name in ("features_t", "target_cross"):
+            if getattr(self, name) is not None:
+                arrays[name] = getattr(self, name)
         state = {"regularization": self.regularization, "fallback_declined": bool(getattr(self, "fallback_declined", False))}
         return state, {**arrays, "normal_gram": self.normal_gram, "cholesky": self.cholesky[0]}
 
@@ -192,7 +225,7 @@ class LowRankRepresentation(CentredRepresentation):
         out.kernel, out.feature_scale, out.regularization = kernel, feature_scale, float(meta["regularization"])
         out.samples, out.landmark_rows, out.centres = arrays["samples"], arrays["landmark_rows"], arrays["centres"]
         out.whitening, out.normal_gram, out.cholesky = arrays["whitening"], arrays["normal_gram"], (arrays["cholesky"], True)
-        out.features_t = arrays.get("features_t")
+        out.features_t, out.target_cross = arrays.get("features_t"), arrays.get("target_cross")
         out.fallback_declined = bool(meta.get("fallback_declined", False))
         out.n_features = int(out.centres.shape[0])
         r = out.whitening.shape[1]

@@ -67,7 +67,7 @@ def update(emb: "KernelEmbedding", X: Any, U: Any, Y: Any) -> None:
             emb.kernel_, Z, emb.feature_scale_, emb.regularization_, rank=rank, fallback=fallback,
             targets=targets, selection=None, regularization_grid=None,
         )
-        coef = representation.solve(targets)
+        coef = representation.coefficients(targets)
     else:
         extended, coef = base.extended_solution(np.hstack([X, U]), drop, targets, emb.coef_, max_landmarks=rank)
         representation = with_fallback(extended, fallback)

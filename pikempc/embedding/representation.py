@@ -51,6 +51,11 @@ class Representation(ABC):
     def solve(self, values: np.ndarray) -> np.ndarray:
         """Feature weights of values on the samples: (n_samples,) or (n_samples, k) -> (n_features,) or (n_features, k)."""
 
+    def coefficients(self, targets: np.ndarray) -> np.ndarray:
+        """The feature weights of the regression targets of the fit (and updates): ``solve(targets)``,
+        unless the representation keeps a more consistent form of them."""
+        return self.solve(targets)
+
     @abstractmethod
     def sample_weights(self, features: np.ndarray) -> np.ndarray:
         """``beta = W K`` over the samples for feature rows (n, n_features): shape (n, n_samples)."""
