@@ -155,9 +155,9 @@ class CentredRepresentation(Representation):
     def extended_solution(
         self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
     ) -> tuple["CentredRepresentation", np.ndarray]:
-        """:meth:`extended` and the new system's ``solve(targets)`` (``targets``: all its samples'; ``coef``: this system's)."""
+        """:meth:`extended` and the new system's :meth:`coefficients` (``targets``: all its samples'; ``coef``: this system's)."""
         out = self.extended(Z, drop, max_landmarks)
-        return out, out.solve(targets)
+        return out, out.coefficients(targets)
 
     def features(self, Z: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):
