@@ -78,6 +78,7 @@ class PredictionModel:
         else:
             raise TypeError(f"model: expected a fitted KernelEmbedding or a DiscreteModel, got {type(source).__name__}")
         self._mean: tuple[Any, ca.Function] | None = None
+        self._mean_mx: tuple[Any, ca.Function] | None = None
         _ = self.mean  # built here, once per data version
 
     @property
@@ -93,6 +94,17 @@ class PredictionModel:
             x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
             self._mean = (version, ca.Function("mean_step", [x, u], [self.mean_expression(x, u)], ["x", "u"], ["x_next"]))
         return self._mean[1]
+
+    @property
+    def mean_mx(self) -> ca.Function:
+        """:attr:`mean` on MX symbols: the embedding's data stay dense matrices (one matrix-vector
+        product per kernel evaluation instead of scalar operations per sample), so that the
+        generated C code of an NLP calling it stays small (:mod:`pikempc.mpc.codegen`)."""
+        version = self.source.data_version_ if self.is_embedding else None
+        if self._mean_mx is None or self._mean_mx[0] != version:
+            x, u = ca.MX.sym("x", self.n_states), ca.MX.sym("u", self.n_inputs)
+            self._mean_mx = (version, ca.Function("mean_step", [x, u], [self.mean_expression(x, u)], ["x", "u"], ["x_next"]))
+        return self._mean_mx[1]
 
     def embed(self, cost: Cost) -> EmbeddedCost | None:
         """The embedding's :class:`~pikempc.EmbeddedCost` of ``cost`` (None for a DiscreteModel)."""

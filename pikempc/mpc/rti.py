@@ -57,7 +57,7 @@ class RealTimeIteration:
         self.order = StageOrder(tr, negate_gaps=True) if qp.stagewise else None
         nlp = tr.nlp if self.order is None else self.order.nlp(tr.nlp)
         w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
-        lam = ca.SX.sym("lam_g", g.numel())
+        lam = type(w).sym("lam_g", g.numel())
         hess = ca.hessian(f + ca.dot(lam, g), w)[0]
         jac = ca.jacobian(g, w)
         n = w.numel()

@@ -89,10 +89,17 @@ class StageOrder:
         self.g_inverse = np.argsort(self.g_order)
 
     def nlp(self, nlp: dict[str, Any]) -> dict[str, Any]:
-        """The NLP with ``x`` and ``g`` in stage order (the same SX graph)."""
+        """The NLP with ``x`` and ``g`` in stage order (the same SX graph; an MX graph called on a new
+        symbol in stage order, since MX decision variables must be purely symbolic)."""
         w = nlp["x"]
         g = nlp["g"]
-        x = ca.vertcat(*[w[int(i)] for i in self.w_order])
+        if isinstance(w, ca.MX):
+            x = ca.MX.sym("w_stage", w.numel())
+            original = ca.vertcat(*[x[int(j)] for j in np.argsort(self.w_order)])
+            f, g = ca.Function("nlp_original", [w, nlp["p"]], [nlp["f"], g])(original, nlp["p"])
+            nlp = {**nlp, "f": f}
+        else:
+            x = ca.vertcat(*[w[int(i)] for i in self.w_order])
         g_new = ca.vertcat(*[float(s) * g[int(i)] for i, s in zip(self.g_order, self.g_sign)])
         return {**nlp, "x": x, "g": g_new}
 

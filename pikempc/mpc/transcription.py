@@ -7,7 +7,7 @@ embedding the first-step feature weights ``a`` of the embedded stage cost (n_fea
 :attr:`Transcription.first_step`), and with an ``input_change_penalty`` the previous input and a
 flag (0 on the first step of a run). The embedding's symbolic terms ``(K(x_0, u_0), f~(x_0, u_0))``
 are built once and shared by the first-step embedded cost, the first mean prediction and the
-first-step chance constraints. Everything is SX, built once;
+first-step chance constraints. Everything is SX (MX with ``symbolic="MX"``), built once;
 each control step only calls the solver with new numbers. The transcription builds no solver:
 :class:`~pikempc.mpc.MPCController` builds them from :attr:`Transcription.nlp` through the
 solver registry (:mod:`pikempc.control.solvers`).
@@ -59,6 +59,13 @@ class Transcription:
     Parameters
     ----------
     problem : MPCProblem
+    symbolic : {"SX", "MX"}, default "SX"
+        The CasADi expression type of the NLP. ``"SX"``: scalar operations, the fastest to
+        evaluate in CasADi's virtual machine, but the embedding's samples become scalar
+        operations per sample and step (its generated C code grows with M H: 15 MB at M = 500,
+        H = 10). ``"MX"``: the mean steps are calls of one MX function of dense matrix
+        products (:attr:`PredictionModel.mean_mx`), whose generated code stays small; used by
+        compiled controllers and generated C (:mod:`pikempc.mpc.codegen`).
 
     Attributes
     ----------
@@ -79,16 +86,21 @@ class Transcription:
         Where the slacks are in ``w``.
     """
 
-    def __init__(self, problem: MPCProblem) -> None:
+    def __init__(self, problem: MPCProblem, *, symbolic: str = "SX") -> None:
+        if symbolic not in ("SX", "MX"):
+            raise ValueError(f"symbolic: expected 'SX' or 'MX', got {symbolic!r}")
         self.problem = pb = problem
+        self.symbolic = symbolic
+        sym = getattr(ca, symbolic).sym
         pred = pb.prediction
+        mean = pred.mean if symbolic == "SX" else pred.mean_mx
         H, n_x, n_u, n_r = pb.horizon, pb.n_states, pb.n_inputs, pb.n_reference
         self.H, self.n_x, self.n_u, self.n_r = H, n_x, n_u, n_r
         #: The embedded first-step state cost ``E[l(y, 0, r_0)]`` (None with a model as prediction).
         self.first_step = pred.embed(pb.stage_cost.state_part)
         self.n_weights = 0 if self.first_step is None else self.first_step.n_weights
-        U, X = ca.SX.sym("U", n_u, H), ca.SX.sym("X", n_x, H)
-        x0, R, a = ca.SX.sym("x0", n_x), ca.SX.sym("R", n_r, H), ca.SX.sym("a", self.n_weights)
+        U, X = sym("U", n_u, H), sym("X", n_x, H)
+        x0, R, a = sym("x0", n_x), sym("R", n_r, H), sym("a", self.n_weights)
         lay = _Layout()
         low = np.full(n_u, -np.inf) if pb.input_box is None else pb.input_box.low
         high = np.full(n_u, np.inf) if pb.input_box is None else pb.input_box.high
@@ -102,7 +114,7 @@ class Transcription:
         f: Any = 0
 
         def slack(n: int, name: str, per_step: int) -> Any:
-            s = ca.SX.sym(name, n)
+            s = sym(name, n)
             slacks.append(s)
             lay.lbw.append(np.zeros(n))
             lay.ubw.append(np.full(n, np.inf))
@@ -130,7 +142,7 @@ class Transcription:
         # --- penalty on input changes: u_0 against the previous input (parameters u_prev and
         # has_prev, 0 on the first step of a run), then the differences along the plan
         self.n_change = 0 if pb.input_change_penalty is None else n_u + 1
-        u_prev = ca.SX.sym("u_prev", self.n_change)
+        u_prev = sym("u_prev", self.n_change)
         if self.n_change:
             wc = ca.DM(pb.input_change_penalty)
             f = f + u_prev[n_u] * ca.dot(wc, (u0 - u_prev[:n_u]) ** 2)
@@ -140,7 +152,7 @@ class Transcription:
         # --- dynamics (multiple shooting)
         g.append(X[:, 0] - x1_mean)
         for k in range(1, H):
-            g.append(X[:, k] - pred.mean(X[:, k - 1], U[:, k]))
+            g.append(X[:, k] - mean(X[:, k - 1], U[:, k]))
         self.dynamics_index = lay.add_g(n_x * H, 0.0, 0.0)
         lay.g_blocks.append((self.dynamics_index, n_x))
 
@@ -232,8 +244,8 @@ class Transcription:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         vars(self).update(state)
-        w = ca.SX.sym("w", self.objective.sparsity_in(0))
-        p = ca.SX.sym("p", self.objective.sparsity_in(1))
+        sym = getattr(ca, state.get("symbolic", "SX")).sym
+        w, p = sym("w", self.objective.sparsity_in(0)), sym("p", self.objective.sparsity_in(1))
         self.nlp = {"x": w, "p": p, "f": self.objective(w, p), "g": self.constraints(w, p)}
 
     # ---------------------------------------------------------------- packing
