@@ -38,7 +38,7 @@ from .solver_types import LinearProgram, LPOutcome, ScipyLP, SolverOutcome, flat
 _Array = np.ndarray
 
 __all__ = ["SolverOutcome", "NLPBackend", "NLP_SOLVERS", "WARM_START_IPOPT", "WARM_START_FATROP", "nlp_backend",
-           "quiet_nlp_options", "QPBackend", "QP_SOLVERS", "qp_backend", "RTIScheme", "MPC_SOLVERS", "mpc_backend", "AUTO", "default_mpc_solver",
+           "quiet_nlp_options", "compiled_nlp_options", "generated_nlp_backend", "QPBackend", "QP_SOLVERS", "qp_backend", "RTIScheme", "MPC_SOLVERS", "mpc_backend", "AUTO", "default_mpc_solver",
            "LPOutcome", "LinearProgram", "HighsLP", "ScipyLP", "LP_BACKENDS", "lp_backend"]
 
 
@@ -46,6 +46,13 @@ __all__ = ["SolverOutcome", "NLPBackend", "NLP_SOLVERS", "WARM_START_IPOPT", "WA
 def _jit_options() -> dict[str, Any]:
     """CasADi JIT: compile the NLP's functions with the system C compiler (fresh dict per call)."""
     return {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
+
+
+def compiled_nlp_options(compiler: str, flags: tuple[str, ...]) -> dict[str, Any]:
+    """``nlpsol`` options that JIT-compile all its functions with ``compiler`` (a path) and ``flags``;
+    no ``expand`` (an MX NLP stays MX: its generated code stays small, see :mod:`pikempc.mpc.codegen`)."""
+    return {"jit": True, "compiler": "shell", "expand": False,
+            "jit_options": {"compiler": compiler, "flags": list(flags), "verbose": False}}
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +72,9 @@ class NLPBackend:
     stagewise : bool
         The plugin needs the NLP in stage order with the manual structure options
         (``structure_detection``, ``N``, ``nx``, ``nu``, ``ng``; :mod:`pikempc.mpc.stages`).
+    codegen : bool
+        CasADi can generate C code of the solver itself (sqpmethod; not IPOPT or fatrop, which
+        call their own libraries), so that :meth:`pikempc.MPCController.generate_c` can write it.
     """
 
     name: str
@@ -72,6 +82,7 @@ class NLPBackend:
     tuning: Mapping[str, Mapping[str, Any]]
     warm_start: Mapping[str, Any] = field(default_factory=dict)
     stagewise: bool = False
+    codegen: bool = False
 
     def options(self, purpose: str | None = None, extra: Mapping[str, Any] | None = None, jit: bool = False) -> dict[str, Any]:
         """The ``nlpsol`` options: quiet, then JIT, then the tuning of ``purpose``, then ``extra``.
@@ -176,6 +187,7 @@ _NLP: dict[str, NLPBackend] = {
             "one_step": {"max_iter": 50, "convexify_strategy": "regularize"},
             "mpc": {"max_iter": 100, "convexify_strategy": "eigen-clip"},
         },
+        codegen=True,
     ),
 }
 
@@ -188,6 +200,11 @@ def nlp_backend(name: str) -> NLPBackend:
     if name not in NLP_SOLVERS:
         raise ValidationError(f"solver: expected one of {list(NLP_SOLVERS)}, got {name!r}")
     return _NLP[name]
+
+
+def generated_nlp_backend() -> NLPBackend:
+    """The NLP backend whose solver CasADi code-generates (sqpmethod): the full solves of generated C."""
+    return next(b for b in _NLP.values() if b.codegen)
 
 
 def quiet_nlp_options(solver: str, extra: Mapping[str, Any] | None = None, jit: bool = False) -> dict[str, Any]:
@@ -227,11 +244,15 @@ class QPBackend:
         Options that silence the plugin (``error_on_fail: False`` is added by :meth:`options`).
     stagewise : bool
         The plugin needs the QP in stage order (HPIPM); see :class:`NLPBackend`.
+    codegen : bool
+        CasADi generates the plugin's C code (qrqp), so that a compiled real-time iteration and
+        generated C can use it.
     """
 
     name: str
     quiet: Mapping[str, Any]
     stagewise: bool = False
+    codegen: bool = False
 
     def options(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Quiet options, ``error_on_fail: False``, then ``extra``."""
@@ -250,7 +271,7 @@ class QPBackend:
 
 
 _QP: dict[str, QPBackend] = {
-    "qrqp": QPBackend("qrqp", {"print_iter": False, "print_header": False, "print_info": False}),
+    "qrqp": QPBackend("qrqp", {"print_iter": False, "print_header": False, "print_info": False}, codegen=True),
     "osqp": QPBackend("osqp", {"osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8}}),
     "hpipm": QPBackend("hpipm", {"hpipm": {"iter_max": 100}}, stagewise=True),
 }

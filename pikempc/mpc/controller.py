@@ -10,10 +10,10 @@ import numpy as np
 
 from ..base.errors import NonFiniteError, ValidationError
 from ..base.validation import as_point, check_kwargs_empty
-from ..control.action_values import make_action_values
-from ..control.seeding import ActionSeeder
 from ..control.protocol import INFEASIBLE, OPTIMAL, SOLVER_FAILED, ControllerBase, ControlStep
 from ..control.solvers import AUTO, WARM_START_IPOPT, SolverOutcome, default_mpc_solver
+from .action_starts import ActionStarts
+from .codegen import resolve_compiler, step_arguments, write_c
 from .engines import make_engine
 from ..embedding.estimator import KernelEmbedding
 from .problem import MPCProblem
@@ -95,6 +95,14 @@ class MPCController(ControllerBase):
         (:data:`WARM_START_IPOPT` with IPOPT and as RTI's fallback, none with sqpmethod). ``solver_options``
         take precedence. ``{}``: warm solves use the same options as cold ones (then only the
         shifted start differs).
+    compile : bool or "auto", default False
+        True: build the NLP on MX (the embedding's data as dense constant matrices) and compile
+        it with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else ``gcc``
+        or ``cc``; a :class:`~pikempc.SolverError` without one): ``"rti"``'s warm step becomes
+        one compiled function of its QPs, the nlpsol solvers (and RTI's fallback) JIT-compile
+        their functions. ``"auto"``: compile when a compiler is found, else warn and run
+        uncompiled. Not the default: compiling adds seconds to every build (and rebuild after an
+        embedding update); measured gains in ``examples/benchmark_mpc.py``.
 
     Notes
     -----
@@ -129,6 +137,7 @@ class MPCController(ControllerBase):
         u_init: Any = None,
         actions: Any = None,
         warm_solver_options: dict[str, Any] | None = None,
+        compile: bool | str = False,
         **kwargs: Any,
     ) -> None:
         check_kwargs_empty(kwargs, "MPCController()")
@@ -142,7 +151,9 @@ class MPCController(ControllerBase):
         #: The solver name in use (``"auto"`` resolved).
         self.solver = default_mpc_solver(nonlinear) if solver == AUTO else str(solver)
         self._solver_options, self._warm_solver_options = dict(solver_options or {}), warm_solver_options
-        self._actions = None if actions is None else _ActionStarts(problem, actions)
+        self._actions = None if actions is None else ActionStarts(problem, actions)
+        #: The C compiler's path when compiled, else None.
+        self.compiler = resolve_compiler(compile)
         self._build()
         box = problem.input_box
         if u_init is None:
@@ -162,11 +173,11 @@ class MPCController(ControllerBase):
         """The transcription and the solver's engine on the model's current data (again after an embedding update)."""
         start = time.perf_counter()
         problem = self.problem
-        self.transcription = tr = Transcription(problem)
+        self.transcription = tr = Transcription(problem, symbolic="SX" if self.compiler is None else "MX")
         # the solver's engine: for an nlpsol two instances on one NLP graph (cold solves, and with
         # warm-start options solves from a previous primal-dual point), for "rti" its QP and its
         # fallback nlpsol; the user's options take precedence
-        self._engine = make_engine(self.solver, tr, self._solver_options, self._warm_solver_options, self.warm_start)
+        self._engine = make_engine(self.solver, tr, self._solver_options, self._warm_solver_options, self.warm_start, self.compiler)
         #: The first-step embedded cost of the state part l(y, 0, r) (the embedding's EmbeddedCost), or None.
         self.embedded_cost = tr.first_step
         #: Per chance constraint, its exact indicator (a Cost) and that indicator embedded (None for a model).
@@ -192,7 +203,7 @@ class MPCController(ControllerBase):
         self._build()
 
     def __repr__(self) -> str:
-        return f"MPCController({self.problem!r}, solver={self.solver!r}, warm_start={self.warm_start})"
+        return f"MPCController({self.problem!r}, solver={self.solver!r}, warm_start={self.warm_start}, compile={self.compiler is not None})"
 
     def reset(self) -> None:
         """Forget the previous plan and input (before a new closed-loop run)."""
@@ -231,6 +242,47 @@ class MPCController(ControllerBase):
         """
         window = self.problem.reference_window(int(t), reference)
         return super().step(x, t, window if self.n_reference else None)
+
+    def generate_c(self, directory: Any, *, name: str = "mpc_step") -> dict[str, Any]:
+        """Write self-contained C source and header of one MPC step (:mod:`pikempc.mpc.codegen`).
+
+        The problem's constants (the embedding's samples and coefficients, bounds, costs) are
+        baked in. ``solver="rti"``: ``name`` is the warm step (its QPs on qrqp from the given
+        guess and multipliers) and ``name_solve`` a full sqpmethod solve for cold starts;
+        ``"sqpmethod"``: ``name`` is the full solve. Other solvers (IPOPT, fatrop) cannot be
+        generated: a :class:`~pikempc.ValidationError`. Inputs ``(x, reference, weights, u_prev,
+        has_prev, w0, lam_x0, lam_g0)`` and outputs ``(u, w, lam_x, lam_g, cost)``, documented in
+        the header; :meth:`c_step_inputs` gives the inputs of the controller's next step.
+
+        Parameters
+        ----------
+        directory : str or Path
+            Created if missing; receives ``name.c`` and ``name.h``.
+        name : str
+            The C function's name (a C identifier).
+
+        Returns
+        -------
+        dict
+            ``{"source": Path, "header": Path}``.
+        """
+        return write_c(self, directory, name)
+
+    def c_step_inputs(self, x: Any, t: int = 0, reference: Any = None) -> dict[str, np.ndarray]:
+        """The inputs of the generated step (:meth:`generate_c`) that the next :meth:`step` uses.
+
+        Parameters
+        ----------
+        x, t, reference
+            As in :meth:`step`.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``x``, ``reference``, ``weights``, ``u_prev``, ``has_prev`` and the warm start
+            ``w0``, ``lam_x0``, ``lam_g0`` (zeros without a previous solution), flat.
+        """
+        return step_arguments(self, x, t, reference)
 
     # ------------------------------------------------------------------ internals
     def _guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -338,40 +390,3 @@ class MPCController(ControllerBase):
             y = self.problem.prediction.next_state(x, u)[None, :]
             return float(self._indicators[i].values(y, np.zeros(0))[0])
         return float(embedded(x[None, :], u[None, :])[0])
-
-
-class _ActionStarts:
-    """Best first input over a finite action set, by the first-step expected cost.
-
-    The state part of the stage cost is evaluated over the actions by the embedding's own
-    evaluator (or along the model), the input part exactly: the same split as the NLP, ranked
-    by the seeder the continuous-u controller uses.
-    """
-
-    def __init__(self, problem: MPCProblem, actions: Any) -> None:
-        self.problem = pb = problem
-        self.transcription: Transcription | None = None
-        values = make_action_values(
-            pb.model, actions=actions, cost=pb.stage_cost.state_part, n_reference=pb.n_reference, box=pb.input_box
-        )
-        self.seeder = ActionSeeder(values, pb.stage_cost.input_part)
-        self.actions = values.actions
-
-    def improve(
-        self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, U: np.ndarray, X: np.ndarray,
-        S: np.ndarray, p: np.ndarray, cold: bool,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The guess (U, X) with its first input replaced by the best action where that helps."""
-        if not cold and self.problem.horizon > 1:
-            return U, X
-        best, J = self.seeder.best(x, reference[0], weights)
-        if best.size == 0:  # no action has a finite cost here: keep the guess
-            return U, X
-        j = int(best[0])
-        if not cold:
-            tr = self.transcription
-            if tr.first_step_cost(tr.pack(U, X, S), p) <= J[j]:
-                return U, X
-        U = U.copy()
-        U[0] = self.actions[j]
-        return U, self.problem.prediction.rollout(x, U)[1:]

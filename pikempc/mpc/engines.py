@@ -14,7 +14,8 @@ import numpy as np
 
 from ..base.errors import ValidationError
 from ..base.validation import as_int
-from ..control.solvers import NLPBackend, RTIScheme, SolverOutcome, mpc_backend, qp_backend
+from ..control.solvers import NLPBackend, RTIScheme, SolverOutcome, compiled_nlp_options, mpc_backend, qp_backend
+from .codegen import COMPILE_FLAGS, RTI_INPUTS, compile_function, rti_step_function
 from .rti import RealTimeIteration
 from .stages import StageOrder
 from .transcription import Transcription, column
@@ -29,15 +30,20 @@ class NLPEngine:
     """An ``nlpsol`` on the transcription's NLP (in stage order for a stage-wise plugin).
 
     The cold and warm instances are :attr:`Transcription.solver` and
-    :attr:`Transcription.warm_solver` (read at each solve, so they can be replaced).
+    :attr:`Transcription.warm_solver` (read at each solve, so they can be replaced). With a
+    ``compiler`` (a path) the nlpsol JIT-compiles its functions with it.
     """
 
-    def __init__(self, backend: NLPBackend, transcription: Transcription, options: dict[str, Any], warm_options: dict[str, Any]) -> None:
+    def __init__(
+        self, backend: NLPBackend, transcription: Transcription, options: dict[str, Any], warm_options: dict[str, Any], compiler: str | None = None
+    ) -> None:
         self.backend = backend
         self.transcription = tr = transcription
         self.order = StageOrder(tr) if backend.stagewise else None
         nlp = tr.nlp if self.order is None else self.order.nlp(tr.nlp)
         structure = {} if self.order is None else self.order.options()
+        if compiler is not None:
+            structure.update(compiled_nlp_options(compiler, COMPILE_FLAGS))
         tr.solver = backend.build("mpc", nlp, backend.options("mpc", {**structure, **options}))
         tr.warm_solver = None
         if warm_options:
@@ -65,22 +71,33 @@ class RTIEngine:
     from the shifted guess. A cold step (the first of a run, or after a failed step) is a full
     solve of the fallback NLP backend (so with ``warm_start=False`` every step is one), and so is
     a step whose QP fails (then the outcome has ``fallback`` True and both statuses).
+
+    With a ``compiler`` (a path) the warm step's QPs are one compiled function
+    (:func:`~pikempc.mpc.codegen.rti_step_function`); the fallback runs uncompiled (on the MX NLP).
     """
 
-    def __init__(self, scheme: RTIScheme, transcription: Transcription, options: dict[str, Any], warm_options: dict[str, Any]) -> None:
+    def __init__(
+        self, scheme: RTIScheme, transcription: Transcription, options: dict[str, Any], warm_options: dict[str, Any], compiler: str | None = None
+    ) -> None:
         unknown = sorted(set(options) - set(RTI_OPTIONS))
         if unknown:
             raise ValidationError(f"solver_options: with solver='rti' expected keys among {list(RTI_OPTIONS)}, got {unknown}")
         fallback = mpc_backend(str(options.get("fallback", scheme.fallback)))
         if not isinstance(fallback, NLPBackend):
             raise ValidationError(f"solver_options: 'fallback' must name an NLP solver, got {options['fallback']!r}")
+        # compiled or not, the fallback is not: it runs at the first step of a run and after a failed QP
         self.fallback = NLPEngine(fallback, transcription, dict(options.get("fallback_options", {})), warm_options)
-        self.iteration = RealTimeIteration(
-            transcription, qp_backend(str(options.get("qpsol", scheme.qpsol))), qp_options=dict(options.get("qpsol_options", {})),
-            convexify_margin=options.get("convexify_margin", scheme.convexify_margin),
-        )
+        qp = {"qpsol_options": dict(options.get("qpsol_options", {})), "convexify_margin": options.get("convexify_margin", scheme.convexify_margin)}
+        qpsol = str(options.get("qpsol", scheme.qpsol))
         self.name = scheme.name
         self.iterations = as_int(options.get("iterations", scheme.iterations), "solver_options['iterations']", minimum=1)
+        #: The compiled warm step (None uncompiled) and the seconds its compilation took.
+        self.compiled, self.compile_time = None, 0.0
+        if compiler is None:
+            self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"])
+        else:
+            step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, **qp)
+            self.compiled, self.compile_time = compile_function(step, compiler=compiler)
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
         """One QP step from ``x0`` when multipliers are given, else (or when the QP fails) the fallback's solve."""
@@ -88,7 +105,9 @@ class RTIEngine:
             out = self.fallback.solve(**args)
             return replace(out, status=f"cold start, {self.fallback.backend.name}: {out.status}")
         a, w, lam = args, args["x0"], lam_g0
-        for i in range(self.iterations):
+        if self.compiled is not None:
+            out = self._compiled_step(lam_g0=lam_g0, **args)
+        for i in range(self.iterations if self.compiled is None else 0):
             out = self.iteration.step(w, lam, a["p"], a["lbx"], a["ubx"], a["lbg"], a["ubg"])
             if not out.success:
                 break
@@ -98,18 +117,30 @@ class RTIEngine:
         full = self.fallback.solve(lam_x0=lam_x0, lam_g0=lam_g0, **args)
         return replace(full, status=f"{self.name}: {out.status}; {self.fallback.backend.name}: {full.status}", fallback=True)
 
+    def _compiled_step(self, **args: np.ndarray) -> SolverOutcome:
+        """The compiled QPs (a failed QP raises there); not finite counts as failed."""
+        try:
+            x, lam_x, lam_g = (v.full().ravel() for v in self.compiled(*(column(args[k]) for k in RTI_INPUTS)))
+        except RuntimeError as exc:
+            return SolverOutcome(False, f"compiled QP failed: {str(exc).splitlines()[0]}", 0)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lam_g))):
+            return SolverOutcome(False, "compiled QP: step not finite", 0)
+        return SolverOutcome(True, "compiled QPs: ok", self.iterations, x=x, lam_x=lam_x, lam_g=lam_g)
+
 
 def make_engine(
-    name: str, transcription: Transcription, options: dict[str, Any], warm_options: dict[str, Any] | None, warm_start: bool
+    name: str, transcription: Transcription, options: dict[str, Any], warm_options: dict[str, Any] | None, warm_start: bool,
+    compiler: str | None = None,
 ) -> NLPEngine | RTIEngine:
     """The engine of the MPC solver ``name`` (a ValidationError listing the choices for an unknown one).
 
     ``warm_options`` None: the (fallback) NLP backend's own warm-start options; none without ``warm_start``.
+    ``compiler``: the C compiler's path for a compiled engine (on an MX transcription), or None.
     """
     backend = mpc_backend(name)
     if isinstance(backend, RTIScheme):
         fallback = mpc_backend(str(options.get("fallback", backend.fallback)))
         warm = getattr(fallback, "warm_start", {}) if warm_options is None else warm_options
-        return RTIEngine(backend, transcription, options, dict(warm))
+        return RTIEngine(backend, transcription, options, dict(warm), compiler)
     warm = backend.warm_start if warm_options is None else warm_options
-    return NLPEngine(backend, transcription, options, dict(warm) if warm_start else {})
+    return NLPEngine(backend, transcription, options, dict(warm) if warm_start else {}, compiler)
