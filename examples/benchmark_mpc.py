@@ -1,4 +1,4 @@
-"""Benchmark: the H-step MPC step time per solver at M = 500, H = 10 on the unicycle tracking problem.
+"""Benchmark: the H-step MPC step time per solver, compiled or not, on the unicycle tracking problem.
 
 Every solver configuration (IPOPT, fatrop, the real-time iteration with one, two or three (the
 default) QPs per step on qrqp, and with three on HPIPM) runs the same closed-loop runs in one process, so their ratios are
@@ -10,7 +10,18 @@ same disturbance seeds for every solver), the ratio of the mean to IPOPT's (the 
 of the default; the closed loop is sensitive, so single runs differ by 10-20 %) and the speed-up
 of the median step over IPOPT's. The machine's load average is stored: other
 processes on the 2 cores inflate the times.
-Run: ``python examples/benchmark_mpc.py [--quick] [--solvers ipopt rti] [--out DIR]``.
+
+Compiled variants (suffix ``_c``, ``MPCController(..., compile=True)``; skipped without a C
+compiler) run the same runs; their build time includes the compilation. For the configurations
+that CasADi can generate (RTI on qrqp, sqpmethod), ``generated_c`` times the C of
+``controller.generate_c`` (compiled with ``-O2`` into a shared library, called through
+``casadi.external``) on the inputs of the compiled controller's warm steps of one extra run,
+against that controller's own step times in the same run, and the largest difference of their inputs.
+
+``--grid``: every (M, H) of M in {500, 2000} and H in {5, 10, 20} in one run (``--quick``: M = 100,
+H in {5, 10}, one short run each), all in ``benchmark_mpc.json`` under ``grid``, and a figure of
+the step-time distributions, ``benchmark_mpc.png``.
+Run: ``python examples/benchmark_mpc.py [--quick] [--grid] [--solvers ipopt rti rti_c] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -18,6 +29,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,16 +39,24 @@ import numpy as np
 
 import pikempc as pk
 from pikempc.models import unicycle as uc
+from pikempc.mpc.codegen import STEP_INPUTS, find_compiler
 
-#: name -> (solver, solver_options) of every configuration measured
+#: name -> (solver, solver_options, compile) of every configuration measured
 CONFIGURATIONS = {
-    "ipopt": ("ipopt", None),
-    "fatrop": ("fatrop", None),
-    "rti1": ("rti", {"iterations": 1}),
-    "rti2": ("rti", {"iterations": 2}),
-    "rti": ("rti", None),  # the default: three QPs per step
-    "rti_hpipm": ("rti", {"qpsol": "hpipm"}),
+    "ipopt": ("ipopt", None, False),
+    "ipopt_c": ("ipopt", None, True),
+    "fatrop": ("fatrop", None, False),
+    "fatrop_c": ("fatrop", None, True),
+    "sqpmethod": ("sqpmethod", None, False),
+    "sqpmethod_c": ("sqpmethod", None, True),
+    "rti1": ("rti", {"iterations": 1}, False),
+    "rti2": ("rti", {"iterations": 2}, False),
+    "rti": ("rti", None, False),  # the default: three QPs per step
+    "rti_c": ("rti", None, True),
+    "rti_hpipm": ("rti", {"qpsol": "hpipm"}, False),
 }
+#: the grid's configurations (--grid): each solver's default form, compiled and not
+GRID_CONFIGURATIONS = ("ipopt", "ipopt_c", "rti", "rti_c", "sqpmethod_c")
 
 
 def stage_cost(x, u, r):
@@ -50,10 +71,13 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
     fit_time = time.perf_counter() - t0
     problem = pk.MPCProblem(emb, horizon=H, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
     controllers, build = {}, {}
+    if find_compiler() is None:
+        names = [n for n in names if not CONFIGURATIONS[n][2]]
+        print("  no C compiler: compiled variants skipped", flush=True)
     for name in names:
-        solver, options = CONFIGURATIONS[name]
+        solver, options, compile = CONFIGURATIONS[name]
         t0 = time.perf_counter()
-        controllers[name] = pk.MPCController(problem, solver=solver, solver_options=options, actions=uc.action_set())
+        controllers[name] = pk.MPCController(problem, solver=solver, solver_options=options, actions=uc.action_set(), compile=compile)
         build[name] = time.perf_counter() - t0
     log = {name: {"times": [], "iterations": [], "errors": [], "fallbacks": 0, "solver_fallbacks": 0} for name in names}
     for r in range(repeats):  # the configurations interleaved, run by run: the same load for all
@@ -76,6 +100,7 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
         out["solvers"][name] = {
             "solver": CONFIGURATIONS[name][0],
             "solver_options": CONFIGURATIONS[name][1],
+            "compile": CONFIGURATIONS[name][2],
             "build_time_s": build[name],
             "step_time_s": {"median": float(np.median(t)), "p90": float(np.percentile(t, 90)), "p99": float(np.percentile(t, 99)),
                             "max": float(np.max(t)), "p99_after_first_step": float(np.percentile(warm, 99))},
@@ -92,7 +117,81 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
             s["tracking_error_vs_ipopt"] = s["tracking_error"]["mean"] / ref["tracking_error"]["mean"]
             s["tracking_error_median_vs_ipopt"] = s["tracking_error"]["median"] / ref["tracking_error"]["median"]
             s["speedup_vs_ipopt"] = ref["step_time_s"]["median"] / s["step_time_s"]["median"]
+    for name, s in out["solvers"].items():
+        plain = name[:-2] if name.endswith("_c") else None
+        if plain in out["solvers"]:
+            s["speedup_vs_uncompiled"] = out["solvers"][plain]["step_time_s"]["median"] / s["step_time_s"]["median"]
+        if CONFIGURATIONS[name][2] and CONFIGURATIONS[name][0] in ("rti", "sqpmethod"):
+            s["generated_c"] = generated_c(controllers[name], min(n_steps, 30), seed)
+    out["times"] = {name: np.concatenate(log[name]["times"]).tolist() for name in names}
     return out
+
+
+def generated_c(ctrl: pk.MPCController, n_steps: int, seed: int) -> dict:
+    """The generated C step (shared library, ``-O2``, through casadi.external) against the compiled controller's steps."""
+    ctrl.reset()
+    plant, target, rng = uc.true_model(), uc.target(n_steps + ctrl.horizon), np.random.default_rng(seed + 100)
+    x, recorded, own = uc.X0.copy(), [], []
+    for t in range(n_steps):
+        window = target[t : t + ctrl.horizon]
+        inputs = ctrl.c_step_inputs(x, t, window)
+        step = ctrl.step(x, t, window)
+        if t > 0 and not step.info.details["solver_fallback"] and not step.info.fallback:
+            recorded.append((inputs, step.u))
+            own.append(step.info.solve_time)
+        x = plant(x, step.u)[0] + uc.disturbance(rng)
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        paths = ctrl.generate_c(folder)
+        lib = Path(folder) / "libmpc_step.so"
+        subprocess.run([find_compiler(), "-shared", "-fPIC", "-O2", str(paths["source"]), "-o", str(lib), "-lm"], check=True)
+        compile_time, source_bytes = time.perf_counter() - t0, os.path.getsize(paths["source"])
+        fn = ca.external("mpc_step", str(lib))
+        times, diff = [], 0.0
+        for inputs, u in recorded:
+            args = [ca.DM(inputs[k]) for k in STEP_INPUTS]
+            t0 = time.perf_counter()
+            out = fn(*args)
+            times.append(time.perf_counter() - t0)
+            diff = max(diff, float(np.max(np.abs(np.asarray(out[0]).ravel() - u))))
+    return {"steps": len(times), "generate_and_compile_s": compile_time, "median_step_s": float(np.median(times)),
+            "p99_step_s": float(np.percentile(times, 99)), "controller_median_step_s": float(np.median(own)),
+            "ratio_generated_to_controller": float(np.median(times) / np.median(own)), "max_input_difference": diff,
+            "c_source_bytes": source_bytes}
+
+
+def print_table(result: dict) -> None:
+    print(f"M={result['M']}, H={result['horizon']}: fit {result['fit_time_s'] * 1e3:.1f} ms")
+    print(f"{'solver':<12} {'build s':>8} {'median ms':>10} {'p99 ms':>8} {'p99 warm':>9} {'iter':>5} {'fallb.':>7} {'error':>7} "
+          f"{'vs ipopt':>9} {'(median)':>9} {'speed-up':>9} {'vs plain':>9}")
+    for name, s in result["solvers"].items():
+        st = s["step_time_s"]
+        print(f"{name:<12} {s['build_time_s']:>8.2f} {st['median'] * 1e3:>10.2f} {st['p99'] * 1e3:>8.2f} {st['p99_after_first_step'] * 1e3:>9.2f} "
+              f"{s['iterations']['median']:>5.0f} {s['solver_fallback_steps'] + s['fallback_steps']:>7d} {s['tracking_error']['mean']:>7.4f} "
+              f"{s.get('tracking_error_vs_ipopt', float('nan')):>9.3f} {s.get('tracking_error_median_vs_ipopt', float('nan')):>9.3f} "
+              f"{s.get('speedup_vs_ipopt', float('nan')):>9.1f} {s.get('speedup_vs_uncompiled', float('nan')):>9.1f}")
+    for name, s in result["solvers"].items():
+        g = s.get("generated_c")
+        if g:
+            print(f"  generated C of {name}: {g['c_source_bytes'] / 1e3:.0f} kB, generated and compiled in {g['generate_and_compile_s']:.1f} s; "
+                  f"median step {g['median_step_s'] * 1e3:.3f} ms against the controller's {g['controller_median_step_s'] * 1e3:.3f} ms "
+                  f"(ratio {g['ratio_generated_to_controller']:.2f}), inputs equal to {g['max_input_difference']:.1e}")
+
+
+def figure(grid: list[dict], path: Path) -> None:
+    """Step-time distributions (log scale) per configuration, one panel per (M, H)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(grid), figsize=(3.2 * len(grid), 3.6), sharey=True, squeeze=False)
+    for ax, result in zip(axes[0], grid):
+        names = list(result["times"])
+        ax.boxplot([1e3 * np.asarray(result["times"][n]) for n in names], whis=(1, 99), showfliers=True, flierprops={"markersize": 2})
+        ax.set_xticks(range(1, len(names) + 1), names, rotation=60, fontsize=8)
+        ax.set_yscale("log")
+        ax.set_title(f"M = {result['M']}, H = {result['horizon']}", fontsize=9)
+    axes[0][0].set_ylabel("step time [ms] (whiskers p1-p99)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 def main() -> None:
@@ -102,25 +201,30 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--solvers", nargs="+", choices=list(CONFIGURATIONS), default=list(CONFIGURATIONS))
-    parser.add_argument("--quick", action="store_true", help="one repeat of 30 steps")
-    parser.add_argument("--out", type=Path, default=None, help="directory for benchmark_mpc.json")
+    parser.add_argument("--solvers", nargs="+", choices=list(CONFIGURATIONS), default=None)
+    parser.add_argument("--quick", action="store_true", help="one repeat of 30 steps (with --grid: M = 100, H in {5, 10}, 20 steps)")
+    parser.add_argument("--grid", action="store_true", help="M in {500, 2000} x H in {5, 10, 20} in one run, and the figure")
+    parser.add_argument("--out", type=Path, default=None, help="directory for benchmark_mpc.json (and benchmark_mpc.png with --grid)")
     args = parser.parse_args()
     steps, repeats = (30, 1) if args.quick else (args.steps, args.repeats)
-    print(f"MPC benchmark: M={args.M}, H={args.horizon}, {steps} steps x {repeats} runs per solver "
-          f"(load average {os.getloadavg()[0]:.2f})", flush=True)
-    result = run(args.M, args.horizon, steps, args.seed, repeats, args.solvers)
-    print(f"fit {result['fit_time_s'] * 1e3:.1f} ms")
-    print(f"{'solver':<10} {'build s':>8} {'median ms':>10} {'p99 ms':>8} {'p99 warm':>9} {'iter':>5} {'fallb.':>7} {'error':>7} {'vs ipopt':>9} {'(median)':>9} {'speed-up':>9}")
-    for name, s in result["solvers"].items():
-        st = s["step_time_s"]
-        print(f"{name:<10} {s['build_time_s']:>8.2f} {st['median'] * 1e3:>10.2f} {st['p99'] * 1e3:>8.2f} {st['p99_after_first_step'] * 1e3:>9.2f} "
-              f"{s['iterations']['median']:>5.0f} {s['solver_fallback_steps'] + s['fallback_steps']:>7d} {s['tracking_error']['mean']:>7.4f} "
-              f"{s.get('tracking_error_vs_ipopt', float('nan')):>9.3f} {s.get('tracking_error_median_vs_ipopt', float('nan')):>9.3f} "
-              f"{s.get('speedup_vs_ipopt', float('nan')):>9.1f}")
+    print(f"MPC benchmark: {steps} steps x {repeats} runs per solver (load average {os.getloadavg()[0]:.2f})", flush=True)
+    if not args.grid:
+        result = run(args.M, args.horizon, steps, args.seed, repeats, args.solvers or list(CONFIGURATIONS))
+        print_table(result)
+    else:
+        points = [(100, 5), (100, 10)] if args.quick else [(M, H) for M in (500, 2000) for H in (5, 10, 20)]
+        steps, repeats = (20, 1) if args.quick else (steps, repeats)
+        grid = []
+        for M, H in points:
+            print(f"grid point M={M}, H={H}", flush=True)
+            grid.append(run(M, H, steps, args.seed, repeats, args.solvers or list(GRID_CONFIGURATIONS)))
+            print_table(grid[-1])
+        result = {"grid": grid, "load_average_1min": os.getloadavg()[0]}
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "benchmark_mpc.json").write_text(json.dumps(result, indent=2))
+        if args.grid:
+            figure(result["grid"], args.out / "benchmark_mpc.png")
 
 
 if __name__ == "__main__":
