@@ -6,6 +6,7 @@ to 1e-8."""
 
 from __future__ import annotations
 
+import pickle
 import shutil
 import subprocess
 
@@ -68,6 +69,10 @@ def test_compiled_controller_takes_the_uncompiled_steps(problem, solver):
     np.testing.assert_array_equal(compiled.fallback, plain.fallback)
     assert [i.details["solver_fallback"] for i in compiled.infos] == [i.details["solver_fallback"] for i in plain.infos]
     np.testing.assert_allclose(compiled.inputs, plain.inputs, atol=1e-6)
+    if solver == "rti":  # a copy recompiles (the compiled library is not pickled) and takes the same steps
+        again = _run(pickle.loads(pickle.dumps(ctrl)))
+        assert again.states.shape == compiled.states.shape
+        np.testing.assert_allclose(again.inputs, compiled.inputs, atol=1e-12)
 
 
 @needs_compiler

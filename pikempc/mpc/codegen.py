@@ -2,9 +2,11 @@
 
 Both start from the NLP on **MX** symbols (:class:`~pikempc.mpc.Transcription` with
 ``symbolic="MX"``): the embedding's samples stay dense constant matrices of matrix-vector
-products, so the generated C code is small and compiles in seconds (at M = 500, H = 10 on the
-unicycle: about 0.4 MB of C for the RTI step, against 15 MB, 89 s with ``-O1`` and a 1.3x faster
-function for the SX NLP, measured).
+products, so the generated C code is small and compiles in seconds. Measured at M = 500,
+H = 10 on the unicycle: the RTI QP data (Hessian, gradient, Jacobian) of the SX NLP are 15 MB of
+C, 21 s to compile with ``-O0`` (slower than CasADi's virtual machine) and 89 s with ``-O1`` (1.3x
+faster than it); on MX 0.4 MB, 1.0 s with ``-O1``; the whole step of :meth:`write_c` 0.7 MB,
+generated and compiled in 5.4 s.
 
 * :func:`rti_step_function`: ``iterations`` real-time-iteration QPs as **one** CasADi Function
   (QP data, :func:`casadi.convexify` of the same diagonal blocks as
@@ -43,8 +45,8 @@ __all__ = ["COMPILER_ENV", "COMPILE_FLAGS", "find_compiler", "compile_function",
 
 #: Environment variable naming the C compiler (a name on PATH or a path); unset: ``gcc``, then ``cc``.
 COMPILER_ENV = "PIKEMPC_CC"
-#: Flags of compiled controllers (``-O2``: measured at M = 500, H = 10, the RTI step compiles in
-#: about 4 s and runs 2x faster than with ``-O1``, which compiles in 2.5 s).
+#: Flags of compiled controllers (``-O2``: measured once at M = 500, H = 10, three SQP iterations
+#: of the RTI's QPs as one function compiled in 3.9 s and ran in 2.7 ms; with ``-O1`` 2.5 s, 5.4 ms).
 COMPILE_FLAGS: tuple[str, ...] = ("-O2",)
 
 
@@ -94,6 +96,12 @@ def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, 
     return loaded, time.perf_counter() - start
 
 
+#: Iteration limit of :func:`casadi.convexify`'s eigenvalue computation in the compiled RTI step. CasADi's
+#: default 200 fails now and then on the 5 x 5 stage blocks of the unicycle where NumPy's ``eigh``
+#: (the uncompiled RTI) does not: measured at M = 500, H = 20, 18 of 120 warm steps fell back to
+#: IPOPT with 200 and with 1000, none with this limit (one failing block needed 10 000).
+CONVEXIFY_MAX_ITER = 100_000
+
 #: Inputs and outputs of :func:`rti_step_function`: the nlpsol names.
 RTI_INPUTS = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_g0")
 RTI_OUTPUTS = ("x", "lam_x", "lam_g")
@@ -119,7 +127,7 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
     w, lam, lam_x = args["x0"], args["lam_g0"], ca.MX.zeros(tr.n_w)
     for _ in range(iterations):
         H, grad, A, g = rti.data(w, args["p"], lam)
-        H = ca.convexify(ca.project(H, rti.h_sparsity), {"strategy": "eigen-clip", "margin": rti.margin})
+        H = ca.convexify(ca.project(H, rti.h_sparsity), {"strategy": "eigen-clip", "margin": rti.margin, "max_iter_eig": CONVEXIFY_MAX_ITER})
         sol = rti.solver(h=H, g=grad, a=A, lba=args["lbg"] - g, uba=args["ubg"] - g, lbx=args["lbx"] - w, ubx=args["ubx"] - w)
         w, lam, lam_x = w + sol["x"], sol["lam_a"], sol["lam_x"]
     return ca.Function(name, [args[k] for k in RTI_INPUTS], [w, lam_x, lam], list(RTI_INPUTS), list(RTI_OUTPUTS))
