@@ -75,3 +75,24 @@ def test_cartpole_mpc_contract(tmp_path):
         assert runs[(m, "exact_penalty")]["solver_failures"] == 0 and runs[(m, "exact_penalty")]["stabilised"] == n
     assert set(data["prediction_rmse"]) == {"pike", "prior", "oracle"}
     assert (tmp_path / "cartpole_mpc.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_benchmark_mpc_grid_contract(tmp_path):
+    """``benchmark_mpc.py --quick --grid``: every grid point with compiled variants and the generated C's timing."""
+    env = dict(os.environ, MPLBACKEND="Agg")
+    subprocess.run([sys.executable, str(ROOT / "examples" / "benchmark_mpc.py"), "--quick", "--grid", "--out", str(tmp_path)],
+                   check=True, env=env, cwd=ROOT, timeout=900)
+    data = json.loads((tmp_path / "benchmark_mpc.json").read_text())
+    assert [(g["M"], g["horizon"]) for g in data["grid"]] == [(100, 5), (100, 10)]
+    for point in data["grid"]:
+        solvers = point["solvers"]
+        assert {"ipopt", "rti"} <= set(solvers)
+        for name, s in solvers.items():
+            assert s["step_time_s"]["median"] > 0 and len(point["times"][name]) > 0
+            if s["compile"] and name[:-2] in solvers:
+                assert s["speedup_vs_uncompiled"] > 0
+            if "generated_c" in s:
+                g = s["generated_c"]
+                assert g["steps"] > 0 and g["median_step_s"] > 0 and g["max_input_difference"] < 1e-8
+    assert (tmp_path / "benchmark_mpc.png").stat().st_size > 0

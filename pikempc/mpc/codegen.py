@@ -5,8 +5,8 @@ Both start from the NLP on **MX** symbols (:class:`~pikempc.mpc.Transcription` w
 products, so the generated C code is small and compiles in seconds. Measured at M = 500,
 H = 10 on the unicycle: the RTI QP data (Hessian, gradient, Jacobian) of the SX NLP are 15 MB of
 C, 21 s to compile with ``-O0`` (slower than CasADi's virtual machine) and 89 s with ``-O1`` (1.3x
-faster than it); on MX 0.4 MB, 1.0 s with ``-O1``; the whole step of :meth:`write_c` 0.7 MB,
-generated and compiled in 5.4 s.
+faster than it); on MX 0.4 MB, 1.0 s with ``-O1``; the whole step of :func:`write_c` 0.7 MB,
+generated and compiled with ``-O2`` in 3.8 to 5.4 s (two runs).
 
 * :func:`rti_step_function`: ``iterations`` real-time-iteration QPs as **one** CasADi Function
   (QP data, :func:`casadi.convexify` of the same diagonal blocks as

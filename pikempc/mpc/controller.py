@@ -100,9 +100,17 @@ class MPCController(ControllerBase):
         it with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else ``gcc``
         or ``cc``; a :class:`~pikempc.SolverError` without one): ``"rti"``'s warm step becomes
         one compiled function of its QPs, the nlpsol solvers (and RTI's fallback) JIT-compile
-        their functions. ``"auto"``: compile when a compiler is found, else warn and run
-        uncompiled. Not the default: compiling adds seconds to every build (and rebuild after an
-        embedding update); measured gains in ``examples/benchmark_mpc.py``.
+        their functions (RTI's IPOPT fallback runs on the MX NLP uncompiled; RTI compiles only on
+        qrqp). ``"auto"``: compile when a compiler is found, else warn and run uncompiled.
+        Measured by ``examples/benchmark_mpc.py`` (M = 500, H = 10, 10 runs of 60 steps, load
+        average 2.8 on 2 cores), median step uncompiled / compiled: RTI 4.95 / 2.40 ms (p99 after
+        the first step 9.1 / 6.5), IPOPT 14.0 / 5.8, fatrop 16.4 / 9.3, sqpmethod 8.7 / 3.9, the
+        same tracking errors (to 1 %); build with the compilation 2.3 / 2.3 s for RTI, 1.6 / 4.0 s
+        for IPOPT, 2.2 / 8.5 s for fatrop. **Not the default**: the compiler costs 2-5 s whatever
+        the size (at M = 100, H = 5 RTI builds in 0.34 / 2.4 s; the test suite builds hundreds of
+        small controllers), again at every rebuild after an embedding update. Large problems gain
+        most: at M = 2000, H = 20 (``--grid``, 2 runs) RTI builds in 19.8 / 3.4 s and steps in
+        39.6 / 13.2 ms, IPOPT in 142.6 / 35.0 ms.
 
     Notes
     -----
