@@ -23,6 +23,12 @@ H = 5
 needs_compiler = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp_path(tmp_path, monkeypatch):
+    """CasADi's nlpsol JIT writes its temporary C and library into the working directory (removed when the solver goes)."""
+    monkeypatch.chdir(tmp_path)
+
+
 def _stage(x, u, r):
     return ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
 

@@ -81,8 +81,9 @@ def test_cartpole_mpc_contract(tmp_path):
 def test_benchmark_mpc_grid_contract(tmp_path):
     """``benchmark_mpc.py --quick --grid``: every grid point with compiled variants and the generated C's timing."""
     env = dict(os.environ, MPLBACKEND="Agg")
+    # in tmp_path: CasADi's nlpsol JIT writes its temporary files into the working directory
     subprocess.run([sys.executable, str(ROOT / "examples" / "benchmark_mpc.py"), "--quick", "--grid", "--out", str(tmp_path)],
-                   check=True, env=env, cwd=ROOT, timeout=900)
+                   check=True, env=env, cwd=tmp_path, timeout=900)
     data = json.loads((tmp_path / "benchmark_mpc.json").read_text())
     assert [(g["M"], g["horizon"]) for g in data["grid"]] == [(100, 5), (100, 10)]
     for point in data["grid"]:

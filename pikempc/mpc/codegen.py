@@ -18,6 +18,9 @@ generated and compiled with ``-O2`` in 3.8 to 5.4 s (two runs).
   (``casadi.external``).
 * :func:`write_c`: :meth:`pikempc.MPCController.generate_c`, self-contained C source and header
   of one MPC step with the problem's constants (the embedding's data) baked in.
+
+The nlpsol solvers compile through CasADi's own JIT (``jit``, the ``shell`` compiler), which
+keeps its temporary C file and library in the working directory while the solver lives.
 """
 
 from __future__ import annotations
