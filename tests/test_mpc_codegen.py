@@ -229,3 +229,43 @@ def test_find_compiler_follows_the_setting(monkeypatch):
     if shutil.which("gcc"):
         monkeypatch.setenv(COMPILER_ENV, "gcc")
         assert find_compiler() == shutil.which("gcc")
+
+
+@pytest.mark.parametrize("extra", ["soft_state", "hard_state", "chance", "change_penalty"])
+def test_mx_transcription_equals_the_sx_one(problem, extra):
+    """The NLP on MX (compiled controllers, generated C) has the SX NLP's layout, bounds, objective and constraints."""
+    from pikempc.mpc import ChanceConstraint, Transcription, disk, state_box
+
+    kw = {
+        "soft_state": {"state_constraints": [state_box(None, [np.inf, 0.2, np.inf])]},
+        "hard_state": {"state_constraints": [state_box(None, [np.inf, 0.2, np.inf], hard=True)]},
+        "chance": {"chance_constraints": [ChanceConstraint(disk([0.0, 0.5], 0.3), delta=0.1, steps="all", soft=True)]},
+        "change_penalty": {"input_change_penalty": [0.1, 0.01]},
+    }[extra]
+    pb = MPCProblem(problem.model, horizon=H, stage_cost=_stage, n_reference=2, input_box=uc.INPUT_BOX, input_rate=[1.0, 15.0], **kw)
+    sx, mx = Transcription(pb), Transcription(pb, symbolic="MX")
+    assert (sx.n_w, sx.n_g, sx.n_p) == (mx.n_w, mx.n_g, mx.n_p)
+    for a, b in ((sx.lbw, mx.lbw), (sx.ubw, mx.ubw), (sx.lbg, mx.lbg), (sx.ubg, mx.ubg)):
+        np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        w, p = rng.normal(size=sx.n_w), rng.normal(size=sx.n_p)
+        if sx.n_change:
+            p[-1] = 1.0
+        np.testing.assert_allclose(mx.cost(w, p), sx.cost(w, p), rtol=1e-12)
+        np.testing.assert_allclose(mx.constraints(w, p).full(), sx.constraints(w, p).full(), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="symbolic: expected 'SX' or 'MX'"):
+        Transcription(pb, symbolic="DM")
+
+
+@needs_compiler
+def test_compiled_ipopt_with_an_exact_penalty_state_constraint(problem):
+    """'auto' is IPOPT with a state constraint: compiled (JIT on the MX NLP), it takes the uncompiled steps and reports the same violation."""
+    from pikempc.mpc import state_box
+
+    pb = MPCProblem(problem.model, horizon=H, stage_cost=_stage, n_reference=2, input_box=uc.INPUT_BOX,
+                    state_constraints=[state_box(None, [np.inf, 0.3, np.inf])])
+    plain, compiled = _run(MPCController(pb), n=3), _run(MPCController(pb, compile=True), n=3)
+    np.testing.assert_allclose(compiled.inputs, plain.inputs, atol=1e-6)
+    np.testing.assert_allclose([i.details["state_violation"] for i in compiled.infos],
+                               [i.details["state_violation"] for i in plain.infos], atol=1e-6)
