@@ -22,8 +22,8 @@ its time are its own. Single-threaded BLAS (``--blas-threads`` to change). Secti
    at 10^4) up to 10^5; PIKE and data-driven.
 4. ``control``: fit + precomputation + 60 steps of the action-set controller, data-driven sigma
    3, lambda 1e-3, 210 actions, ``uc.sample_data(5000)`` (SOCKS's workload): exact and rank 500,
-   same data and disturbance per seed; time (fit + precompute + the 60 control steps, plant
-   excluded) and tracking error E, on two paths of ``uc.true_model()``: the PAPER.md 5.3 one
+   same data and disturbance per seed, after one untimed fit; time (fit + precompute + the 60
+   control steps, plant excluded) and tracking error E, on two paths of ``uc.true_model()``: the PAPER.md 5.3 one
    (``uc.X0``, ``uc.target()``; it leaves the data region, where the data-driven controller fails
    at any M, so E is large for both) and the slowed path of examples/unicycle_current.py, inside
    the data region (without the current). The same with the prior (PIKE, residual form, default
@@ -206,6 +206,8 @@ def _path(name: str):
 def work_control(cfg: dict) -> dict:
     runs = []
     x0, ref = _path(cfg["path"])
+    warm = uc.sample_data(5000, rng=[cfg["seed"], 0, 3])  # one untimed fit first: the process's first one pays its memory's first touch
+    _socks(cfg["rank"], uc.prior_model() if cfg["prior"] else None).fit(warm.X, warm.U, warm.Y)
     for s in range(cfg["seeds"]):
         data = uc.sample_data(5000, rng=[cfg["seed"], s, 3])
         start = time.perf_counter()
