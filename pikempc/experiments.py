@@ -301,12 +301,14 @@ def _dask(
     function: Callable[..., Any], configs: list[dict[str, Any]], indices: list[int], workers: int, scheduler: str | None, blas_threads: int
 ) -> Iterator[tuple[int, dict[str, Any]]]:
     try:
+        import dask
         from dask.distributed import Client, LocalCluster, as_completed as dask_completed
     except ImportError:
         raise ImportError("executor='dask' needs Dask's distributed scheduler: pip install 'pikempc[dask]'") from None
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
+        with dask.config.set(_local_worker_config()):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
     client = Client(cluster if cluster is not None else scheduler)
     try:
         futures = client.map(_run_one, [function] * len(configs), configs, [blas_threads] * len(configs), pure=False)
@@ -317,3 +319,19 @@ def _dask(
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _local_worker_config() -> dict[str, Any]:
+    """Dask settings of the workers of a study's own LocalCluster.
+
+    Dask's nanny gives every worker ``MALLOC_TRIM_THRESHOLD_=65536``, so that glibc hands freed
+    memory back to the system at once. For numerical tasks that allocate and free large arrays this
+    means page faults on every allocation: measured on the quick spring-mass-damper study, the
+    tasks took 14.4 s on 2 Dask workers against 10.3 s on 2 processes, and 11.9 s without the
+    variable (the study 7.3 s instead of 8.5 s). The statistical profiler, which samples every
+    task's stack each 10 ms, is off too.
+    """
+    import dask
+
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    return {"distributed.nanny.pre-spawn-environ": environ, "distributed.worker.profile.enabled": False}

@@ -21,3 +21,10 @@ def fails_on_odd(config: dict, rng: np.random.Generator) -> dict:
     if config["i"] % 2:
         raise RuntimeError(f"configuration {config['i']} fails")
     return {"value": config["i"] * 2}
+
+
+def worker_environment(config: dict, rng: np.random.Generator) -> dict:
+    """The environment variables that decide a worker's allocator and BLAS threads."""
+    import os
+
+    return {name: os.environ.get(name) for name in ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS")}

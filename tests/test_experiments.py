@@ -37,6 +37,9 @@ def test_dask_local_cluster_gives_identical_records():
     """A LocalCluster on 127.0.0.1, started and closed by the study itself (dask is in the test extra)."""
     study = Study(study_functions.noisy_fit, configurations=CONFIGS[:4], name="fit")
     assert study.run(executor="dask", workers=2, progress=False).rows == study.run(executor="serial", progress=False).rows
+    # the study's own cluster leaves glibc's allocator alone (Dask's nanny would set an aggressive trim threshold)
+    env = Study(study_functions.worker_environment, configurations=[{"i": 0}, {"i": 1}], name="env").run(executor="dask", workers=2, progress=False)
+    assert all(row["MALLOC_TRIM_THRESHOLD_"] is None and row["OPENBLAS_NUM_THREADS"] == "1" for row in env.rows), env.rows
 
 
 def test_cache_resumes_and_tables_write(tmp_path):
