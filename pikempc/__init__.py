@@ -49,7 +49,7 @@ from .embedding import EmbeddedCost, HyperparameterSelection, KernelEmbedding, L
 from .tools import Cost, DiscreteModel, NumericCost, TrackingCost, TransitionData, discretize, sample_transitions, uniform_box
 from .control import ActionSetController, ChanceConstraint, ContinuousController, ExpectationConstraint, StepInfo, ControlStep, chance_constraint, greedy_controller
 from .simulate import SimulationResult, simulate, tracking_errors
-from .experiments import Study, StudyTable, grid, seed_of
+from .experiments import Study, StudyError, StudyTable, grid, seed_of
 from .mpc import Linearization, MPCController, MPCProblem, MPCStepInfo, StateConstraint, disk, linearize, state_box
 
 __all__ = [
@@ -118,6 +118,7 @@ __all__ = [
     # experiments
     "Study",
     "StudyTable",
+    "StudyError",
     "grid",
     "seed_of",
 ]

@@ -12,7 +12,9 @@ A study is a function of one configuration and a random generator, returning a r
 serial, process and Dask runs give identical records. The function must be importable by the
 workers (a module-level function of an importable module or script). With ``cache`` every record
 is written to ``cache/<hash of the configuration>.json`` as soon as it is computed, so an
-interrupted study resumes where it stopped. BLAS runs with ``blas_threads`` threads in every task
+interrupted study resumes where it stopped. A configuration whose task raises does not stop the
+others: the study runs them all, keeps (and caches) their records, and then raises a
+:class:`StudyError` naming every failed configuration. BLAS runs with ``blas_threads`` threads in every task
 (threadpoolctl), so that workers do not oversubscribe the cores. Dask is an optional extra
 (``pip install pikempc[dask]``): without a scheduler address a ``LocalCluster`` on 127.0.0.1 is
 started for the run and closed after it.
@@ -39,7 +41,7 @@ from tqdm.auto import tqdm
 from .base.errors import ValidationError
 from .base.validation import as_int
 
-__all__ = ["Study", "StudyTable", "grid", "seed_of", "EXECUTORS"]
+__all__ = ["Study", "StudyTable", "StudyError", "grid", "seed_of", "EXECUTORS"]
 
 EXECUTORS = ("serial", "processes", "dask")
 
@@ -271,28 +273,71 @@ class Study:
             if hit is not None:
                 records[i] = hit
         todo = [i for i in range(len(configs)) if i not in records]
+        failures: list[tuple[dict[str, Any], BaseException]] = []
         with tqdm(total=len(configs), initial=len(records), disable=not progress, desc=self.name, unit=" run") as bar:
-            for i, record in _execute(executor, self.function, [configs[i] for i in todo], todo, workers, scheduler, blas_threads):
+            for i, record, error in _execute(executor, self.function, [configs[i] for i in todo], todo, workers, scheduler, blas_threads):
+                if error is not None:
+                    failures.append((configs[i], error))
+                    continue
                 records[i] = record
                 store.put(configs[i], record)
                 bar.update(1)
+        if failures:
+            raise StudyError(failures, name=self.name, n_configurations=len(configs), cached=cache is not None) from failures[0][1]
         return StudyTable([{**configs[i], **records[i]} for i in range(len(configs))])
+
+
+class StudyError(RuntimeError):
+    """Configurations of a study whose tasks raised; the other configurations' records were kept.
+
+    Parameters
+    ----------
+    failures : list of (dict, BaseException)
+        Each failed configuration with its exception (the first is also the ``__cause__``); kept
+        as the attribute ``failures``.
+    name : str
+        The study's name.
+    n_configurations : int
+        How many configurations the study has.
+    cached : bool
+        Whether the other records went to a cache.
+    """
+
+    def __init__(self, failures: list[tuple[dict[str, Any], BaseException]], *, name: str, n_configurations: int, cached: bool) -> None:
+        self.failures = failures
+        kept = "cached: a rerun computes only the failed ones" if cached else "not cached: pass cache= to keep them"
+        lines = [f"  {config!r}: {type(exc).__name__}: {exc}" for config, exc in failures[:10]]
+        more = [f"  ... and {len(failures) - 10} more"] if len(failures) > 10 else []
+        super().__init__(
+            f"study {name!r}: {len(failures)} of {n_configurations} configurations failed; the other records were computed ({kept}):\n"
+            + "\n".join(lines + more)
+        )
+
+
+def _outcome(i: int, future: Any) -> tuple[int, dict[str, Any] | None, BaseException | None]:
+    try:
+        return i, future.result(), None
+    except Exception as exc:  # noqa: BLE001 - reported with its configuration by Study.run
+        return i, None, exc
 
 
 def _execute(
     executor: str, function: Callable[..., Any], configs: list[dict[str, Any]], indices: list[int], workers: int, scheduler: str | None, blas_threads: int
-) -> Iterator[tuple[int, dict[str, Any]]]:
-    """Yield ``(index, record)`` as the tasks complete."""
+) -> Iterator[tuple[int, dict[str, Any] | None, BaseException | None]]:
+    """Yield ``(index, record, None)``, or ``(index, None, exception)`` for a task that raised, as the tasks complete."""
     if not configs:
         return
     if executor == "serial":
         for i, c in zip(indices, configs):
-            yield i, _run_one(function, c, blas_threads)
+            try:
+                yield i, _run_one(function, c, blas_threads), None
+            except Exception as exc:  # noqa: BLE001 - reported with its configuration by Study.run
+                yield i, None, exc
     elif executor == "processes":
         with ProcessPoolExecutor(max_workers=min(workers, len(configs)), mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(_run_one, function, c, blas_threads): i for i, c in zip(indices, configs)}
             for future in as_completed(futures):
-                yield futures[future], future.result()
+                yield _outcome(futures[future], future)
     else:
         yield from _dask(function, configs, indices, workers, scheduler, blas_threads)
 
@@ -313,8 +358,8 @@ def _dask(
     try:
         futures = client.map(_run_one, [function] * len(configs), configs, [blas_threads] * len(configs), pure=False)
         where = {f.key: i for f, i in zip(futures, indices)}
-        for future in dask_completed(futures):
-            yield where[future.key], future.result()
+        for future in dask_completed(futures):  # a task whose worker dies is retried on another (Dask's allowed-failures)
+            yield _outcome(where[future.key], future)
     finally:
         client.close()
         if cluster is not None:

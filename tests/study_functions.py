@@ -28,3 +28,15 @@ def worker_environment(config: dict, rng: np.random.Generator) -> dict:
     import os
 
     return {name: os.environ.get(name) for name in ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS")}
+
+
+def dies_once(config: dict, rng: np.random.Generator) -> dict:
+    """Kill the worker process the first time configuration 1 runs (a marker file remembers), then succeed."""
+    import os
+    from pathlib import Path
+
+    marker = Path(config["marker"])
+    if config["i"] == 1 and not marker.exists():
+        marker.write_text("killed once")
+        os._exit(1)
+    return {"value": config["i"] * 2}

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import pikempc as pk
-from pikempc.experiments import Study, grid, seed_of
+from pikempc.experiments import Study, StudyError, grid, seed_of
 
 sys.path.insert(0, str(Path(__file__).parent))
 import study_functions  # noqa: E402
@@ -37,6 +37,10 @@ def test_dask_local_cluster_gives_identical_records():
     """A LocalCluster on 127.0.0.1, started and closed by the study itself (dask is in the test extra)."""
     study = Study(study_functions.noisy_fit, configurations=CONFIGS[:4], name="fit")
     assert study.run(executor="dask", workers=2, progress=False).rows == study.run(executor="serial", progress=False).rows
+    # a task that raises is reported with its configuration, and the others' records are kept
+    with pytest.raises(StudyError, match=r"\{'i': 1\}: RuntimeError: configuration 1 fails") as failed:
+        Study(study_functions.fails_on_odd, configurations=grid(i=range(4)), name="odd").run(executor="dask", workers=2, progress=False)
+    assert sorted(c["i"] for c, _ in failed.value.failures) == [1, 3]
     # the study's own cluster leaves glibc's allocator alone (Dask's nanny would set an aggressive trim threshold)
     env = Study(study_functions.worker_environment, configurations=[{"i": 0}, {"i": 1}], name="env").run(executor="dask", workers=2, progress=False)
     assert all(row["MALLOC_TRIM_THRESHOLD_"] is None and row["OPENBLAS_NUM_THREADS"] == "1" for row in env.rows), env.rows
@@ -45,9 +49,10 @@ def test_dask_local_cluster_gives_identical_records():
 def test_cache_resumes_and_tables_write(tmp_path):
     cache = tmp_path / "cache"
     configs = grid(i=range(6))
-    with pytest.raises(RuntimeError, match="configuration 1 fails"):
+    with pytest.raises(StudyError, match=r"(?s)3 of 6 configurations failed.*\{'i': 1\}: RuntimeError: configuration 1 fails") as failed:
         Study(study_functions.fails_on_odd, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False)
-    assert len(list(cache.glob("*.json"))) == 1  # the record computed before the failure is kept
+    assert [c for c, _ in failed.value.failures] == [{"i": 1}, {"i": 3}, {"i": 5}]
+    assert len(list(cache.glob("*.json"))) == 3  # the other configurations' records are kept
     calls = []
 
     def counting(config, rng):
@@ -55,8 +60,8 @@ def test_cache_resumes_and_tables_write(tmp_path):
         return {"value": config["i"] * 2}
 
     table = Study(counting, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False)
-    assert calls == [1, 2, 3, 4, 5] and table.column("value") == [0, 2, 4, 6, 8, 10]
-    assert Study(counting, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False).rows == table.rows and len(calls) == 5
+    assert calls == [1, 3, 5] and table.column("value") == [0, 2, 4, 6, 8, 10]
+    assert Study(counting, configurations=configs, name="odd").run(executor="serial", cache=cache, progress=False).rows == table.rows and len(calls) == 3
     rows = json.loads(table.to_json(tmp_path / "t.json").read_text())
     assert rows == table.rows
     with table.to_csv(tmp_path / "t.csv").open() as f:
@@ -75,5 +80,21 @@ def test_bad_input():
         Study(study_functions.noisy_fit, configurations=CONFIGS + CONFIGS[:1]).run(executor="serial", progress=False)
     with pytest.raises(pk.ValidationError, match="JSON"):
         Study(study_functions.noisy_fit, configurations=[{"x": object()}]).run(executor="serial", progress=False)
-    with pytest.raises(TypeError, match="dict record"):
+    with pytest.raises(StudyError, match="TypeError: study function: expected a dict record, got int") as failed:
         Study(lambda c, rng: 3, configurations=[{"i": 1}]).run(executor="serial", progress=False)
+    assert isinstance(failed.value.__cause__, TypeError)
+
+
+def test_a_killed_dask_worker_s_task_is_retried(tmp_path):
+    """A worker that dies mid-task (os._exit) is restarted by its nanny and the task rerun: every record arrives."""
+    marker = tmp_path / "killed"
+    configs = [{"i": i, "marker": str(marker)} for i in range(4)]
+    table = Study(study_functions.dies_once, configurations=configs, name="dies").run(executor="dask", workers=2, progress=False)
+    assert marker.exists() and table.column("value") == [0, 2, 4, 6]
+
+
+def test_a_failed_process_is_reported_and_the_others_kept(tmp_path):
+    cache = tmp_path / "cache"
+    with pytest.raises(StudyError, match="2 of 4 configurations failed") as failed:
+        Study(study_functions.fails_on_odd, configurations=grid(i=range(4)), name="odd").run(executor="processes", workers=2, cache=cache, progress=False)
+    assert sorted(c["i"] for c, _ in failed.value.failures) == [1, 3] and len(list(cache.glob("*.json"))) == 2
