@@ -1,14 +1,16 @@
 r"""A low-rank representation of the embedding on r landmark samples (Nystroem, subset of regressors).
 
-With landmarks ``z_p`` (r of the M samples), features ``phi(z) = k(z_p, z)`` and
-``K_pp = V diag(e) V^T`` (eigenvalues below ``1e-10 max e`` dropped), ``T = V diag(e)^{-1/2}`` and
-``B = K_Mp T`` (M x r'), so that ``G ~ B B^T`` (the Nystroem approximation of the Gram matrix).
+With landmarks ``z_p`` (r of the M samples), features ``phi(z) = k(z_p, z)``, a whitening ``T``
+with ``T T^T = K_pp^{-1}`` (``L^{-T}`` from the selection's factor ``L``; for landmark rows given
+as such, ``V diag(e)^{-1/2}`` of ``K_pp = V diag(e) V^T`` with eigenvalues below ``1e-10 max e``
+dropped) and ``B = K_Mp T`` (M x r'), ``G ~ B B^T`` (the Nystroem approximation of the Gram matrix).
 The regularised regression on this kernel has the feature weights
 
 .. math:: a(v) = T\,(B^\top B + \lambda I)^{-1} B^\top v
 
 for values ``v`` on the samples, and the sample weights ``beta(z) = B (B^T B + lambda I)^{-1} T^T phi(z)``;
-every embedded quantity stays ``a^T phi(z)``. The fit accumulates ``B^T B`` block by block
+every embedded quantity stays ``a^T phi(z)``. The regression targets' ``B^T Y`` is formed with
+``B^T B`` from the same rows (:meth:`LowRankRepresentation.coefficients`). The fit accumulates ``B^T B`` block by block
 (:data:`~pikempc.embedding.landmarks.CHUNK_ROWS` rows), so it takes O(M r^2) time and O(M d + r^2)
 memory: no M x r matrix is kept, except ``B`` itself when the landmarks were drawn from all
 samples (M at most ``POOL_FACTOR r``: at most ``POOL_FACTOR r^2`` numbers), until an update.
