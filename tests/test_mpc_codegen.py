@@ -55,7 +55,7 @@ def test_compile_auto_without_a_compiler_warns_and_runs_uncompiled(problem, monk
     monkeypatch.setenv(COMPILER_ENV, "/nonexistent/cc")
     with pytest.warns(RuntimeWarning, match="no C compiler found.*runs uncompiled"):
         ctrl = MPCController(problem, compile="auto")
-    assert ctrl.compiler is None and ctrl.transcription.symbolic == "SX"
+    assert ctrl.compiler is None and ctrl.transcription.symbolic == "MX"
     assert ctrl.step(uc.X0, 0, uc.target(H)).info.status == "optimal"
 
 

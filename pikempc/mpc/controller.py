@@ -96,8 +96,8 @@ class MPCController(ControllerBase):
         take precedence. ``{}``: warm solves use the same options as cold ones (then only the
         shifted start differs).
     compile : bool or "auto", default False
-        True: build the NLP on MX (the embedding's data as dense constant matrices) and compile
-        it with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else ``gcc``
+        True: compile the NLP (on MX, as every controller builds it: the embedding's data as
+        dense constant matrices) with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else ``gcc``
         or ``cc``; a :class:`~pikempc.SolverError` without one): ``"rti"``'s warm step becomes
         one compiled function of its QPs, the nlpsol solvers (and RTI's fallback) JIT-compile
         their functions (RTI's IPOPT fallback runs on the MX NLP uncompiled; RTI compiles only on
@@ -181,7 +181,7 @@ class MPCController(ControllerBase):
         """The transcription and the solver's engine on the model's current data (again after an embedding update)."""
         start = time.perf_counter()
         problem = self.problem
-        self.transcription = tr = Transcription(problem, symbolic="SX" if self.compiler is None else "MX")
+        self.transcription = tr = Transcription(problem, symbolic="MX")
         # the solver's engine: for an nlpsol two instances on one NLP graph (cold solves, and with
         # warm-start options solves from a previous primal-dual point), for "rti" its QP and its
         # fallback nlpsol; the user's options take precedence

@@ -60,12 +60,15 @@ class Transcription:
     ----------
     problem : MPCProblem
     symbolic : {"SX", "MX"}, default "SX"
-        The CasADi expression type of the NLP. ``"SX"``: scalar operations, the fastest to
-        evaluate in CasADi's virtual machine, but the embedding's samples become scalar
-        operations per sample and step (its generated C code grows with M H: 15 MB at M = 500,
-        H = 10). ``"MX"``: the mean steps are calls of one MX function of dense matrix
-        products (:attr:`PredictionModel.mean_mx`), whose generated code stays small; used by
-        compiled controllers and generated C (:mod:`pikempc.mpc.codegen`).
+        The CasADi expression type of the NLP. ``"SX"``: scalar operations; the embedding's
+        samples become scalar operations per sample and step (its generated C code grows with
+        M H: 15 MB at M = 500, H = 10), and building it is slow. ``"MX"``: the mean steps are
+        calls of one MX function of dense matrix products (:attr:`PredictionModel.mean_mx`),
+        whose code stays small; :class:`~pikempc.MPCController` always builds on MX (measured on
+        the unicycle, H = 10, M = 600: RTI builds in 0.04 s instead of 2.4 s and steps in 4.3
+        against 5.6 ms, IPOPT 0.03 s instead of 2.2 s and 18 against 34 ms, with the same inputs;
+        at M = 100 the steps are equal), which also makes its rebuild after an embedding update
+        cheap.
 
     Attributes
     ----------
