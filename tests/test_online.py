@@ -176,3 +176,20 @@ def test_a_low_rank_update_adds_landmarks_where_the_data_is_new():
     again = emb.n_features_
     emb.update(X[:20] + 1e-3, None, np.sin(X[:20] + 1e-3))  # old region: already reproduced
     assert emb.n_features_ == again
+
+
+def test_a_low_rank_window_keeps_the_targets_cross_term(data):
+    """A window on a low-rank system downdates B^T B and B^T targets together: the weights equal the
+    batch regression of the last W samples on the same landmarks, and no full pass re-forms them."""
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb(fallback=False, rank=30, max_samples=60).fit(X[:50], U[:50], Y[:50])
+    for lo in range(50, 160, 22):
+        emb.update(X[lo : lo + 22], U[lo : lo + 22], Y[lo : lo + 22])
+    rep = emb.representation_
+    assert emb.n_samples_ == 60 and rep.target_cross is not None
+    kernel, P = rep.kernel, rep.centres
+    T = np.linalg.inv(np.linalg.cholesky(kernel(P))).T
+    B = kernel(emb.Z_, P) @ T
+    targets = emb.Y_ - emb.prior_Y_
+    expected = T @ np.linalg.solve(B.T @ B + emb.regularization_ * np.eye(B.shape[1]), B.T @ targets)
+    np.testing.assert_allclose(emb.coef_, expected, rtol=1e-6, atol=1e-8 * np.abs(expected).max())

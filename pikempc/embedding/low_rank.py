@@ -149,13 +149,15 @@ class LowRankRepresentation(CentredRepresentation):
         return self.whitening @ scipy.linalg.cho_solve(self.cholesky, self.target_cross, check_finite=False)
 
     def extended_solution(
-        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
+        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None, dropped: np.ndarray | None = None
     ) -> tuple["LowRankRepresentation", np.ndarray]:
-        """:meth:`extended` with the regression ``targets`` of all its samples, and its :meth:`coefficients`."""
-        out = self.extended(Z, drop, max_landmarks, targets=targets)
+        """:meth:`extended` with the regression ``targets`` of all its samples (``dropped``: those of the forgotten ones), and its :meth:`coefficients`."""
+        out = self.extended(Z, drop, max_landmarks, targets=targets, dropped=dropped)
         return out, out.coefficients(targets)
 
-    def extended(self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None, targets: np.ndarray | None = None) -> "LowRankRepresentation":
+    def extended(
+        self, Z: np.ndarray, drop: int = 0, max_landmarks: int | None = None, targets: np.ndarray | None = None, dropped: np.ndarray | None = None
+    ) -> "LowRankRepresentation":
         """This system without its ``drop`` oldest samples and with the raw queries ``Z`` (n, d) appended.
 
         ``B^T B`` gains the new rows' and loses the dropped ones' terms (O((n + drop) r^2)), and
@@ -164,18 +166,21 @@ class LowRankRepresentation(CentredRepresentation):
         (``1e-10`` of the largest ``k(z, z)``: the landmarks no longer reproduce the Gram there)
         becomes a landmark, the worst first, until none does or there are ``max_landmarks``
         (each addition re-forms ``B^T B``, O(M r^2)). An embedding that explores a new region
-        so keeps learning there. ``targets`` (of all the new system's samples) keep ``B^T targets``
-        up to date (:meth:`coefficients`); without them, or after a drop, it is formed again.
+        so keeps learning there. ``targets`` (of all the new system's samples) and, after a drop,
+        ``dropped`` (the forgotten samples' targets) keep ``B^T targets`` up to date
+        (:meth:`coefficients`) in the same O((n + drop) r^2); without them it is formed again.
         """
         scaled = Z / self.feature_scale
-        track = targets is not None and self.target_cross is not None and not drop
-        added, added_cross = _normal_equations(self.kernel, scaled, self.centres, self.whitening, targets[-scaled.shape[0]:] if track else None)
+        track = targets is not None and self.target_cross is not None and (not drop or dropped is not None)
+        added, cross = _normal_equations(self.kernel, scaled, self.centres, self.whitening, targets[-scaled.shape[0]:] if track else None)
         check_finite(added, "low-rank normal equations of the new samples", Z, self.kernel)
         gram = self.normal_gram + added
         if drop:
-            gram = gram - _normal_equations(self.kernel, self.samples[:drop], self.centres, self.whitening, None)[0]
+            forgotten, forgotten_cross = _normal_equations(self.kernel, self.samples[:drop], self.centres, self.whitening, dropped if track else None)
+            gram = gram - forgotten
+            cross = cross - forgotten_cross if track else None
         out = copy.copy(self)
-        out.target_cross = self.target_cross + added_cross if track else None
+        out.target_cross = self.target_cross + cross if track else None
         if drop:  # fewer or other samples: the fallback is decided again
             out.fallback_declined = False
         out.samples = np.vstack([self.samples[drop:], scaled])

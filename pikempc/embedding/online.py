@@ -69,7 +69,10 @@ def update(emb: "KernelEmbedding", X: Any, U: Any, Y: Any) -> None:
         )
         coef = representation.coefficients(targets)
     else:
-        extended, coef = base.extended_solution(np.hstack([X, U]), drop, targets, emb.coef_, max_landmarks=rank)
+        old_targets = emb.Y_ if prior is None else emb.Y_ - emb.prior_Y_
+        extended, coef = base.extended_solution(
+            np.hstack([X, U]), drop, targets, emb.coef_, max_landmarks=rank, dropped=old_targets[:drop] if drop else None
+        )
         representation = with_fallback(extended, fallback)
     # nothing above changed the embedding: commit
     emb.X_, emb.U_, emb.Y_, emb.prior_Y_ = X_all, U_all, Y_all, prior_all

@@ -153,9 +153,10 @@ class CentredRepresentation(Representation):
         raise NotImplementedError(f"{type(self).__name__} cannot be extended")
 
     def extended_solution(
-        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
+        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None, dropped: np.ndarray | None = None
     ) -> tuple["CentredRepresentation", np.ndarray]:
-        """:meth:`extended` and the new system's :meth:`coefficients` (``targets``: all its samples'; ``coef``: this system's)."""
+        """:meth:`extended` and the new system's :meth:`coefficients` (``targets``: all its samples'; ``coef``: this system's;
+        ``dropped``: the targets of the ``drop`` forgotten samples, for systems that keep a form of them)."""
         out = self.extended(Z, drop, max_landmarks)
         return out, out.coefficients(targets)
 
@@ -221,7 +222,7 @@ class ExactRepresentation(CentredRepresentation):
         return self._extended(Z, drop)[0]
 
     def extended_solution(
-        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None
+        self, Z: np.ndarray, drop: int, targets: np.ndarray, coef: np.ndarray, max_landmarks: int | None = None, dropped: np.ndarray | None = None
     ) -> tuple["ExactRepresentation", np.ndarray]:
         """:meth:`extended` and the new system's ``solve(targets)``, from this one's ``coef = solve(targets[:M])``.
 
