@@ -141,16 +141,15 @@ def work_accuracy(cfg: dict) -> dict:
         })
     out = {"rows": rows, "prior_rmse_vs_mean_model": _rmse(uc.prior_model()(test.X, test.U), mean)}
     if prior is None and 500 in cfg["ranks"]:  # the landmark rule against the earlier greedy one on a pool of 4 r
-        out["greedy_pool_4r_rank_500"] = _greedy_landmarks(data, test, mean, exact_pred)
+        out["greedy_pool_4r_rank_500"] = _greedy_landmarks(emb, data, test, mean, exact_pred)
     return out
 
 
-def _greedy_landmarks(data, test, mean, exact_pred) -> dict:
-    """Rank 500 on landmarks of a greedy pivoted Cholesky on a random pool of 2000 samples (the rule before the randomly pivoted one)."""
+def _greedy_landmarks(emb, data, test, mean, exact_pred) -> dict:
+    """Rank 500 on landmarks of a greedy pivoted Cholesky on a random pool of 2000 samples (the rule before the randomly pivoted one), with ``emb``'s kernel and scaling."""
     from pikempc.embedding.landmarks import pivoted_cholesky, sample_pool
     from pikempc.embedding.low_rank import LowRankRepresentation
 
-    emb = _socks(500).fit(data.X, data.U, data.Y)  # its kernel and feature scale
     Z, kernel = emb.Z_, emb.kernel_
     start = time.perf_counter()
     pool = sample_pool(Z.shape[0], 2000)
