@@ -64,10 +64,10 @@ class Transcription:
         samples become scalar operations per sample and step (its generated C code grows with
         M H: 15 MB at M = 500, H = 10), and building it is slow. ``"MX"``: the mean steps are
         calls of one MX function of dense matrix products (:attr:`PredictionModel.mean_mx`),
-        whose code stays small; :class:`~pikempc.MPCController` always builds on MX (measured on
-        the unicycle, H = 10, M = 600: RTI builds in 0.04 s instead of 2.4 s and steps in 4.3
-        against 5.6 ms, IPOPT 0.03 s instead of 2.2 s and 18 against 34 ms, with the same inputs;
-        at M = 100 the steps are equal), which also makes its rebuild after an embedding update
+        whose code stays small; :class:`~pikempc.MPCController` always builds on MX
+        (``examples/benchmark_mpc.py``, unicycle, M = 500, H = 10: builds of 0.02-0.03 s, against
+        1.6-2.3 s on SX in an earlier run, and median steps of 3.98 ms for RTI and 7.56 ms for
+        IPOPT, against 4.95 and 13.95 ms), which also makes its rebuild after an embedding update
         cheap.
 
     Attributes
