@@ -18,6 +18,9 @@ Speed benchmarks
   (``benchmark_mpc.json``).
 * ``examples/benchmark_f16.py``: batched F-16 closed-loop simulation, 500 × 1500 steps
   (``--quick``: 50 × 300; ``benchmark_f16.json``).
+* ``examples/benchmark_updates.py``: the MPC's and the continuous controller's step before and
+  right after an online update of their embedding (``benchmark_updates.json``; no quick mode,
+  about half a minute).
 
 **Run** from the repository root::
 
@@ -28,8 +31,9 @@ Speed benchmarks
 
 **Measured** (quiet 2-core machine, from the README): fit at M = 5000 in 0.6 s against 0.65 s
 for a bare ``cho_factor``; action-set step 0.12 ms (M = 500, P = 210); continuous-input step
-2.6 ms (IPOPT) or 1.0 ms (``sqpmethod``); MPC step (H = 10) 19 ms; 1000 F-16 closed-loop
-trajectories of 1500 steps in 6.5 s.
+2.6 ms (IPOPT) or 1.0 ms (``sqpmethod``); MPC step (H = 10) 19 ms with IPOPT on the SX NLP the
+controllers built before, 7.6 ms with IPOPT and 4.0 ms with the default RTI on MX (M = 500); 1000
+F-16 closed-loop trajectories of 1500 steps in 6.5 s.
 """
 
 # The same from Python (from the repository root).
