@@ -371,10 +371,9 @@ def _local_worker_config() -> dict[str, Any]:
 
     Dask's nanny gives every worker ``MALLOC_TRIM_THRESHOLD_=65536``, so that glibc hands freed
     memory back to the system at once. For numerical tasks that allocate and free large arrays this
-    means page faults on every allocation: measured on the quick spring-mass-damper study, the
-    tasks took 14.4 s on 2 Dask workers against 10.3 s on 2 processes, and 11.9 s without the
-    variable (the study 7.3 s instead of 8.5 s). The statistical profiler, which samples every
-    task's stack each 10 ms, is off too.
+    means page faults on every allocation: the quick spring-mass-damper study on 2 Dask workers
+    took 11.0 s before and 9.4 s after (``examples/benchmark_experiments.py``; 2 processes 8.4 s,
+    serial 13.0 s). The statistical profiler, which samples every task's stack each 10 ms, is off too.
     """
     import dask
 

@@ -22,10 +22,11 @@ Landmarks: block randomly pivoted Cholesky
 density where the kernel needs them; it stops early (fewer than r landmarks) when the pool's
 Gram is reproduced to ``1e-10``. Its factor gives the whitening (``T = L^{-T}``, ``L`` the
 pivots' Cholesky factor) and, on a pool of all samples, ``B`` itself: the fit then evaluates no
-kernel matrix twice. On the unicycle (M = 5000, r = 500, sigma 3, lambda 1e-3) its RMSE against
-the noise-free mean is 3-9 % lower than on the landmarks of a greedy pivoted Cholesky on a pool
-of 4 r (5 data seeds; ``examples/benchmark_large.py`` compares the two), and the fit takes 0.08 s
-instead of 0.21 s.
+kernel matrix twice. On the unicycle (r = 500, sigma 3, lambda 1e-3; ``examples/benchmark_large.py``)
+its RMSE against the noise-free mean is 4.60e-3 at M = 5000, 3.64e-3 at 10^4 and 3.06e-3 at
+2 10^4, against 4.79e-3, 3.70e-3 and 3.18e-3 on the landmarks of a greedy pivoted Cholesky on a
+pool of 4 r (exact: 4.24e-3, 2.80e-3, 2.01e-3), and the fit at M = 5000 takes 0.073 s (0.21 s
+with the greedy rule before).
 """
 
 from __future__ import annotations
