@@ -157,6 +157,6 @@ def test_the_first_step_prior_is_built_once(embedding, monkeypatch):
     calls = []
     prior = embedding.prior_
     original = type(prior).symbolic
-    monkeypatch.setattr(type(prior), "symbolic", lambda self, *a, **k: calls.append(1) or original(self, *a, **k))
+    monkeypatch.setattr(type(prior), "symbolic", lambda self, *a, **k: calls.append(str(a[0])) or original(self, *a, **k))
     Transcription(problem)
-    assert len(calls) == 1
+    assert sum(c.startswith("[x0") for c in calls) == 1  # (the later stages' mean step is one function of its own x)

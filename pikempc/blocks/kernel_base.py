@@ -8,13 +8,14 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..base.params import Parameters
+from ..base.symbolic_arrays import SymbolicArrays
 from ..base.validation import as_samples
 
 __all__ = ["Hyperparameter", "Kernel"]
@@ -159,6 +160,45 @@ class Kernel(Parameters, ABC):
         -------
         casadi.SX or casadi.MX of shape (n_centres, 1)
         """
+
+    def symbolic_arrays(self, centres: np.ndarray) -> SymbolicArrays | None:
+        """The numeric arrays of :meth:`symbolic` on ``centres``, for :meth:`symbolic_from`; None (the default) when the kernel has no such form.
+
+        A kernel with this form lets controllers take an embedding's samples as NLP parameters,
+        so that an online update changes parameter values instead of rebuilding the NLP
+        (:class:`~pikempc.embedding.DataParameters`); without it they rebuild.
+
+        Parameters
+        ----------
+        centres : array_like of shape (n_centres, d)
+
+        Returns
+        -------
+        dict of str to SymbolicArray, or None
+            Arrays with one row per centre are labelled ``rows="centres"``; a zero row must
+            give a finite feature.
+        """
+        return None
+
+    def symbolic_from(self, arrays: Mapping[str, Any], z: Any) -> Any:
+        """:meth:`symbolic` from CasADi forms (constants or parameters) of :meth:`symbolic_arrays`.
+
+        Parameters
+        ----------
+        arrays : mapping of str to casadi.DM, casadi.SX or casadi.MX
+            The forms of :meth:`symbolic_arrays`, by name and of the same shapes (rows may be padded).
+        z : casadi.SX or casadi.MX of shape (d, 1)
+
+        Returns
+        -------
+        casadi.SX or casadi.MX of shape (n_rows, 1)
+
+        Raises
+        ------
+        NotImplementedError
+            For a kernel without :meth:`symbolic_arrays`.
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no symbolic_arrays form")
 
     def symbolic_diag(self, z: Any) -> Any:
         """``k(z, z)`` for a CasADi column ``z`` (d, 1): a (1, 1) expression.

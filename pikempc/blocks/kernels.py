@@ -6,12 +6,14 @@ protocol) and :class:`Hyperparameter` live in :mod:`.kernel_base` and are import
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ..base.errors import ShapeError, ValidationError
+from ..base.symbolic_arrays import SymbolicArray, SymbolicArrays, as_constants, relabelled, subset
 from ..base.validation import as_int, as_samples, check_positive
 from .kernel_base import Hyperparameter, Kernel, reject_unknown
 
@@ -120,17 +122,7 @@ class GaussianKernel(Kernel):
         return np.ones(a.shape[0])
 
     def symbolic_diag(self, z: Any) -> Any:
-        """``k(z, z) = 1``.
-
-        Parameters
-        ----------
-        z : casadi.SX or casadi.MX of shape (d, 1)
-
-        Returns
-        -------
-        casadi.DM of shape (1, 1)
-        """
-        return ca.DM.ones(1, 1)
+        return ca.DM.ones(1, 1)  # k(z, z) = 1
 
     def symbolic(self, centres: np.ndarray, z: Any) -> Any:
         """Column ``k(centres_i, z)``, shape (n_centres, 1), for a CasADi column ``z`` (d, 1).
@@ -141,6 +133,8 @@ class GaussianKernel(Kernel):
         differences ``C_i - v`` (for SX; for MX one product node instead of elementwise ones).
         When the mean of the centres lies more than 10 length scales from the origin, both are
         first shifted by it (``C_i - m``, ``v - m``), so that the expansion does not cancel.
+        Built by :meth:`symbolic_from` on the constants of :meth:`symbolic_arrays` (``origin``,
+        ``scaled`` ``C_i`` and ``bias`` ``-|C_i|^2 / 2``; a zero row gives ``exp(-|v|^2 / 2)``).
 
         Parameters
         ----------
@@ -152,20 +146,25 @@ class GaussianKernel(Kernel):
         casadi.SX or casadi.MX of shape (n_centres, 1)
         """
         centres = as_samples(centres, "centres")
-        n, d = centres.shape
+        d = centres.shape[1]
         if z.shape != (d, 1):
             raise ValidationError(f"z: expected a CasADi column of shape ({d}, 1), got {z.shape}")
+        return self.symbolic_from(as_constants(self.symbolic_arrays(centres)), z)
+
+    def symbolic_arrays(self, centres: np.ndarray) -> SymbolicArrays:
+        # origin (1, d): the centres' mean when shifted, else 0; scaled (centres - origin) / ell; bias -|scaled_i|^2 / 2
+        centres = as_samples(centres, "centres")
+        n, d = centres.shape
         ell = self.length_scales(d)
         mean = centres.mean(axis=0) if n else np.zeros(d)
-        if np.max(np.abs(mean / ell), initial=0.0) > _CENTRE_BEYOND:
-            # centres far from the origin (in length scales): centre them, else the expansion cancels
-            scaled = (centres - mean) / ell
-            v = (z - ca.DM(mean)) / ca.DM(ell)
-        else:
-            scaled = centres / ell
-            v = z * ca.DM(1.0 / ell)
+        origin = mean if np.max(np.abs(mean / ell), initial=0.0) > _CENTRE_BEYOND else np.zeros(d)
+        scaled = (centres - origin) / ell
         bias = -0.5 * np.einsum("ij,ij->i", scaled, scaled)
-        return ca.exp(ca.mtimes(ca.DM(scaled), v) + ca.DM(bias) - 0.5 * ca.sumsqr(v))
+        return {"origin": SymbolicArray(origin[None, :]), "scaled": SymbolicArray(scaled, rows="centres"), "bias": SymbolicArray(bias, rows="centres")}
+
+    def symbolic_from(self, arrays: Mapping[str, Any], z: Any) -> Any:
+        v = (z - arrays["origin"].T) * ca.DM(1.0 / self.length_scales(z.shape[0]))
+        return ca.exp(ca.mtimes(arrays["scaled"], v) + arrays["bias"] - 0.5 * ca.sumsqr(v))
 
 
 _FACTORS = ("first", "second")
@@ -381,6 +380,26 @@ class ProductKernel(Kernel):
             return joint.symbolic(centres, z)
         s = self.split
         return self.first.symbolic(centres[:, :s], z[:s]) * self.second.symbolic(centres[:, s:], z[s:])
+
+    def symbolic_arrays(self, centres: np.ndarray) -> SymbolicArrays | None:
+        # the fused Gaussian's arrays, else the factors' (first.<name>, second.<name>); None if a factor has none
+        centres = as_samples(centres, "centres")
+        d, s = centres.shape[1], self.split
+        self._check_dim(d)
+        joint = self._joint_gaussian(d)
+        if joint is not None:
+            return joint.symbolic_arrays(centres)
+        first, second = self.first.symbolic_arrays(centres[:, :s]), self.second.symbolic_arrays(centres[:, s:])
+        if first is None or second is None:
+            return None
+        return {**relabelled("first", first, {}), **relabelled("second", second, {})}
+
+    def symbolic_from(self, arrays: Mapping[str, Any], z: Any) -> Any:
+        joint = self._joint_gaussian(z.shape[0])
+        if joint is not None:
+            return joint.symbolic_from(arrays, z)
+        s = self.split
+        return self.first.symbolic_from(subset("first", arrays), z[:s]) * self.second.symbolic_from(subset("second", arrays), z[s:])
 
 
 def _as_gaussian(kernel: Kernel, d: int) -> GaussianKernel | None:

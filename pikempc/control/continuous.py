@@ -17,9 +17,11 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import ValidationError
+from ..base.symbolic_arrays import relabelled, subset
 from ..base.validation import as_int, check_kwargs_empty
 from ..blocks.spaces import InputBox
 from ..embedding import EmbeddedCost, KernelEmbedding
+from ..embedding.data_parameters import DataParameters
 from ..tools.costs import as_cost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
@@ -106,21 +108,53 @@ class ContinuousController(ControllerBase):
             self.embedded_cost.check_same(values.embedded)
         self._seeder = ActionSeeder(values)
         self._nlp_options = self._backend.options("one_step", solver_options, jit=jit)
+        #: How many times the NLP was built: once, and again only after an embedding update whose
+        #: data do not fit its parameters (:mod:`pikempc.embedding.data_parameters`).
+        self.n_builds = 0
         self._build_nlp()
 
-    def _build_nlp(self) -> None:
-        """The NLP over u of the embedded cost on the embedding's current data (again after an update)."""
-        self.embedded_cost.sync()
+    def _data_arrays(self) -> dict[str, Any] | None:
+        """The embedding's and the embedded cost's data (``cost.<name>``) as named arrays, or None."""
+        arrays = self.embedding.symbolic_arrays()
+        return None if arrays is None else {**arrays, **relabelled("cost", self.embedded_cost.symbolic_arrays(), {})}
+
+    def _build_nlp(self, grow_from: DataParameters | None = None) -> None:
+        """The NLP over u of the embedded cost, the embedding's data as parameters (constants for a kernel without
+        symbolic arrays: then again after every update; else again only when an update outgrows ``grow_from``)."""
+        ec, emb = self.embedded_cost, self.embedding
+        ec.sync()
+        arrays = self._data_arrays()
+        self._data = None if arrays is None else DataParameters.for_embedding(arrays, ca.SX.sym, emb, grow_from)
+        self._data_values = np.zeros(0) if self._data is None else self._data.values(arrays)
+        forms = None if self._data is None else self._data.symbols
+        n_weights = ec.n_weights if self._data is None or not ec.n_weights else self._data.capacity["features"]
         x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
-        reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", self.embedded_cost.n_weights)
-        J = self.embedded_cost.function(x, u, reference, a)
-        nlp = {"x": u, "p": ca.vertcat(x, reference, a), "f": J}
-        self.nlp = self._backend.build("continuous_u", nlp, self._nlp_options)
-        self._nlp_version = self.embedded_cost.embedding.data_version_
+        reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", n_weights)
+        terms = emb.symbolic_terms(x, u, forms)
+        J = ec.expression(x, u, reference, a, terms, None if forms is None else subset("cost", forms))
+        p = ca.vertcat(x, reference, a, *([] if self._data is None else [self._data.vector]))
+        self.nlp = self._backend.build("continuous_u", {"x": u, "p": p, "f": J}, self._nlp_options)
+        #: ``(u, p) -> J``: the NLP's objective, for the costs of the starts and of the answer.
+        self._objective = ca.Function("continuous_u_cost", [u, p], [J])
+        self._nlp_version = emb.data_version_
+        self.n_builds += 1
+
+    def _follow_update(self) -> None:
+        """After an embedding update: its data into the NLP's parameters, or a rebuild when they do not fit."""
+        values = None if self._data is None else self._data.values(self._data_arrays())
+        if values is None:
+            self._build_nlp(grow_from=self._data)
+        else:
+            self._data_values, self._nlp_version = values, self.embedding.data_version_
+
+    def _parameters(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        if self._data is not None and weights.size:
+            weights = self._data.padded(weights, "features")
+        return np.concatenate([x, reference, weights, self._data_values])
 
     def __getstate__(self) -> dict[str, Any]:
         # the built NLP (tens of MB of serialised CasADi Functions) is rebuilt on unpickling
-        return {k: v for k, v in vars(self).items() if k not in ("nlp", "_nlp_version")}
+        return {k: v for k, v in vars(self).items() if k not in ("nlp", "_nlp_version", "_objective", "_data", "_data_values")}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         vars(self).update(state)
@@ -137,8 +171,8 @@ class ContinuousController(ControllerBase):
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
-        if self._nlp_version != self.embedded_cost.embedding.data_version_:
-            self._build_nlp()  # the embedding was updated: its data are constants of the NLP
+        if self._nlp_version != self.embedding.data_version_:
+            self._follow_update()
         weights = self.embedded_cost.weights_at(reference)
         order, J_actions = self._seeder.best(x, reference, weights, self.n_starts)
         n_usable = int(np.count_nonzero(np.isfinite(J_actions)))
@@ -148,8 +182,8 @@ class ContinuousController(ControllerBase):
             info = StepInfo(NONFINITE, float("nan"), time.perf_counter() - start, True, details)
             return ControlStep(self.warm_start.actions[j].copy(), info)
         best_action = self.warm_start.actions[order[0]]
-        action_cost = float(self.embedded_cost.function(x, best_action, reference, weights))
-        params = np.concatenate([x, reference, weights])
+        params = self._parameters(x, reference, weights)
+        action_cost = float(self._objective(best_action, params))
         best_u, best_J, status, iterations = best_action, action_cost, WORSE_THAN_ACTION, 0
         solver_status = ""
         for j in order:
@@ -161,7 +195,7 @@ class ContinuousController(ControllerBase):
                     status = SOLVER_FAILED
                 continue
             u = np.clip(sol.x, self.box.low, self.box.high)
-            J_u = float(self.embedded_cost.function(x, u, reference, weights))
+            J_u = float(self._objective(u, params))
             if np.isfinite(J_u) and J_u <= best_J + self.tolerance:
                 best_u, best_J, status = u, min(J_u, best_J), OPTIMAL
         fallback = status != OPTIMAL

@@ -18,12 +18,9 @@ per query). For other costs the numeric values are exact (they need ``beta`` its
 O(n_features^2) per query), and the CasADi expression is the second-order expansion in the
 residuals, ``c(f~) + dc/dy . m + tr(d^2c/dy^2 S) / 2`` with the embedded second moment
 ``S = K^T W [r_i r_i^T]`` (exact for quadratic costs; the NLPs stay O(n_features n_outputs^2)).
-:class:`EmbeddedCost` offers the
-feature weights ``a`` (solved, through the affine-in-the-reference basis for a quadratic cost, or
-once for a cost without reference), numeric values at ``(X, U)``, the CasADi expression in
-``(x, u, reference, weights)``, and the factored evaluator over a finite action set
-(:meth:`EmbeddedCost.over_actions`) that the action-set controller, the MPC's first step and the
-chance constraints share.
+:class:`EmbeddedCost` gives the weights ``a``, values at ``(X, U)``, the CasADi
+expression (its data as constants or as NLP parameters, :meth:`EmbeddedCost.symbolic_arrays`) and the
+evaluator over an action set (:meth:`EmbeddedCost.over_actions`).
 """
 
 from __future__ import annotations
@@ -35,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import ValidationError
+from ..base.symbolic_arrays import SymbolicArray, SymbolicArrays
 from ..base.validation import as_point
 from ..tools.costs import Cost
 from .action_costs import ActionBasis, ActionCosts
@@ -88,11 +86,7 @@ class EmbeddedCost:
         emb = self.embedding
         self._version = emb.data_version_
         self.n_weights = emb.representation_.n_features if self.form == "paper" else 0
-        self._fixed: np.ndarray | None = None
-        self._basis: np.ndarray | None = None
-        self._spread_basis: np.ndarray | None = None
-        self._moments: np.ndarray | None = None
-        self._R: np.ndarray | None = None
+        self._fixed = self._basis = self._spread_basis = self._moments = self._R = None
         self._function: ca.Function | None = None
 
     def sync(self) -> bool:
@@ -273,7 +267,24 @@ class EmbeddedCost:
         return value if prior is None else value + self.cost.values(prior, r)
 
     # ----------------------------------------------------------------- symbolic
-    def expression(self, x: Any, u: Any, reference: Any, weights: Any, terms: tuple[Any, Any] | None = None) -> Any:
+    def symbolic_arrays(self) -> SymbolicArrays:
+        """The data of :meth:`expression` beyond the embedding's own, as named arrays (for NLP parameters).
+
+        Returns
+        -------
+        dict of str to SymbolicArray
+            The residual form's ``basis`` (a cost quadratic in y) or ``moments`` (rows ``"features"``);
+            empty in the paper form (its weights are an argument) and without samples.
+        """
+        self.sync()
+        if self.form != "residual" or not self.embedding.representation_.n_features:
+            return {}
+        quadratic = self._residual_basis()
+        if quadratic is not None:
+            return {"basis": SymbolicArray(quadratic[1], rows="features")}
+        return {"moments": SymbolicArray(self._moment_basis(), rows="features")}
+
+    def expression(self, x: Any, u: Any, reference: Any, weights: Any, terms: tuple[Any, Any] | None = None, arrays: Any = None) -> Any:
         """``J`` on CasADi columns (for building an NLP).
 
         Parameters
@@ -287,6 +298,8 @@ class EmbeddedCost:
         terms : tuple, optional
             ``(K(x, u), f~(x, u))`` from :meth:`KernelEmbedding.symbolic_terms`, so that an NLP
             needing them for several expressions builds each once.
+        arrays : mapping of str to CasADi matrices, optional
+            Forms of :meth:`symbolic_arrays` (e.g. NLP parameters) instead of constants; ``terms`` built from the embedding's.
 
         Returns
         -------
@@ -296,8 +309,8 @@ class EmbeddedCost:
         self.sync()
         features, prior = self.embedding.symbolic_terms(x, u) if terms is None else terms
         if self.form == "residual":
-            return self._residual_expression(features, prior, reference)
-        value = ca.dot(weights, features) if self.n_weights else 0
+            return self._residual_expression(features, prior, reference, arrays)
+        value = ca.dot(weights, features) if features.numel() else 0
         if prior is not None:
             value = value + self.cost.symbolic(prior, reference)
         return value
@@ -312,21 +325,20 @@ class EmbeddedCost:
             self._moments = np.hstack([emb.coef_, emb.representation_.solve(outer)])
         return self._moments
 
-    def _residual_expression(self, features: Any, prior: Any, reference: Any) -> Any:
-        emb = self.embedding
-        n, M = emb.n_outputs_, emb.representation_.n_features
+    def _residual_expression(self, features: Any, prior: Any, reference: Any, arrays: Any) -> Any:
+        n = self.embedding.n_outputs_
         base = self.cost.symbolic(prior, reference)
-        if not M:
+        if not features.numel():
             return base
         quadratic = self._residual_basis()
         if quadratic is not None:  # exact: c(f~) + dc/dy . m + v
             active, basis = quadratic
-            m = ca.mtimes(ca.DM(basis).T, features)  # (n_active + 1, 1)
+            m = ca.mtimes((ca.DM(basis) if arrays is None else arrays["basis"]).T, features)  # (n_active + 1, 1)
             k = active.shape[0]
             return base + ca.dot(self.cost.gradient(prior, reference)[[int(i) for i in active]], m[:k]) + m[k]
         # any other cost: the second-order expansion in the residuals (exact up to third order),
         # O(n_features n_outputs^2) per evaluation instead of the O(n_features^2) of beta itself
-        m = ca.mtimes(ca.DM(self._moment_basis()).T, features)  # (n + n^2, 1)
+        m = ca.mtimes((ca.DM(self._moment_basis()) if arrays is None else arrays["moments"]).T, features)  # (n + n^2, 1)
         second = ca.reshape(m[n:], n, n)
         return base + ca.dot(self.cost.gradient(prior, reference), m[:n]) + 0.5 * ca.sum1(ca.sum2(self.cost.hessian_expression(prior, reference) * second))
 
@@ -375,19 +387,14 @@ class EmbeddedCost:
                 mine, theirs, what = self(X, U, z if self.n_reference else None), other(X, U, z if self.n_reference else None), "embedded values"
             scale = max(1.0, float(np.max(np.abs(theirs), initial=0.0)))
             if not np.allclose(mine, theirs, rtol=1e-8, atol=1e-8 * scale):
+                raise ValidationError(f"cost: expected the CasADi form of the warm start's cost, got one whose {what} differ (at reference {np.round(z, 4).tolist()})")
+            numeric, symbolic = other.cost.values(Y[rows], z), self.cost.values(Y[rows], z)
+            if rows.size and not np.allclose(symbolic, numeric, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(numeric))))):
+                i = int(np.argmax(np.abs(symbolic - numeric)))
                 raise ValidationError(
-                    f"cost: expected the CasADi form of the warm start's cost, got one whose {what} differ "
-                    f"(at reference {np.round(z, 4).tolist()})"
+                    f"cost: expected the CasADi form of the warm start's cost, got one whose values differ on the samples: at "
+                    f"Y_[{rows[i]}] with reference {np.round(z, 4).tolist()} the numeric cost is {numeric[i]:.6g}, the CasADi cost {symbolic[i]:.6g}"
                 )
-            if rows.size:
-                numeric, symbolic = other.cost.values(Y[rows], z), self.cost.values(Y[rows], z)
-                if not np.allclose(symbolic, numeric, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(numeric))))):
-                    i = int(np.argmax(np.abs(symbolic - numeric)))
-                    raise ValidationError(
-                        f"cost: expected the CasADi form of the warm start's cost, got one whose values differ on the "
-                        f"samples: at Y_[{rows[i]}] with reference {np.round(z, 4).tolist()} the numeric cost is {numeric[i]:.6g}, "
-                        f"the CasADi cost {symbolic[i]:.6g}"
-                    )
 
     # ----------------------------------------------------------------- action sets
     def over_actions(self, actions: np.ndarray, jit: bool = False, *, share: ActionCosts | None = None) -> ActionCosts:

@@ -28,6 +28,7 @@ import scipy.linalg
 
 from ..base.errors import ValidationError
 from ..base.memo import LastState
+from ..base.symbolic_arrays import SymbolicArray, SymbolicArrays, relabelled, subset
 from ..blocks.kernels import Kernel, ProductKernel
 from .landmarks import pivoted_cholesky, sample_pool
 from .representation import ActionFeatures, ExactRepresentation, Representation
@@ -112,10 +113,22 @@ class LandmarkSupport:
         prior = self.kernel.evaluate_diag(Zs)
         return np.clip(np.divide(explained, prior, out=np.zeros_like(explained), where=prior > 0), 0.0, 1.0)
 
-    def symbolic(self, zs: Any) -> Any:
-        """The support at a scaled CasADi column ``zs`` (d, 1): a (1, 1) expression."""
-        kp = self.kernel.symbolic(self.landmarks, zs)
-        return ca.bilin(ca.DM(self.quadratic), kp, kp) / self.kernel.symbolic_diag(zs)
+    def symbolic(self, zs: Any, arrays: Any = None) -> Any:
+        """The support at a scaled CasADi column ``zs`` (d, 1): a (1, 1) expression; with ``arrays``,
+        from CasADi forms of :meth:`symbolic_arrays`."""
+        if arrays is None:
+            kp, quadratic = self.kernel.symbolic(self.landmarks, zs), ca.DM(self.quadratic)
+        else:
+            kp, quadratic = self.kernel.symbolic_from(subset("support", arrays), zs), arrays["support_quadratic"]
+        return ca.bilin(quadratic, kp, kp) / self.kernel.symbolic_diag(zs)
+
+    def symbolic_arrays(self) -> SymbolicArrays | None:
+        """The arrays of :meth:`symbolic`: the kernel's on the landmarks (``support.<name>``) and the
+        quadratic form (``support_quadratic``), both axes labelled ``"support"``; None without a kernel form."""
+        arrays = self.kernel.symbolic_arrays(self.landmarks)
+        if arrays is None:
+            return None
+        return {**relabelled("support", arrays, {"centres": "support"}), "support_quadratic": SymbolicArray(self.quadratic, "support", "support")}
 
     def at_actions(self, n_states: int, state_scale: np.ndarray, actions_scaled: np.ndarray) -> "ActionSupport":
         """The support over a fixed action set (scaled actions (P, n_inputs)), for a product kernel."""
@@ -192,8 +205,12 @@ class FallbackRepresentation(Representation):
     def features(self, Z: np.ndarray) -> np.ndarray:
         return self.base.features(Z) * self.shrinkage(Z)[:, None]
 
-    def symbolic_features(self, z: Any) -> Any:
-        return self.base.symbolic_features(z) * self.landmark_support.symbolic(z / ca.DM(self.feature_scale))
+    def symbolic_features(self, z: Any, arrays: Any = None) -> Any:
+        return self.base.symbolic_features(z, arrays) * self.landmark_support.symbolic(z / ca.DM(self.feature_scale), arrays)
+
+    def symbolic_arrays(self) -> SymbolicArrays | None:
+        base, support = self.base.symbolic_arrays(), self.landmark_support.symbolic_arrays()
+        return None if base is None or support is None else {**base, **support}
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         return self.base.solve(values)

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.linalg
 
 from ..base.errors import NonFiniteError, SingularGramError
+from ..base.symbolic_arrays import SymbolicArrays, relabelled, subset
 from ..blocks.kernels import Kernel, ProductKernel
 from .cholesky import CholeskyFactor
 from .selection import LeaveOneOutResult, select_by_loo
@@ -44,8 +45,14 @@ class Representation(ABC):
         """``K`` for every row of ``Z`` (n, n_states + n_inputs): shape (n, n_features)."""
 
     @abstractmethod
-    def symbolic_features(self, z: Any) -> Any:
-        """``K(z)`` for a CasADi column ``z = [x; u]``: a column of shape (n_features, 1)."""
+    def symbolic_features(self, z: Any, arrays: Any = None) -> Any:
+        """``K(z)`` for a CasADi column ``z = [x; u]``: a column of shape (n_features, 1); with ``arrays``
+        (CasADi forms of :meth:`symbolic_arrays` by name, rows possibly padded) of their shape."""
+
+    def symbolic_arrays(self) -> SymbolicArrays | None:
+        """The numeric arrays of :meth:`symbolic_features` (the features' rows labelled ``"features"``),
+        None when the kernel has no such form (:meth:`~pikempc.blocks.Kernel.symbolic_arrays`)."""
+        return None
 
     @abstractmethod
     def solve(self, values: np.ndarray) -> np.ndarray:
@@ -166,8 +173,15 @@ class CentredRepresentation(Representation):
         check_finite(features, "feature vectors K(x, u)", Z, self.kernel)
         return features
 
-    def symbolic_features(self, z: Any) -> Any:
-        return self.kernel.symbolic(self.centres, z / ca.DM(self.feature_scale))
+    def symbolic_features(self, z: Any, arrays: Any = None) -> Any:
+        z = z / ca.DM(self.feature_scale)
+        if arrays is None:
+            return self.kernel.symbolic(self.centres, z)
+        return self.kernel.symbolic_from(subset("features", arrays), z)
+
+    def symbolic_arrays(self) -> SymbolicArrays | None:
+        arrays = self.kernel.symbolic_arrays(self.centres)
+        return None if arrays is None else relabelled("features", arrays, {"centres": "features"})
 
     def prior_variance(self, Z: np.ndarray) -> np.ndarray:
         return self.kernel.evaluate_diag(Z / self.feature_scale)
@@ -309,8 +323,11 @@ class EmptyRepresentation(Representation):
     def features(self, Z: np.ndarray) -> np.ndarray:
         return np.zeros((Z.shape[0], 0))
 
-    def symbolic_features(self, z: Any) -> Any:
+    def symbolic_features(self, z: Any, arrays: Any = None) -> Any:
         return ca.DM(0, 1)
+
+    def symbolic_arrays(self) -> SymbolicArrays:
+        return {}
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         return np.zeros_like(values)
@@ -347,8 +364,7 @@ def prefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray
 
 def unprefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The arrays of ``arrays`` under ``prefix/``, without it (for ``from_arrays``)."""
-    start = prefix + "/"
-    return {name[len(start) :]: value for name, value in arrays.items() if name.startswith(start)}
+    return subset(prefix, arrays, separator="/")
 
 
 def check_finite(values: np.ndarray, what: str, Z: np.ndarray, kernel: Kernel) -> None:

@@ -6,6 +6,8 @@ from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 
+from ..base.symbolic_arrays import SymbolicArray, SymbolicArrays
+
 if TYPE_CHECKING:  # pragma: no cover
     from .estimator import KernelEmbedding
 
@@ -21,7 +23,24 @@ class SymbolicForms:
         self.check_fitted()
         return self.prior_ is None or self.prior_.has_symbolic
 
-    def symbolic_terms(self, x: Any, u: Any = None) -> tuple[Any, Any]:
+    def symbolic_arrays(self) -> SymbolicArrays | None:
+        """The data of the symbolic forms as named arrays, for NLP parameters that an update refills.
+
+        The representation's (:meth:`~pikempc.embedding.representation.Representation.symbolic_arrays`:
+        samples or landmarks, the fallback's support) and ``coef`` (n_features, n_outputs). The
+        ``arrays`` argument of :meth:`symbolic_terms` and :meth:`symbolic_mean` takes CasADi
+        forms of them (parameter symbols, rows padded with zeros up to a capacity).
+
+        Returns
+        -------
+        dict of str to SymbolicArray, or None
+            None when the kernel has no such form (controllers then rebuild after an update).
+        """
+        self.check_fitted()
+        arrays = self.representation_.symbolic_arrays()
+        return None if arrays is None else {**arrays, "coef": SymbolicArray(self.coef_, rows="features")}
+
+    def symbolic_terms(self, x: Any, u: Any = None, arrays: Any = None) -> tuple[Any, Any]:
         """``(K(x, u), f~(x, u))`` on CasADi columns: the features (n_features, 1) and the prior (None without one).
 
         Every symbolic embedded quantity is built from these two terms; an NLP that needs several
@@ -32,16 +51,19 @@ class SymbolicForms:
         x : CasADi column of n_states entries
         u : CasADi column of n_inputs entries, optional
             None for an autonomous system.
+        arrays : mapping of str to CasADi matrices, optional
+            Forms of :meth:`symbolic_arrays` (e.g. NLP parameters) instead of the fitted data as constants.
 
         Returns
         -------
         features : CasADi column of shape (n_features, 1)
+            (as many rows as ``arrays`` has features, when given)
         prior : CasADi column of shape (n_outputs, 1) or None
         """
         prior = None if self.prior_ is None else self.prior_.symbolic(x, u if u is not None else ca.DM(0, 1))
-        return self.symbolic_features(x, u), prior
+        return self.symbolic_features(x, u, arrays), prior
 
-    def symbolic_features(self, x: Any, u: Any = None) -> Any:
+    def symbolic_features(self, x: Any, u: Any = None, arrays: Any = None) -> Any:
         """``K(x, u)`` on CasADi columns (:func:`pikempc.symbolic_features` as a method).
 
         Parameters
@@ -49,15 +71,17 @@ class SymbolicForms:
         x : CasADi column of n_states entries
         u : CasADi column of n_inputs entries, optional
             None for an autonomous system.
+        arrays : mapping of str to CasADi matrices, optional
+            As in :meth:`symbolic_terms`.
 
         Returns
         -------
         CasADi column of shape (n_features, 1)
         """
         self.check_fitted()
-        return self.representation_.symbolic_features(x if self.n_inputs_ == 0 else ca.vertcat(x, u))
+        return self.representation_.symbolic_features(x if self.n_inputs_ == 0 else ca.vertcat(x, u), arrays)
 
-    def symbolic_mean(self, x: Any, u: Any = None, terms: tuple[Any, Any] | None = None) -> Any:
+    def symbolic_mean(self, x: Any, u: Any = None, terms: tuple[Any, Any] | None = None, arrays: Any = None) -> Any:
         """Mean prediction ``f~(x, u) + coef_^T K(x, u)`` on CasADi columns.
 
         Parameters
@@ -67,14 +91,17 @@ class SymbolicForms:
             None for an autonomous system.
         terms : tuple, optional
             ``(K(x, u), f~(x, u))`` from :meth:`symbolic_terms`, reused instead of rebuilt.
+        arrays : mapping of str to CasADi matrices, optional
+            As in :meth:`symbolic_terms` (the same ones as ``terms`` were built from).
 
         Returns
         -------
         CasADi column of shape (n_outputs, 1)
         """
-        features, prior = self.symbolic_terms(x, u) if terms is None else terms
-        if self.representation_.n_features:
-            mean = ca.mtimes(ca.DM(self.coef_).T, features)
+        features, prior = self.symbolic_terms(x, u, arrays) if terms is None else terms
+        if features.numel():
+            coef = ca.DM(self.coef_) if arrays is None else arrays["coef"]
+            mean = ca.mtimes(coef.T, features)
             return mean if prior is None else prior + mean
         return prior if prior is not None else ca.DM.zeros(self.n_outputs_, 1)
 

@@ -174,7 +174,8 @@ def _wrap(tr: Transcription, inner: ca.Function, name: str) -> ca.Function:
     pb = tr.problem
     sym = {k: ca.MX.sym(k, n) for k, n in zip(STEP_INPUTS, _sizes(tr))}
     prev = sym["has_prev"] > 0.5
-    p = ca.vertcat(sym["x"], sym["reference"], sym["weights"], *([sym["u_prev"], sym["has_prev"]] if tr.n_change else []))
+    # the embedding's data (parameters of the NLP, refilled by updates) baked in as constants
+    p = ca.vertcat(sym["x"], sym["reference"], sym["weights"], *([sym["u_prev"], sym["has_prev"]] if tr.n_change else []), ca.DM(tr.data_values))
     lbg, ubg = ca.MX(ca.DM(tr.lbg)), ca.MX(ca.DM(tr.ubg))
     low = high = None
     if tr.rate_first_index is not None:
@@ -268,7 +269,7 @@ def step_arguments(controller: "MPCController", x: Any, t: int = 0, reference: A
     c, tr = controller, controller.transcription
     x = np.asarray(x, dtype=np.float64).ravel()
     ref = c.problem.reference_window(int(t), reference).reshape(tr.H, tr.n_r)
-    weights = np.zeros(0) if c.embedded_cost is None or not tr.n_weights else c.embedded_cost.weights_at(ref[0])
+    weights = tr.padded_weights(None if c.embedded_cost is None or not tr.n_weights else c.embedded_cost.weights_at(ref[0]))
     U, X, S = c._guess(x)
     lam_x, lam_g = c._duals if c._duals is not None else (np.zeros(tr.n_w), np.zeros(tr.n_g))
     u_prev = np.zeros(tr.n_u) if c._u_prev is None else c._u_prev

@@ -108,7 +108,8 @@ class MPCController(ControllerBase):
         same tracking errors (to 1 %); build with the compilation 2.3 / 2.3 s for RTI, 1.6 / 4.0 s
         for IPOPT, 2.2 / 8.5 s for fatrop. **Not the default**: the compiler costs 2-5 s whatever
         the size (at M = 100, H = 5 RTI builds in 0.34 / 2.4 s; the test suite builds hundreds of
-        small controllers), again at every rebuild after an embedding update. Large problems gain
+        small controllers); an embedding update does not recompile (its data are parameters, refilled),
+        unless the data outgrow the NLP's capacity (:mod:`pikempc.embedding.data_parameters`). Large problems gain
         most: at M = 2000, H = 20 (``--grid``, 2 runs) RTI builds in 19.8 / 3.4 s and steps in
         39.6 / 13.2 ms, IPOPT in 142.6 / 35.0 ms.
 
@@ -162,6 +163,9 @@ class MPCController(ControllerBase):
         self._actions = None if actions is None else ActionStarts(problem, actions)
         #: The C compiler's path when compiled, else None.
         self.compiler = resolve_compiler(compile)
+        #: How many times the NLP was built: once, and again only after an embedding update whose
+        #: data do not fit its parameters (:mod:`pikempc.embedding.data_parameters`).
+        self.n_builds = 0
         self._build()
         box = problem.input_box
         if u_init is None:
@@ -177,11 +181,12 @@ class MPCController(ControllerBase):
         self.u_init = u
         self.reset()
 
-    def _build(self) -> None:
-        """The transcription and the solver's engine on the model's current data (again after an embedding update)."""
+    def _build(self, grow: bool = False) -> None:
+        """The transcription and the solver's engine on the model's current data (again after an
+        embedding update that its data parameters cannot take, with grown capacities)."""
         start = time.perf_counter()
         problem = self.problem
-        self.transcription = tr = Transcription(problem, symbolic="MX")
+        self.transcription = tr = Transcription(problem, symbolic="MX", grow_from=self.transcription.data if grow else None)
         # the solver's engine: for an nlpsol two instances on one NLP graph (cold solves, and with
         # warm-start options solves from a previous primal-dual point), for "rti" its QP and its
         # fallback nlpsol; the user's options take precedence
@@ -195,6 +200,7 @@ class MPCController(ControllerBase):
             self._actions.transcription = tr
         embedding = self.embedding
         self._built_version = None if embedding is None else embedding.data_version_
+        self.n_builds += 1
         self.build_time = time.perf_counter() - start
 
     def __getstate__(self) -> dict[str, Any]:
@@ -293,6 +299,13 @@ class MPCController(ControllerBase):
         return step_arguments(self, x, t, reference)
 
     # ------------------------------------------------------------------ internals
+    def _follow_update(self) -> None:
+        """After an embedding update: its data into the NLP's parameters, or a rebuild when they do not fit."""
+        if self.transcription.refresh():
+            self._built_version = self.embedding.data_version_
+        else:
+            self._build(grow=True)
+
     def _guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         tr = self.transcription
         n_s = tr.slack_index.stop - tr.slack_index.start
@@ -314,7 +327,7 @@ class MPCController(ControllerBase):
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:
         start = time.perf_counter()
         if self._built_version is not None and self._built_version != self.embedding.data_version_:
-            self._build()  # the embedding was updated: its data are constants of the NLP
+            self._follow_update()
         tr = self.transcription
         ref = reference.reshape(self.horizon, self.n_reference)
         failure = None

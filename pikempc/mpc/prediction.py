@@ -22,6 +22,7 @@ every step, the first included, is deterministic: :math:`x_{k+1} = f(x_k, u_k)`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -30,6 +31,7 @@ import numpy as np
 from ..base.casadi_bridge import to_dm, to_numpy
 from ..base.errors import ShapeError, ValidationError
 from ..embedding import EmbeddedCost, KernelEmbedding
+from ..embedding.data_parameters import DataParameters
 from ..tools.costs import Cost
 from ..tools.discrete_model import DiscreteModel
 
@@ -88,7 +90,7 @@ class PredictionModel:
 
     @property
     def mean(self) -> ca.Function:
-        """``(x, u) -> x_next``, the mean step as a casadi.Function (rebuilt after an embedding update)."""
+        """``(x, u) -> x_next``, the mean step as a casadi.Function of the data as constants (rebuilt after an embedding update)."""
         version = self.source.data_version_ if self.is_embedding else None
         if self._mean is None or self._mean[0] != version:
             x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
@@ -110,20 +112,34 @@ class PredictionModel:
         """The embedding's :class:`~pikempc.EmbeddedCost` of ``cost`` (None for a DiscreteModel)."""
         return self.source.embed(cost) if self.is_embedding else None
 
-    def terms(self, x: Any, u: Any) -> tuple[Any, Any] | None:
-        """The embedding's symbolic terms ``(K(x, u), f~(x, u))`` (None for a DiscreteModel), built once by the caller."""
-        return self.source.symbolic_terms(x, u) if self.is_embedding else None
+    def mean_step(self, symbolic: str, data: DataParameters | None = None) -> Callable[[Any, Any], Any]:
+        """``(x, u) -> x_next`` on ``symbolic`` ("SX" or "MX") columns: calls of :attr:`mean` or
+        :attr:`mean_mx`, or with ``data`` of one Function of ``(x, u)`` and the data's symbols."""
+        if data is None:
+            return self.mean if symbolic == "SX" else self.mean_mx
+        sym = getattr(ca, symbolic).sym
+        x, u, forms = sym("x", self.n_states), sym("u", self.n_inputs), list(data.symbols.values())
+        step = ca.Function("mean_step", [x, u, *forms], [self.mean_expression(x, u, None, data.symbols)])
+        return lambda x, u: step(x, u, *forms)
 
-    def mean_expression(self, x: Any, u: Any, terms: tuple[Any, Any] | None = None) -> Any:
-        """The mean next state on CasADi columns; ``terms`` reuses already built :meth:`terms`."""
+    def terms(self, x: Any, u: Any, arrays: Any = None) -> tuple[Any, Any] | None:
+        """The embedding's symbolic terms ``(K(x, u), f~(x, u))`` (None for a DiscreteModel), built once by the
+        caller; ``arrays``: CasADi forms of the embedding's symbolic arrays instead of its data as constants."""
+        return self.source.symbolic_terms(x, u, arrays) if self.is_embedding else None
+
+    def mean_expression(self, x: Any, u: Any, terms: tuple[Any, Any] | None = None, arrays: Any = None) -> Any:
+        """The mean next state on CasADi columns; ``terms`` reuses already built :meth:`terms` (of the same ``arrays``)."""
         if not self.is_embedding:
             return self.source.symbolic(x, u)
-        return self.source.symbolic_mean(x, u, terms)
+        return self.source.symbolic_mean(x, u, terms, arrays)
 
     def next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Numeric mean next state for ``x`` (n_states,) and ``u`` (n_inputs,): shape (n_states,)."""
+        """Numeric mean next state for ``x`` (n_states,) and ``u`` (n_inputs,): shape (n_states,)
+        (an embedding's :meth:`~KernelEmbedding.predict`, which follows its updates without a rebuild)."""
         x = np.asarray(x, dtype=np.float64).reshape(1, self.n_states)
         u = np.asarray(u, dtype=np.float64).reshape(1, self.n_inputs)
+        if self.is_embedding:
+            return self.source.predict(x, u)[0]
         return to_numpy(self.mean(to_dm(x), to_dm(u)))[0]
 
     def rollout(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:

@@ -5,7 +5,9 @@ states ``x_1..x_H`` (n_states x H) and the slacks of soft constraints. Parameter
 ``p = [x_0, vec(R), a, u_prev]``: the current state, the H reference rows (n_reference x H), with an
 embedding the first-step feature weights ``a`` of the embedded stage cost (n_features; from
 :attr:`Transcription.first_step`), and with an ``input_change_penalty`` the previous input and a
-flag (0 on the first step of a run). The embedding's symbolic terms ``(K(x_0, u_0), f~(x_0, u_0))``
+flag (0 on the first step of a run); then the embedding's data (its samples or landmarks,
+coefficients and the embedded costs' bases, zero padded to a capacity: :attr:`Transcription.data`),
+which an update refills without a new NLP (:meth:`Transcription.refresh`). The embedding's symbolic terms ``(K(x_0, u_0), f~(x_0, u_0))``
 are built once and shared by the first-step embedded cost, the first mean prediction and the
 first-step chance constraints. Everything is SX (MX with ``symbolic="MX"``), built once;
 each control step only calls the solver with new numbers. The transcription builds no solver:
@@ -22,7 +24,9 @@ import casadi as ca
 import numpy as np
 
 from ..base.casadi_bridge import to_dm, to_numpy
+from ..base.symbolic_arrays import SymbolicArray, relabelled, subset
 from ..control.solvers import NLP_SOLVERS, nlp_backend
+from ..embedding.data_parameters import DataParameters
 from .problem import MPCProblem
 
 __all__ = ["Transcription", "NLP_SOLVERS", "solver_options", "column"]
@@ -63,12 +67,14 @@ class Transcription:
         The CasADi expression type of the NLP. ``"SX"``: scalar operations; the embedding's
         samples become scalar operations per sample and step (its generated C code grows with
         M H: 15 MB at M = 500, H = 10), and building it is slow. ``"MX"``: the mean steps are
-        calls of one MX function of dense matrix products (:attr:`PredictionModel.mean_mx`),
+        calls of one MX function of dense matrix products (:meth:`PredictionModel.mean_step`),
         whose code stays small; :class:`~pikempc.MPCController` always builds on MX
         (``examples/benchmark_mpc.py``, unicycle, M = 500, H = 10: builds of 0.02-0.03 s, against
         1.6-2.3 s on SX in an earlier run, and median steps of 3.98 ms for RTI and 7.56 ms for
-        IPOPT, against 4.95 and 13.95 ms), which also makes its rebuild after an embedding update
-        cheap.
+        IPOPT, against 4.95 and 13.95 ms).
+    grow_from : DataParameters, optional
+        The data parameters of the NLP this one replaces because an update outgrew them: the
+        capacities grow from theirs (:func:`~pikempc.embedding.data_parameters.grown`).
 
     Attributes
     ----------
@@ -87,21 +93,34 @@ class Transcription:
         ``(w, p) -> (n_chance,)``: the first-step smoothed embedded probabilities.
     slack_index : slice
         Where the slacks are in ``w``.
+    data : DataParameters or None
+        The embedding's data as the last parameters (None: a model, or constants for a kernel
+        without symbolic arrays); their current values :attr:`data_values`.
     """
 
-    def __init__(self, problem: MPCProblem, *, symbolic: str = "SX") -> None:
+    def __init__(self, problem: MPCProblem, *, symbolic: str = "SX", grow_from: DataParameters | None = None) -> None:
         if symbolic not in ("SX", "MX"):
             raise ValueError(f"symbolic: expected 'SX' or 'MX', got {symbolic!r}")
         self.problem = pb = problem
         self.symbolic = symbolic
         sym = getattr(ca, symbolic).sym
         pred = pb.prediction
-        mean = pred.mean if symbolic == "SX" else pred.mean_mx
         H, n_x, n_u, n_r = pb.horizon, pb.n_states, pb.n_inputs, pb.n_reference
         self.H, self.n_x, self.n_u, self.n_r = H, n_x, n_u, n_r
         #: The embedded first-step state cost ``E[l(y, 0, r_0)]`` (None with a model as prediction).
         self.first_step = pred.embed(pb.stage_cost.state_part)
-        self.n_weights = 0 if self.first_step is None else self.first_step.n_weights
+        # the chance constraints' smoothed indicators, embedded (None for a model)
+        self._chance_costs = [pred.embed(c.smoothed_cost(c.distance_function(n_x))) for c in pb.chance_constraints]
+        arrays = self.data_arrays()
+        #: The embedding's data as parameters (:class:`~pikempc.embedding.DataParameters`; None with a
+        #: model or a kernel without symbolic arrays, whose data are then constants).
+        self.data = None if arrays is None else DataParameters.for_embedding(arrays, sym, pred.source, grow_from)
+        self.data_values = np.zeros(0) if self.data is None else self.data.values(arrays)
+        forms = None if self.data is None else self.data.symbols
+        n_features = 0 if self.first_step is None else self.first_step.n_weights
+        #: Entries of the first-step weights ``a`` (the features' capacity in the paper form, else 0).
+        self.n_weights = n_features if forms is None or not n_features else self.data.capacity["features"]
+        mean = pred.mean_step(symbolic, self.data)
         U, X = sym("U", n_u, H), sym("X", n_x, H)
         x0, R, a = sym("x0", n_x), sym("R", n_r, H), sym("a", self.n_weights)
         lay = _Layout()
@@ -131,10 +150,11 @@ class Transcription:
         # --- first step: embedded cost, mean prediction and chance constraints share the terms
         # (K(x0, u0), f~(x0, u0)), built once
         u0 = U[:, 0]
-        terms = pred.terms(x0, u0)
-        x1_mean = pred.mean_expression(x0, u0, terms)
+        terms = pred.terms(x0, u0, forms)
+        x1_mean = pred.mean_expression(x0, u0, terms, forms)
         if self.first_step is not None:
-            f = f + self.first_step.expression(x0, u0, R[:, 0], a, terms) + pb.stage_cost.input_part(u0, R[:, 0])
+            first = None if forms is None else subset("first_step", forms)
+            f = f + self.first_step.expression(x0, u0, R[:, 0], a, terms, first) + pb.stage_cost.input_part(u0, R[:, 0])
         else:
             f = f + pb.stage(X[:, 0], u0, R[:, 0])
         f_first = f
@@ -191,16 +211,14 @@ class Transcription:
 
         # --- chance constraints
         first: list[Any] = []
-        self.chance_weights: list[np.ndarray] = []
         self.chance_distance: list[ca.Function] = []
-        for c in pb.chance_constraints:
+        for i, (c, smoothed) in enumerate(zip(pb.chance_constraints, self._chance_costs)):
             dist = c.distance_function(n_x)
             self.chance_distance.append(dist)
-            smoothed = pred.embed(c.smoothed_cost(dist))
             if smoothed is not None:
-                b = smoothed.weights()
-                self.chance_weights.append(b)
-                prob = smoothed.expression(x0, u0, ca.DM(0, 1), column(b), terms)
+                mine = None if forms is None else subset(f"chance{i}", forms)
+                b = column(smoothed.weights()) if mine is None else mine.get("weights", ca.DM(0, 1))
+                prob = smoothed.expression(x0, u0, ca.DM(0, 1), b, terms, mine)
             else:
                 prob = c.smoothed(X[:, 0], dist)
             first.append(prob)
@@ -219,7 +237,7 @@ class Transcription:
                 lay.soft_rows.append((lay.w_blocks[-1][0], slice(start, lay.n_g)))
 
         w = ca.vertcat(ca.vec(U), ca.vec(X), *slacks)
-        p = ca.vertcat(x0, ca.vec(R), a, u_prev)
+        p = ca.vertcat(x0, ca.vec(R), a, u_prev, *([] if self.data is None else [self.data.vector]))
         self.slack_index = slice((n_u + n_x) * H, lay.n_w)
         self.n_w, self.n_g, self.n_p = lay.n_w, lay.n_g, p.numel()
         #: per-step blocks ``(slice, n_per_step)`` of ``w`` (inputs, states, every slack vector) and of
@@ -251,17 +269,49 @@ class Transcription:
         w, p = sym("w", self.objective.sparsity_in(0)), sym("p", self.objective.sparsity_in(1))
         self.nlp = {"x": w, "p": p, "f": self.objective(w, p), "g": self.constraints(w, p)}
 
+    # ---------------------------------------------------------------- data
+    def data_arrays(self) -> dict[str, Any] | None:
+        """The embedding's current data as named arrays (:meth:`KernelEmbedding.symbolic_arrays`, the
+        first-step cost's as ``first_step.<name>``, chance constraint i's with its weights as
+        ``chance<i>.<name>``), or None (a model, or a kernel without symbolic arrays)."""
+        pb = self.problem
+        arrays = pb.prediction.source.symbolic_arrays() if pb.prediction.is_embedding else None
+        if arrays is None:
+            return None
+        arrays.update(relabelled("first_step", self.first_step.symbolic_arrays(), {}))
+        for i, smoothed in enumerate(self._chance_costs):  # their weights take no reference: data too
+            weights = {"weights": SymbolicArray(smoothed.weights(), rows="features")} if smoothed.n_weights else {}
+            arrays.update(relabelled(f"chance{i}", {**smoothed.symbolic_arrays(), **weights}, {}))
+        return arrays
+
+    def refresh(self) -> bool:
+        """Take the embedding's data after an update into :attr:`data_values`: True, or False when
+        they no longer fit the NLP (another structure, or more than its capacity: rebuild it)."""
+        values = None if self.data is None else self.data.values(self.data_arrays())
+        if values is None:
+            return False
+        self.data_values = values
+        return True
+
     # ---------------------------------------------------------------- packing
+    def padded_weights(self, weights: np.ndarray | None) -> np.ndarray:
+        """First-step weights (n_features,) with zeros up to :attr:`n_weights` (None: all zeros)."""
+        if self.data is None:
+            return np.zeros(0) if weights is None else weights
+        return self.data.padded(weights, "features")[: self.n_weights]
+
     def parameters(
         self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, u_prev: np.ndarray | None = None
     ) -> np.ndarray:
-        """``p`` for a state (n_states,), reference rows (H, n_reference), weights (n_features,) and
-        the previous input (n_inputs,; None on the first step), used by ``input_change_penalty``."""
+        """``p`` for a state (n_states,), reference rows (H, n_reference), weights (n_features,; zero
+        padded to :attr:`n_weights`) and the previous input (n_inputs,; None on the first step),
+        used by ``input_change_penalty``; the embedding's data follow (:attr:`data_values`)."""
         parts = [x0, reference.reshape(self.H, self.n_r).ravel()]  # column k of R is row k: vec(R) = rows stacked
         if self.n_weights:
-            parts.append(weights)
+            parts.append(self.padded_weights(weights))
         if self.n_change:
             parts += [np.zeros(self.n_u), [0.0]] if u_prev is None else [u_prev, [1.0]]
+        parts.append(self.data_values)
         return np.concatenate(parts)
 
     def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:
