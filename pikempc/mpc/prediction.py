@@ -119,7 +119,9 @@ class PredictionModel:
             return self.mean if symbolic == "SX" else self.mean_mx
         sym = getattr(ca, symbolic).sym
         x, u, forms = sym("x", self.n_states), sym("u", self.n_inputs), list(data.symbols.values())
-        step = ca.Function("mean_step", [x, u, *forms], [self.mean_expression(x, u, None, data.symbols)])
+        # the data are parameters: no derivatives with respect to them (the NLP's AD would form them)
+        step = ca.Function("mean_step", [x, u, *forms], [self.mean_expression(x, u, None, data.symbols)],
+                           {"is_diff_in": [True, True] + [False] * len(forms)})
         return lambda x, u: step(x, u, *forms)
 
     def terms(self, x: Any, u: Any, arrays: Any = None) -> tuple[Any, Any] | None:
