@@ -305,6 +305,8 @@ class RTIScheme:
         SQP steps per control step (1: the real-time iteration proper; the default 3 is the
         fewest that keep the closed-loop tracking error clearly within 5 % of IPOPT's, see
         :class:`~pikempc.MPCController`).
+    hessian : str
+        The QP Hessian (:data:`pikempc.mpc.rti.HESSIANS`).
     """
 
     name: str = "rti"
@@ -312,6 +314,7 @@ class RTIScheme:
     fallback: str = "ipopt"
     convexify_margin: float = 1e-7
     iterations: int = 3
+    hessian: str = "exact"
 
 
 _RTI = RTIScheme()

@@ -111,7 +111,8 @@ RTI_OUTPUTS = ("x", "lam_x", "lam_g")
 
 
 def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: str = "qrqp",
-                      qpsol_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7, name: str = "rti_step") -> ca.Function:
+                      qpsol_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7, hessian: str = "exact",
+                      name: str = "rti_step") -> ca.Function:
     """``iterations`` real-time-iteration QPs from ``(x0, lam_g0)`` as one MX Function.
 
     Each iteration is the QP of :class:`~pikempc.mpc.rti.RealTimeIteration` (the same Hessian
@@ -123,7 +124,7 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
     if not backend.codegen or backend.stagewise:
         raise ValidationError(f"qpsol: {qpsol!r} cannot be code-generated in this form; use 'qrqp'")
     rti = RealTimeIteration(transcription, backend, qp_options={**(qpsol_options or {}), "error_on_fail": True},
-                            convexify_margin=convexify_margin)
+                            convexify_margin=convexify_margin, hessian=hessian)
     tr = transcription
     args = {"x0": ca.MX.sym("x0", tr.n_w), "p": ca.MX.sym("p", tr.n_p), "lbx": ca.MX.sym("lbx", tr.n_w), "ubx": ca.MX.sym("ubx", tr.n_w),
             "lbg": ca.MX.sym("lbg", tr.n_g), "ubg": ca.MX.sym("ubg", tr.n_g), "lam_g0": ca.MX.sym("lam_g0", tr.n_g)}
@@ -211,7 +212,7 @@ def write_c(controller: "MPCController", directory: Any, name: str = "mpc_step")
     functions = []
     if isinstance(backend, RTIScheme):
         engine = controller._engine
-        qp = {k: options[k] for k in ("qpsol", "qpsol_options", "convexify_margin") if k in options}
+        qp = {k: options[k] for k in ("qpsol", "qpsol_options", "convexify_margin", "hessian") if k in options}
         functions.append(_wrap(tr, rti_step_function(tr, iterations=engine.iterations, **qp), name))
         full = generated_nlp_backend()  # the cold start: a full SQP solve (IPOPT cannot be generated)
         functions.append(_wrap(tr, _solve_function(full, tr, {}, name + "_solve_inner"), name + "_solve"))

@@ -23,7 +23,7 @@ from .transcription import Transcription, column
 __all__ = ["NLPEngine", "RTIEngine", "make_engine", "RTI_OPTIONS"]
 
 #: The keys of ``solver_options`` with ``solver="rti"``.
-RTI_OPTIONS = ("qpsol", "qpsol_options", "fallback", "fallback_options", "convexify_margin", "iterations")
+RTI_OPTIONS = ("qpsol", "qpsol_options", "fallback", "fallback_options", "convexify_margin", "iterations", "hessian")
 
 
 class NLPEngine:
@@ -87,14 +87,16 @@ class RTIEngine:
             raise ValidationError(f"solver_options: 'fallback' must name an NLP solver, got {options['fallback']!r}")
         # compiled or not, the fallback is not: it runs at the first step of a run and after a failed QP
         self.fallback = NLPEngine(fallback, transcription, dict(options.get("fallback_options", {})), warm_options)
-        qp = {"qpsol_options": dict(options.get("qpsol_options", {})), "convexify_margin": options.get("convexify_margin", scheme.convexify_margin)}
+        qp = {"qpsol_options": dict(options.get("qpsol_options", {})), "convexify_margin": options.get("convexify_margin", scheme.convexify_margin),
+              "hessian": str(options.get("hessian", scheme.hessian))}
         qpsol = str(options.get("qpsol", scheme.qpsol))
         self.name = scheme.name
         self.iterations = as_int(options.get("iterations", scheme.iterations), "solver_options['iterations']", minimum=1)
         #: The compiled warm step (None uncompiled) and the seconds its compilation took.
         self.compiled, self.compile_time = None, 0.0
         if compiler is None:
-            self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"])
+            self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"],
+                                               hessian=qp["hessian"])
         else:
             step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, **qp)
             self.compiled, self.compile_time = compile_function(step, compiler=compiler)

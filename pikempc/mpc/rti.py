@@ -29,7 +29,13 @@ from ..control.solvers import QPBackend, SolverOutcome
 from .stages import StageOrder
 from .transcription import Transcription, column
 
-__all__ = ["RealTimeIteration"]
+__all__ = ["RealTimeIteration", "HESSIANS"]
+
+#: The QP Hessians: ``"exact"``, the Lagrangian's; ``"gauss-newton"``, the objective's alone (the
+#: dynamics' and constraints' curvature dropped). In multiple shooting with stage costs quadratic
+#: in the states and inputs that is the Gauss-Newton Hessian (constant but for the first-step
+#: embedded cost's block), and costs one stage's second derivatives of the embedding instead of H.
+HESSIANS = ("exact", "gauss-newton")
 
 
 class RealTimeIteration:
@@ -44,21 +50,26 @@ class RealTimeIteration:
         Options of the ``conic`` plugin, merged over the backend's quiet options.
     convexify_margin : float, default 1e-7
         Smallest eigenvalue of every diagonal block of the Hessian.
+    hessian : {"exact", "gauss-newton"}, default "exact"
+        The Hessian of the Lagrangian ``f + lam^T g``, or of the objective ``f`` alone (:data:`HESSIANS`).
     """
 
     def __init__(
-        self, transcription: Transcription, qp: QPBackend, *, qp_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7
+        self, transcription: Transcription, qp: QPBackend, *, qp_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7,
+        hessian: str = "exact",
     ) -> None:
         margin = float(convexify_margin)
         if not np.isfinite(margin) or margin <= 0:
             raise ValidationError(f"convexify_margin: expected a positive number, got {convexify_margin!r}")
-        self.margin = margin
+        if hessian not in HESSIANS:
+            raise ValidationError(f"hessian: expected one of {list(HESSIANS)}, got {hessian!r}")
+        self.margin, self.hessian = margin, hessian
         self.transcription = tr = transcription
         self.order = StageOrder(tr, negate_gaps=True) if qp.stagewise else None
         nlp = tr.nlp if self.order is None else self.order.nlp(tr.nlp)
         w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         lam = type(w).sym("lam_g", g.numel())
-        hess = ca.hessian(f + ca.dot(lam, g), w)[0]
+        hess = ca.hessian(f + ca.dot(lam, g) if hessian == "exact" else f, w)[0]
         jac = ca.jacobian(g, w)
         n = w.numel()
         rows, cols = hess.sparsity().get_triplet()

@@ -115,7 +115,6 @@ class Transcription:
         #: The embedding's data as parameters (:class:`~pikempc.embedding.DataParameters`; None with a
         #: model or a kernel without symbolic arrays, whose data are then constants).
         self.data = None if arrays is None else DataParameters.for_embedding(arrays, sym, pred.source, grow_from)
-        self.data_values = np.zeros(0) if self.data is None else self.data.values(arrays)
         forms = None if self.data is None else self.data.symbols
         n_features = 0 if self.first_step is None else self.first_step.n_weights
         #: Entries of the first-step weights ``a`` (the features' capacity in the paper form, else 0).
@@ -240,6 +239,7 @@ class Transcription:
         p = ca.vertcat(x0, ca.vec(R), a, u_prev, *([] if self.data is None else [self.data.vector]))
         self.slack_index = slice((n_u + n_x) * H, lay.n_w)
         self.n_w, self.n_g, self.n_p = lay.n_w, lay.n_g, p.numel()
+        self._take_data(np.zeros(0) if self.data is None else self.data.values(arrays))
         #: per-step blocks ``(slice, n_per_step)`` of ``w`` (inputs, states, every slack vector) and of
         #: ``g`` (dynamics, rate, state-constraint and chance rows); together they cover ``w`` and ``g``
         self.w_blocks, self.g_blocks = tuple(lay.w_blocks), tuple(lay.g_blocks)
@@ -290,8 +290,15 @@ class Transcription:
         values = None if self.data is None else self.data.values(self.data_arrays())
         if values is None:
             return False
-        self.data_values = values
+        self._take_data(values)
         return True
+
+    def _take_data(self, values: np.ndarray) -> None:
+        """The data's parameter values, and ``p``'s template holding them (converted to CasADi once, not per step:
+        measured, a NumPy array of 6000 entries takes 0.3 ms to convert, a copy of the template 0.01 ms)."""
+        #: The current values of :attr:`data` (the last entries of ``p``), flat.
+        self.data_values = values
+        self._p_template = column(np.concatenate([np.zeros(self.n_p - values.size), values]))
 
     # ---------------------------------------------------------------- packing
     def padded_weights(self, weights: np.ndarray | None) -> np.ndarray:
@@ -302,17 +309,19 @@ class Transcription:
 
     def parameters(
         self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, u_prev: np.ndarray | None = None
-    ) -> np.ndarray:
-        """``p`` for a state (n_states,), reference rows (H, n_reference), weights (n_features,; zero
-        padded to :attr:`n_weights`) and the previous input (n_inputs,; None on the first step),
-        used by ``input_change_penalty``; the embedding's data follow (:attr:`data_values`)."""
+    ) -> ca.DM:
+        """``p`` (a CasADi column) for a state (n_states,), reference rows (H, n_reference), weights
+        (n_features,; zero padded to :attr:`n_weights`) and the previous input (n_inputs,; None on
+        the first step), used by ``input_change_penalty``; the embedding's data follow (:attr:`data_values`)."""
         parts = [x0, reference.reshape(self.H, self.n_r).ravel()]  # column k of R is row k: vec(R) = rows stacked
         if self.n_weights:
             parts.append(self.padded_weights(weights))
         if self.n_change:
             parts += [np.zeros(self.n_u), [0.0]] if u_prev is None else [u_prev, [1.0]]
-        parts.append(self.data_values)
-        return np.concatenate(parts)
+        head = np.concatenate(parts)
+        p = ca.DM(self._p_template)
+        p[: head.size] = head
+        return p
 
     def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:
         """``w`` from inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks."""
@@ -376,7 +385,9 @@ class Transcription:
 
 
 def column(v: Any) -> ca.DM:
-    """A flat array as a CasADi column (n, 1), through :func:`~pikempc.base.casadi_bridge.to_dm`."""
+    """A flat array as a CasADi column (n, 1), through :func:`~pikempc.base.casadi_bridge.to_dm` (a DM column as it is)."""
+    if isinstance(v, ca.DM) and v.is_column():
+        return v
     return to_dm(np.reshape(np.asarray(v, dtype=np.float64), (1, -1)))
 
 
