@@ -8,7 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import as_casadi_column, call_on_symbols, to_dm, to_numpy
+from ..base.casadi_bridge import BufferedFunction, as_casadi_column, call_on_symbols, to_dm, to_numpy
 from ..base.errors import NonFiniteError, ShapeError, ValidationError
 from ..base.validation import as_samples, input_sequence
 from ..blocks.models import NamedDimensions, Signature, symbols
@@ -47,6 +47,7 @@ class DiscreteModel(NamedDimensions):
         self.dt = None if dt is None else float(dt)
         self.name = str(name)
         self._mapped: dict[int, ca.Function] = {}
+        self._single: BufferedFunction | None = None
 
     @classmethod
     def from_function(
@@ -195,7 +196,12 @@ class DiscreteModel(NamedDimensions):
                 raise ShapeError(f"p: expected 1 or {n} rows (one per state), got shape {params.shape}")
         if n == 0:
             return np.zeros((0, self.n_states))
-        out = to_numpy(self._mapped_step(n)(to_dm(x), to_dm(u), to_dm(params)))
+        if n == 1:  # one state (the hot path of controllers and simulations): into preallocated buffers
+            if self._single is None:
+                self._single = BufferedFunction(self.function)
+            out = self._single(x[0], u[0], params[0])[None, :]
+        else:
+            out = to_numpy(self._mapped_step(n)(to_dm(x), to_dm(u), to_dm(params)))
         if not np.all(np.isfinite(out)):
             row = int(np.argwhere(~np.isfinite(out))[0, 0])
             raise NonFiniteError(
