@@ -307,6 +307,9 @@ class RTIScheme:
         :class:`~pikempc.MPCController`).
     hessian : str
         The QP Hessian (:data:`pikempc.mpc.rti.HESSIANS`).
+    cold_iterations : int
+        QP steps of a cold start (no previous solution) from zero multipliers; 0: a full solve of
+        the fallback NLP backend.
     """
 
     name: str = "rti"
@@ -315,6 +318,7 @@ class RTIScheme:
     convexify_margin: float = 1e-7
     iterations: int = 3
     hessian: str = "exact"
+    cold_iterations: int = 0
 
 
 _RTI = RTIScheme()

@@ -23,7 +23,7 @@ from .transcription import Transcription, column
 __all__ = ["NLPEngine", "RTIEngine", "make_engine", "RTI_OPTIONS"]
 
 #: The keys of ``solver_options`` with ``solver="rti"``.
-RTI_OPTIONS = ("qpsol", "qpsol_options", "fallback", "fallback_options", "convexify_margin", "iterations", "hessian")
+RTI_OPTIONS = ("qpsol", "qpsol_options", "fallback", "fallback_options", "convexify_margin", "iterations", "hessian", "cold_iterations")
 
 
 class NLPEngine:
@@ -67,10 +67,11 @@ class NLPEngine:
 class RTIEngine:
     """The real-time iteration with its fallback.
 
-    A step with a previous solution's multipliers is ``iterations`` QPs (default 1: the RTI proper) (:class:`~pikempc.mpc.rti.RealTimeIteration`)
-    from the shifted guess. A cold step (the first of a run, or after a failed step) is a full
-    solve of the fallback NLP backend (so with ``warm_start=False`` every step is one), and so is
-    a step whose QP fails (then the outcome has ``fallback`` True and both statuses).
+    A step with a previous solution's multipliers is ``iterations`` QPs (:class:`~pikempc.mpc.rti.RealTimeIteration`)
+    from the shifted guess. A cold step (the first of a run, or after a failed step; with
+    ``warm_start=False`` every step) is ``cold_iterations`` QPs from the cold guess and zero
+    multipliers, or with ``cold_iterations=0`` a full solve of the fallback NLP backend; a step
+    whose QP fails is a fallback solve too (then the outcome has ``fallback`` True and both statuses).
 
     With a ``compiler`` (a path) the warm step's QPs are one compiled function
     (:func:`~pikempc.mpc.codegen.rti_step_function`); the fallback runs uncompiled (on the MX NLP).
@@ -92,6 +93,9 @@ class RTIEngine:
         qpsol = str(options.get("qpsol", scheme.qpsol))
         self.name = scheme.name
         self.iterations = as_int(options.get("iterations", scheme.iterations), "solver_options['iterations']", minimum=1)
+        #: QP steps of a cold start from zero multipliers (0: the fallback's full solve).
+        self.cold_iterations = as_int(options.get("cold_iterations", scheme.cold_iterations), "solver_options['cold_iterations']", minimum=0)
+        self.n_g = transcription.n_g
         #: The compiled warm step (None uncompiled) and the seconds its compilation took.
         self.compiled, self.compile_time = None, 0.0
         if compiler is None:
@@ -102,22 +106,32 @@ class RTIEngine:
             self.compiled, self.compile_time = compile_function(step, compiler=compiler)
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
-        """One QP step from ``x0`` when multipliers are given, else (or when the QP fails) the fallback's solve."""
-        if lam_g0 is None:
+        """``iterations`` QP steps from ``x0`` when multipliers are given, else ``cold_iterations`` from
+        zero multipliers (or, with none, and whenever a QP fails, the fallback's solve)."""
+        cold = lam_g0 is None
+        if cold and not self.cold_iterations:
             out = self.fallback.solve(**args)
             return replace(out, status=f"cold start, {self.fallback.backend.name}: {out.status}")
-        a, w, lam = args, args["x0"], lam_g0
-        if self.compiled is not None:
-            out = self._compiled_step(lam_g0=lam_g0, **args)
-        for i in range(self.iterations if self.compiled is None else 0):
-            out = self.iteration.step(w, lam, a["p"], a["lbx"], a["ubx"], a["lbg"], a["ubg"])
-            if not out.success:
-                break
-            w, lam = out.x, out.lam_g
+        n = self.cold_iterations if cold else self.iterations
+        out = self._iterate(n, np.zeros(self.n_g) if cold else lam_g0, args)
         if out.success:
-            return replace(out, iterations=self.iterations)
-        full = self.fallback.solve(lam_x0=lam_x0, lam_g0=lam_g0, **args)
+            return replace(out, status=f"cold start, {n} QPs: {out.status}" if cold else out.status)
+        full = self.fallback.solve(**args) if cold else self.fallback.solve(lam_x0=lam_x0, lam_g0=lam_g0, **args)
         return replace(full, status=f"{self.name}: {out.status}; {self.fallback.backend.name}: {full.status}", fallback=True)
+
+    def _iterate(self, n: int, lam: np.ndarray, args: dict[str, np.ndarray]) -> SolverOutcome:
+        """``n`` QP steps from ``args["x0"]`` and ``lam`` (the compiled function's calls, of ``iterations`` QPs each, up to at least n)."""
+        w, done = args["x0"], 0
+        while done < n:
+            if self.compiled is not None:
+                out = self._compiled_step(**{**args, "x0": w, "lam_g0": lam})
+            else:
+                out = self.iteration.step(w, lam, args["p"], args["lbx"], args["ubx"], args["lbg"], args["ubg"])
+            if not out.success:
+                return out
+            done += out.iterations
+            w, lam = out.x, out.lam_g
+        return replace(out, iterations=done)
 
     def _compiled_step(self, **args: np.ndarray) -> SolverOutcome:
         """The compiled QPs (a failed QP raises there); not finite counts as failed."""

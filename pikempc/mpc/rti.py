@@ -35,7 +35,7 @@ __all__ = ["RealTimeIteration", "HESSIANS"]
 #: dynamics' and constraints' curvature dropped). In multiple shooting with stage costs quadratic
 #: in the states and inputs that is the Gauss-Newton Hessian (constant but for the first-step
 #: embedded cost's block), and costs one stage's second derivatives of the embedding instead of H.
-HESSIANS = ("exact", "gauss-newton")
+HESSIANS = ("exact", "prior", "gauss-newton")
 
 
 class RealTimeIteration:
@@ -69,7 +69,14 @@ class RealTimeIteration:
         nlp = tr.nlp if self.order is None else self.order.nlp(tr.nlp)
         w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         lam = type(w).sym("lam_g", g.numel())
-        hess = ca.hessian(f + ca.dot(lam, g) if hessian == "exact" else f, w)[0]
+        if hessian == "exact":
+            lagrangian = f + ca.dot(lam, g)
+        elif hessian == "prior":
+            prior = dict(tr.nlp, g=tr.prior_g)
+            lagrangian = f + ca.dot(lam, (prior if self.order is None else self.order.nlp(prior))["g"])
+        else:
+            lagrangian = f
+        hess = ca.hessian(lagrangian, w)[0]
         jac = ca.jacobian(g, w)
         n = w.numel()
         rows, cols = hess.sparsity().get_triplet()

@@ -171,10 +171,12 @@ class Transcription:
             for k in range(1, H):
                 f = f + ca.dot(wc, (U[:, k] - U[:, k - 1]) ** 2)
 
-        # --- dynamics (multiple shooting)
+        # --- dynamics (multiple shooting); beside them the prior's, whose curvature the "prior" RTI Hessian takes
         g.append(X[:, 0] - x1_mean)
         for k in range(1, H):
             g.append(X[:, k] - mean(X[:, k - 1], U[:, k]))
+        step = pred.prior_step()
+        prior_rows = [X[:, k] - (0 if step is None else step(x0 if k == 0 else X[:, k - 1], U[:, k])) for k in range(H)]
         self.dynamics_index = lay.add_g(n_x * H, 0.0, 0.0)
         lay.g_blocks.append((self.dynamics_index, n_x))
 
@@ -248,6 +250,9 @@ class Transcription:
         self.lbg = np.concatenate(lay.lbg) if lay.lbg else np.zeros(0)
         self.ubg = np.concatenate(lay.ubg) if lay.ubg else np.zeros(0)
         g_all = ca.vertcat(*g)
+        #: ``g`` with the prior's dynamics rows in place of the prediction's (the model's own for a
+        #: DiscreteModel; constant rows for an embedding without a prior).
+        self.prior_g = ca.vertcat(*prior_rows, *g[H:])
         self.objective = ca.Function("mpc_objective", [w, p], [f], ["w", "p"], ["f"])
         #: ``(w, p) -> J0``: the first-step (embedded) cost of a plan.
         self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
