@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+
+# MPCController(compile="auto") is the default: the suite builds hundreds of small controllers, so it
+# runs them uncompiled (the compiled ones, compile=True, are tested in tests/test_mpc_codegen.py)
+os.environ.setdefault("PIKEMPC_COMPILE", "0")
 
 
 def rbf(A, B, ell):

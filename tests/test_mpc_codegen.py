@@ -9,6 +9,7 @@ from __future__ import annotations
 import pickle
 import shutil
 import subprocess
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -17,7 +18,7 @@ import pytest
 import pikempc as pk
 from pikempc.models import unicycle as uc
 from pikempc.mpc import MPCController, MPCProblem
-from pikempc.mpc.codegen import COMPILER_ENV, STEP_INPUTS, STEP_OUTPUTS, find_compiler
+from pikempc.mpc.codegen import COMPILE_ENV, COMPILER_ENV, STEP_INPUTS, STEP_OUTPUTS, find_compiler
 
 H = 5
 needs_compiler = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
@@ -52,11 +53,26 @@ def test_compile_true_without_a_compiler_is_a_clear_error(problem, monkeypatch):
 
 
 def test_compile_auto_without_a_compiler_warns_and_runs_uncompiled(problem, monkeypatch):
+    monkeypatch.delenv(COMPILE_ENV, raising=False)  # (the suite's conftest sets it to 0)
     monkeypatch.setenv(COMPILER_ENV, "/nonexistent/cc")
     with pytest.warns(RuntimeWarning, match="no C compiler found.*runs uncompiled"):
         ctrl = MPCController(problem, compile="auto")
     assert ctrl.compiler is None and ctrl.transcription.symbolic == "MX"
     assert ctrl.step(uc.X0, 0, uc.target(H)).info.status == "optimal"
+
+
+@needs_compiler
+def test_the_default_compiles_once_per_structure_unless_disabled(problem, monkeypatch):
+    monkeypatch.delenv(COMPILE_ENV, raising=False)
+    first = MPCController(problem)
+    assert first.compiler is not None and first._engine.compiled is not None
+    again = MPCController(problem)  # the same structure: the compiled code of the first
+    assert again._engine.compiled is first._engine.compiled
+    monkeypatch.setenv(COMPILE_ENV, "0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert MPCController(problem).compiler is None
+    assert MPCController(problem, compile=True).compiler is not None  # explicit: compiles
 
 
 def test_compile_rejects_other_values(problem):

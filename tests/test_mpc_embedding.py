@@ -135,7 +135,9 @@ def test_warm_start_options_apply_only_to_warm_solves(embedding):
 
 
 def test_plan_is_consistent_with_the_mean_prediction(embedding):
-    ctrl = MPCController(MPCProblem(embedding, horizon=4, stage_cost=TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)))
+    # the cold start's QPs converge (the default 10 leave a dynamics residual of about 1e-5 here)
+    ctrl = MPCController(MPCProblem(embedding, horizon=4, stage_cost=TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)),
+                         solver_options={"cold_iterations": 30})
     assert isinstance(ctrl, Controller) and ctrl.reference_horizon == 4
     step = ctrl.step(uc.X0, 0)
     roll = embedding.rollout(uc.X0, inputs=step.info.predicted_inputs)[0]

@@ -81,9 +81,12 @@ def test_rti_converges_to_ipopt_at_a_fixed_state():
 
 
 def test_rti_fallback_and_cold_start_are_reported(monkeypatch):
-    ctrl = MPCController(lq_problem(), solver="rti")
-    first = ctrl.step(X0, 0)
+    first = MPCController(lq_problem(), solver="rti", solver_options={"cold_iterations": 0}).step(X0, 0)
     assert first.info.solver_status.startswith("cold start, ipopt:") and not first.info.details["solver_fallback"]
+    ctrl = MPCController(lq_problem(), solver="rti")
+    cold = ctrl.step(X0, 0)  # the default cold start: QPs from zero multipliers
+    assert cold.info.solver_status.startswith("cold start, 10 QPs: qrqp:") and cold.info.iterations == 10
+    np.testing.assert_allclose(cold.u, first.u, atol=1e-8)  # a convex problem: the same optimum
     x = linear_plant()(X0, first.u)[0]
     assert ctrl.step(x, 1).info.solver_status.startswith("qrqp:")
     rti = ctrl._engine.iteration
@@ -91,6 +94,20 @@ def test_rti_fallback_and_cold_start_are_reported(monkeypatch):
     step = ctrl.step(x, 2)
     assert step.info.status == "optimal" and step.info.details["solver_fallback"] is True
     assert "qp crashed" in step.info.solver_status and "; ipopt: Solve_Succeeded" in step.info.solver_status
+
+
+@pytest.mark.parametrize("options", [{"qpsol": "daqp"}, {"hessian": "gauss-newton"}, {"qpsol": "daqp", "hessian": "gauss-newton"}])
+def test_rti_options_reach_the_lq_optimum(options):
+    """Linear dynamics and a quadratic cost: the Gauss-Newton Hessian is the exact one, and every QP solver gives the optimum."""
+    problem = lq_problem()
+    tr = MPCController(problem, solver="ipopt").transcription
+    step = MPCController(problem, solver="rti", solver_options=options).step(X0, 0)
+    np.testing.assert_allclose(step.info.predicted_inputs.ravel(), lq_optimum(), atol=1e-7)
+    assert tr.n_w and step.info.status == "optimal" and not step.info.details["solver_fallback"]
+    with pytest.raises(pk.ValidationError, match=r"hessian: expected one of \['exact', 'gauss-newton'\], got 'bfgs'"):
+        MPCController(problem, solver="rti", solver_options={"hessian": "bfgs"})
+    with pytest.raises(pk.ValidationError, match=r"cold_iterations'\]"):
+        MPCController(problem, solver="rti", solver_options={"cold_iterations": -1})
 
 
 def test_auto_is_rti_without_and_ipopt_with_state_constraints():
@@ -116,7 +133,7 @@ def test_clear_errors():
         MPCController(lq_problem(), solver="acados")
     with pytest.raises(pk.ValidationError, match=r"solver_options: with solver='rti' expected keys among .*got \['ipopt.tol'\]"):
         MPCController(lq_problem(), solver="rti", solver_options={"ipopt.tol": 1e-9})
-    with pytest.raises(pk.ValidationError, match=r"^qpsol: expected one of \['qrqp', 'osqp', 'hpipm'\], got 'gurobi'$"):
+    with pytest.raises(pk.ValidationError, match=r"^qpsol: expected one of \['qrqp', 'osqp', 'hpipm', 'daqp'\], got 'gurobi'$"):
         MPCController(lq_problem(), solver="rti", solver_options={"qpsol": "gurobi"})
     with pytest.raises(pk.ValidationError, match=r"'fallback' must name an NLP solver"):
         MPCController(lq_problem(), solver="rti", solver_options={"fallback": "rti"})

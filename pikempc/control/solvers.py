@@ -24,6 +24,7 @@ A new backend is one new entry in ``_NLP``, ``_MPC_NLP``, ``_QP`` or ``_LP``.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -245,14 +246,17 @@ class QPBackend:
     stagewise : bool
         The plugin needs the QP in stage order (HPIPM); see :class:`NLPBackend`.
     codegen : bool
-        CasADi generates the plugin's C code (qrqp), so that a compiled real-time iteration and
-        generated C can use it.
+        CasADi generates the plugin's C code (qrqp, daqp), so that a compiled real-time iteration can use it.
+    link : tuple of str
+        Compiler arguments its generated code needs (daqp: CasADi's bundled headers and static
+        library); empty for self-contained code (qrqp), which :meth:`~pikempc.MPCController.generate_c` needs.
     """
 
     name: str
     quiet: Mapping[str, Any]
     stagewise: bool = False
     codegen: bool = False
+    link: tuple[str, ...] = ()
 
     def options(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Quiet options, ``error_on_fail: False``, then ``extra``."""
@@ -270,10 +274,12 @@ class QPBackend:
         return call_solver(solver, inputs, iterations=1, multipliers="lam_a", objective="cost")
 
 
+_CASADI = os.path.dirname(ca.__file__)  # the wheel's bundled solver headers and libraries
 _QP: dict[str, QPBackend] = {
     "qrqp": QPBackend("qrqp", {"print_iter": False, "print_header": False, "print_info": False}, codegen=True),
     "osqp": QPBackend("osqp", {"osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8}}),
     "hpipm": QPBackend("hpipm", {"hpipm": {"iter_max": 100}}, stagewise=True),
+    "daqp": QPBackend("daqp", {}, codegen=True, link=(f"-I{_CASADI}/include", f"{_CASADI}/libdaqpstat.a")),
 }
 
 #: Names of the QP backends, in registry order.
@@ -318,7 +324,7 @@ class RTIScheme:
     convexify_margin: float = 1e-7
     iterations: int = 3
     hessian: str = "exact"
-    cold_iterations: int = 0
+    cold_iterations: int = 10
 
 
 _RTI = RTIScheme()

@@ -25,6 +25,7 @@ keeps its temporary C file and library in the working directory while the solver
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -44,10 +45,13 @@ from .transcription import Transcription
 if TYPE_CHECKING:  # pragma: no cover
     from .controller import MPCController
 
-__all__ = ["COMPILER_ENV", "COMPILE_FLAGS", "find_compiler", "compile_function", "rti_step_function", "write_c", "step_arguments"]
+__all__ = ["COMPILER_ENV", "COMPILE_ENV", "COMPILE_FLAGS", "find_compiler", "compile_function", "rti_step_function", "write_c", "step_arguments"]
 
 #: Environment variable naming the C compiler (a name on PATH or a path); unset: ``gcc``, then ``cc``.
 COMPILER_ENV = "PIKEMPC_CC"
+#: Environment variable: ``0`` makes ``compile="auto"`` (the default) run uncompiled, e.g. for a test
+#: suite that builds hundreds of small controllers (``compile=True`` still compiles).
+COMPILE_ENV = "PIKEMPC_COMPILE"
 #: Flags of compiled controllers (``-O2``: measured once at M = 500, H = 10, three SQP iterations
 #: of the RTI's QPs as one function compiled in 3.9 s and ran in 2.7 ms; with ``-O1`` 2.5 s, 5.4 ms).
 COMPILE_FLAGS: tuple[str, ...] = ("-O2",)
@@ -64,8 +68,17 @@ def find_compiler() -> str | None:
     return None
 
 
-def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, ...] = COMPILE_FLAGS) -> tuple[ca.Function, float]:
+#: Compiled functions kept per process, by their C source and compiler call (the oldest dropped first).
+COMPILED_CACHE_SIZE = 32
+_COMPILED: dict[str, ca.Function] = {}
+
+
+def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, ...] = COMPILE_FLAGS, link: tuple[str, ...] = ()) -> tuple[ca.Function, float]:
     """``function`` as a compiled shared library loaded with ``casadi.external``.
+
+    Compiled once per process for the same C source and compiler call (:data:`COMPILED_CACHE_SIZE`
+    kept): the embedding's data are parameters, so controllers of one problem structure (horizon,
+    costs, solver options, data capacity) share their code, e.g. across the seeds of a study.
 
     Parameters
     ----------
@@ -74,6 +87,8 @@ def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, 
         Path of the C compiler (:func:`find_compiler`).
     flags : tuple of str
         Compiler flags (``-shared -fPIC`` and ``-lm`` are added).
+    link : tuple of str
+        Arguments after the source (include paths and libraries its plugins need, :attr:`QPBackend.link`).
 
     Returns
     -------
@@ -88,14 +103,21 @@ def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, 
         gen = ca.CodeGenerator(f"{name}.c")
         gen.add(function)
         gen.generate(str(folder) + os.sep)
+        source = (folder / f"{name}.c").read_bytes()
+        key = hashlib.sha256(b"\0".join([source, compiler.encode(), *(a.encode() for a in (*flags, *link))])).hexdigest()
+        if key in _COMPILED:  # the same code (the data are parameters: any controller of the same structure)
+            return _COMPILED[key], time.perf_counter() - start
         library = folder / f"lib{name}.so"
-        cmd = [compiler, "-shared", "-fPIC", *flags, str(folder / f"{name}.c"), "-o", str(library), "-lm"]
+        cmd = [compiler, "-shared", "-fPIC", *flags, str(folder / f"{name}.c"), *link, "-o", str(library), "-lm"]
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if done.returncode != 0:
             raise SolverError(f"compile: {' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip()[:2000]}")
         loaded = ca.external(name, str(library))
     finally:  # the loaded library stays mapped after its file is removed
         shutil.rmtree(folder, ignore_errors=True)
+    if len(_COMPILED) >= COMPILED_CACHE_SIZE:
+        _COMPILED.pop(next(iter(_COMPILED)))
+    _COMPILED[key] = loaded
     return loaded, time.perf_counter() - start
 
 
@@ -122,7 +144,7 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
     """
     backend = qp_backend(qpsol)
     if not backend.codegen or backend.stagewise:
-        raise ValidationError(f"qpsol: {qpsol!r} cannot be code-generated in this form; use 'qrqp'")
+        raise ValidationError(f"qpsol: {qpsol!r} cannot be code-generated in this form; use 'qrqp' or 'daqp'")
     rti = RealTimeIteration(transcription, backend, qp_options={**(qpsol_options or {}), "error_on_fail": True},
                             convexify_margin=convexify_margin, hessian=hessian)
     tr = transcription
@@ -139,11 +161,14 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
 
 def resolve_compiler(compile: Any) -> str | None:
     """The compiler path for ``MPCController(compile=...)``: None for False; for True the compiler
-    or a :class:`~pikempc.SolverError`; for ``"auto"`` the compiler or, without one, None and a warning."""
+    or a :class:`~pikempc.SolverError`; for ``"auto"`` the compiler or, without one, None and a
+    warning (None without a warning when ``$PIKEMPC_COMPILE`` is ``0``, :data:`COMPILE_ENV`)."""
     if compile is False or compile is None:
         return None
     if compile is not True and compile != "auto":
         raise ValidationError(f"compile: expected True, False or 'auto', got {compile!r}")
+    if compile == "auto" and os.environ.get(COMPILE_ENV, "").strip() == "0":
+        return None
     path = find_compiler()
     if path is not None:
         return path
@@ -210,6 +235,11 @@ def write_c(controller: "MPCController", directory: Any, name: str = "mpc_step")
         tr = Transcription(controller.problem, symbolic="MX")
     backend, options = mpc_backend(controller.solver), dict(controller._solver_options)
     functions = []
+    if isinstance(backend, RTIScheme) and qp_backend(str(options.get("qpsol", backend.qpsol))).link:
+        raise ValidationError(
+            f"generate_c: the QP solver {options['qpsol']!r} links a library of its own; generate self-contained C with "
+            "solver_options={'qpsol': 'qrqp'}"
+        )
     if isinstance(backend, RTIScheme):
         engine = controller._engine
         qp = {k: options[k] for k in ("qpsol", "qpsol_options", "convexify_margin", "hessian") if k in options}

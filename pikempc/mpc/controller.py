@@ -146,7 +146,7 @@ class MPCController(ControllerBase):
         u_init: Any = None,
         actions: Any = None,
         warm_solver_options: dict[str, Any] | None = None,
-        compile: bool | str = False,
+        compile: bool | str = "auto",
         **kwargs: Any,
     ) -> None:
         check_kwargs_empty(kwargs, "MPCController()")
@@ -321,7 +321,7 @@ class MPCController(ControllerBase):
         tr = self.transcription
         U_new, X_new, s_new = tr.unpack(tr.shift_primal(tr.pack(U, X, s)))
         X_new = X_new.copy()
-        X_new[-1] = self.problem.prediction.next_state(X[-1], U[-1])
+        X_new[-1] = tr.next_state(X[-1], U[-1])
         return U_new.copy(), X_new, s_new.copy()
 
     def _step(self, x: np.ndarray, t: int, reference: np.ndarray) -> ControlStep:

@@ -103,7 +103,7 @@ class RTIEngine:
                                                hessian=qp["hessian"])
         else:
             step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, **qp)
-            self.compiled, self.compile_time = compile_function(step, compiler=compiler)
+            self.compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link)
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
         """``iterations`` QP steps from ``x0`` when multipliers are given, else ``cold_iterations`` from

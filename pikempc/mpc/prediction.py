@@ -124,14 +124,6 @@ class PredictionModel:
                            {"is_diff_in": [True, True] + [False] * len(forms)})
         return lambda x, u: step(x, u, *forms)
 
-    def prior_step(self) -> Callable[[Any, Any], Any] | None:
-        """``(x, u) -> x_next`` of the physics alone on CasADi columns: the embedding's prior (None
-        without one) or the DiscreteModel itself."""
-        if not self.is_embedding:
-            return self.source.symbolic
-        prior = self.source.prior_
-        return None if prior is None else prior.symbolic
-
     def terms(self, x: Any, u: Any, arrays: Any = None) -> tuple[Any, Any] | None:
         """The embedding's symbolic terms ``(K(x, u), f~(x, u))`` (None for a DiscreteModel), built once by the
         caller; ``arrays``: CasADi forms of the embedding's symbolic arrays instead of its data as constants."""

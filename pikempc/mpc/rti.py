@@ -32,10 +32,14 @@ from .transcription import Transcription, column
 __all__ = ["RealTimeIteration", "HESSIANS"]
 
 #: The QP Hessians: ``"exact"``, the Lagrangian's; ``"gauss-newton"``, the objective's alone (the
-#: dynamics' and constraints' curvature dropped). In multiple shooting with stage costs quadratic
-#: in the states and inputs that is the Gauss-Newton Hessian (constant but for the first-step
-#: embedded cost's block), and costs one stage's second derivatives of the embedding instead of H.
-HESSIANS = ("exact", "prior", "gauss-newton")
+#: dynamics' and constraints' curvature dropped: with stage costs quadratic in the states and inputs,
+#: the Gauss-Newton Hessian of multiple shooting), which costs one stage's second derivatives of the
+#: embedding instead of H. Measured (unicycle, PIKE at M = 500, H = 10, a cold start from the
+#: action seed): the exact Hessian's iterations converge (dynamics residual 3e-5 after 10 QPs, 3e-10
+#: after 20), the Gauss-Newton ones do not (1e-2 after 40, for margins 1e-5 to 1e-3), while a
+#: Gauss-Newton step costs 0.6 of an exact one; in closed loop they tracked 13-30 % worse than
+#: IPOPT after the first 5 steps (``examples/benchmark_mpc.py``).
+HESSIANS = ("exact", "gauss-newton")
 
 
 class RealTimeIteration:
@@ -69,14 +73,7 @@ class RealTimeIteration:
         nlp = tr.nlp if self.order is None else self.order.nlp(tr.nlp)
         w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         lam = type(w).sym("lam_g", g.numel())
-        if hessian == "exact":
-            lagrangian = f + ca.dot(lam, g)
-        elif hessian == "prior":
-            prior = dict(tr.nlp, g=tr.prior_g)
-            lagrangian = f + ca.dot(lam, (prior if self.order is None else self.order.nlp(prior))["g"])
-        else:
-            lagrangian = f
-        hess = ca.hessian(lagrangian, w)[0]
+        hess = ca.hessian(f + ca.dot(lam, g) if hessian == "exact" else f, w)[0]
         jac = ca.jacobian(g, w)
         n = w.numel()
         rows, cols = hess.sparsity().get_triplet()

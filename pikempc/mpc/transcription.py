@@ -23,7 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..base.casadi_bridge import to_dm, to_numpy
+from ..base.casadi_bridge import BufferedFunction, to_dm, to_numpy
 from ..base.symbolic_arrays import SymbolicArray, relabelled, subset
 from ..control.solvers import NLP_SOLVERS, nlp_backend
 from ..embedding.data_parameters import DataParameters
@@ -120,6 +120,9 @@ class Transcription:
         #: Entries of the first-step weights ``a`` (the features' capacity in the paper form, else 0).
         self.n_weights = n_features if forms is None or not n_features else self.data.capacity["features"]
         mean = pred.mean_step(symbolic, self.data)
+        xs, us = sym("x", n_x), sym("u", n_u)
+        # (x, u, data) -> the mean next state, into buffers: the shift of the warm start calls it every step
+        self._next_state = BufferedFunction(ca.Function("next_state", [xs, us, *([] if self.data is None else [self.data.vector])], [mean(xs, us)]))
         U, X = sym("U", n_u, H), sym("X", n_x, H)
         x0, R, a = sym("x0", n_x), sym("R", n_r, H), sym("a", self.n_weights)
         lay = _Layout()
@@ -171,12 +174,10 @@ class Transcription:
             for k in range(1, H):
                 f = f + ca.dot(wc, (U[:, k] - U[:, k - 1]) ** 2)
 
-        # --- dynamics (multiple shooting); beside them the prior's, whose curvature the "prior" RTI Hessian takes
+        # --- dynamics (multiple shooting)
         g.append(X[:, 0] - x1_mean)
         for k in range(1, H):
             g.append(X[:, k] - mean(X[:, k - 1], U[:, k]))
-        step = pred.prior_step()
-        prior_rows = [X[:, k] - (0 if step is None else step(x0 if k == 0 else X[:, k - 1], U[:, k])) for k in range(H)]
         self.dynamics_index = lay.add_g(n_x * H, 0.0, 0.0)
         lay.g_blocks.append((self.dynamics_index, n_x))
 
@@ -250,9 +251,6 @@ class Transcription:
         self.lbg = np.concatenate(lay.lbg) if lay.lbg else np.zeros(0)
         self.ubg = np.concatenate(lay.ubg) if lay.ubg else np.zeros(0)
         g_all = ca.vertcat(*g)
-        #: ``g`` with the prior's dynamics rows in place of the prediction's (the model's own for a
-        #: DiscreteModel; constant rows for an embedding without a prior).
-        self.prior_g = ca.vertcat(*prior_rows, *g[H:])
         self.objective = ca.Function("mpc_objective", [w, p], [f], ["w", "p"], ["f"])
         #: ``(w, p) -> J0``: the first-step (embedded) cost of a plan.
         self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
@@ -304,6 +302,10 @@ class Transcription:
         #: The current values of :attr:`data` (the last entries of ``p``), flat.
         self.data_values = values
         self._p_template = column(np.concatenate([np.zeros(self.n_p - values.size), values]))
+
+    def next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The prediction's mean next state (n_states,) of ``x`` (n_states,) and ``u`` (n_inputs,), on :attr:`data_values`."""
+        return self._next_state(x, u, *([] if self.data is None else [self.data_values]))
 
     # ---------------------------------------------------------------- packing
     def padded_weights(self, weights: np.ndarray | None) -> np.ndarray:
