@@ -1,14 +1,17 @@
 """Benchmark: the H-step MPC step time per solver, compiled or not, on the unicycle tracking problem.
 
-Every solver configuration (IPOPT, fatrop, the real-time iteration with one, two or three (the
-default) QPs per step on qrqp, and with three on HPIPM) runs the same closed-loop runs in one process, so their ratios are
-measured under the same load. Per configuration: build time, median / p90 / p99 / max step time
-(seconds of ``controller.step``, measured by the simulator; the first step of a run is a cold
-start), median solver iterations, solver fallbacks (RTI's full solves after a failed QP),
-controller fallbacks (failed steps) and the mean and median tracking error over the runs (the
-same disturbance seeds for every solver), the ratio of the mean to IPOPT's (the 5 % criterion
-of the default; the closed loop is sensitive, so single runs differ by 10-20 %) and the speed-up
-of the median step over IPOPT's. The machine's load average is stored: other
+Every solver configuration (:data:`CONFIGURATIONS`: IPOPT, fatrop, sqpmethod, the real-time
+iteration with one, two or three (the default) QPs per step on qrqp, its cold start by a full
+IPOPT solve instead of 10 QPs, on daqp and HPIPM, with the Gauss-Newton Hessian) runs the same
+closed-loop runs in one process, so their ratios are measured under the same load. Per
+configuration: build time, median / p90 / p99 / max step time (seconds of ``controller.step``,
+measured by the simulator; the first step of a run is a cold start), median solver iterations,
+solver fallbacks (RTI's full solves after a failed QP), controller fallbacks (failed steps) and
+the mean and median tracking error over the runs (the same disturbance seeds for every solver),
+the ratio of the mean to IPOPT's (the 5 % criterion of the default; the closed loop is
+sensitive, so single runs differ by 10-20 %), the same ratio without the first
+:data:`TRANSIENT_STEPS` steps (the cold start's transient dominates the sum) and the speed-up of
+the median step over IPOPT's. The machine's load average is stored: other
 processes on the 2 cores inflate the times.
 
 Compiled variants (suffix ``_c``, ``MPCController(..., compile=True)``; skipped without a C
@@ -51,12 +54,17 @@ CONFIGURATIONS = {
     "sqpmethod_c": ("sqpmethod", None, True),
     "rti1": ("rti", {"iterations": 1}, False),
     "rti2": ("rti", {"iterations": 2}, False),
-    "rti": ("rti", None, False),  # the default: three QPs per step
-    "rti_c": ("rti", None, True),
+    "rti": ("rti", None, False),  # three QPs per step (exact Hessian, qrqp), cold starts by 10 QPs
+    "rti_c": ("rti", None, True),  # the default where a C compiler is found (compile="auto")
+    "rti_ipopt_cold_c": ("rti", {"cold_iterations": 0}, True),  # cold starts by a full IPOPT solve
+    "rti_daqp_c": ("rti", {"qpsol": "daqp"}, True),
+    "rti_gn_c": ("rti", {"hessian": "gauss-newton", "iterations": 2, "convexify_margin": 1e-3}, True),
     "rti_hpipm": ("rti", {"qpsol": "hpipm"}, False),
 }
 #: the grid's configurations (--grid): each solver's default form, compiled and not
 GRID_CONFIGURATIONS = ("ipopt", "ipopt_c", "rti", "rti_c", "sqpmethod_c")
+#: the tracking error is also reported without the first steps (the cold start's transient dominates the sum)
+TRANSIENT_STEPS = 5
 
 
 def stage_cost(x, u, r):
@@ -79,7 +87,7 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
         t0 = time.perf_counter()
         controllers[name] = pk.MPCController(problem, solver=solver, solver_options=options, actions=uc.action_set(), compile=compile)
         build[name] = time.perf_counter() - t0
-    log = {name: {"times": [], "iterations": [], "errors": [], "fallbacks": 0, "solver_fallbacks": 0} for name in names}
+    log = {name: {"times": [], "iterations": [], "errors": [], "steady_errors": [], "fallbacks": 0, "solver_fallbacks": 0} for name in names}
     for r in range(repeats):  # the configurations interleaved, run by run: the same load for all
         for name in names:
             res = pk.simulate(uc.true_model(), controllers[name], uc.X0, n_steps, reference=uc.target(n_steps),
@@ -88,6 +96,7 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
             entry["times"].append(res.step_times)
             entry["iterations"].append([info.iterations for info in res.infos])
             entry["errors"].append(uc.tracking_error(res.states, res.references))
+            entry["steady_errors"].append(float(np.sum(res.tracking_errors((0, 1))[TRANSIENT_STEPS:])))
             entry["fallbacks"] += int(np.sum(res.fallback))
             entry["solver_fallbacks"] += sum(bool(info.details.get("solver_fallback", False)) for info in res.infos)
             print(f"  repeat {r + 1}/{repeats} {name}: median step {1e3 * np.median(res.step_times):.2f} ms, "
@@ -107,6 +116,8 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
             "iterations": {"median": float(np.median(np.concatenate(entry["iterations"]))), "max": int(np.max(np.concatenate(entry["iterations"])))},
             "tracking_error": {"mean": float(np.mean(entry["errors"])), "median": float(np.median(entry["errors"])),
                                "runs": [float(e) for e in entry["errors"]]},
+            "tracking_error_after_transient": {"steps_left_out": TRANSIENT_STEPS, "mean": float(np.mean(entry["steady_errors"])),
+                                               "runs": [float(e) for e in entry["steady_errors"]]},
             "solver_fallback_steps": int(entry["solver_fallbacks"]),
             "fallback_steps": int(entry["fallbacks"]),
         }
@@ -116,12 +127,14 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
             # the criterion: ratio of the mean errors over the paired runs (same seeds for every solver)
             s["tracking_error_vs_ipopt"] = s["tracking_error"]["mean"] / ref["tracking_error"]["mean"]
             s["tracking_error_median_vs_ipopt"] = s["tracking_error"]["median"] / ref["tracking_error"]["median"]
+            s["tracking_error_after_transient_vs_ipopt"] = s["tracking_error_after_transient"]["mean"] / ref["tracking_error_after_transient"]["mean"]
             s["speedup_vs_ipopt"] = ref["step_time_s"]["median"] / s["step_time_s"]["median"]
     for name, s in out["solvers"].items():
-        plain = name[:-2] if name.endswith("_c") else None
+        plain = name[:-2] if name.endswith("_c") else None  # (rti_c against rti: the compiled and uncompiled forms)
         if plain in out["solvers"]:
             s["speedup_vs_uncompiled"] = out["solvers"][plain]["step_time_s"]["median"] / s["step_time_s"]["median"]
-        if CONFIGURATIONS[name][2] and CONFIGURATIONS[name][0] in ("rti", "sqpmethod"):
+        solver, options, compiled = CONFIGURATIONS[name]
+        if compiled and solver in ("rti", "sqpmethod") and (options or {}).get("qpsol", "qrqp") == "qrqp":  # self-contained C
             s["generated_c"] = generated_c(controllers[name], min(n_steps, 30), seed)
     out["times"] = {name: np.concatenate(log[name]["times"]).tolist() for name in names}
     return out
@@ -162,13 +175,14 @@ def generated_c(ctrl: pk.MPCController, n_steps: int, seed: int) -> dict:
 
 def print_table(result: dict) -> None:
     print(f"M={result['M']}, H={result['horizon']}: fit {result['fit_time_s'] * 1e3:.1f} ms")
-    print(f"{'solver':<12} {'build s':>8} {'median ms':>10} {'p99 ms':>8} {'p99 warm':>9} {'iter':>5} {'fallb.':>7} {'error':>7} "
-          f"{'vs ipopt':>9} {'(median)':>9} {'speed-up':>9} {'vs plain':>9}")
+    print(f"{'solver':<17} {'build s':>8} {'median ms':>10} {'p99 ms':>8} {'p99 warm':>9} {'iter':>5} {'fallb.':>7} {'error':>7} "
+          f"{'vs ipopt':>9} {'(median)':>9} {'steady':>7} {'speed-up':>9} {'vs plain':>9}")
     for name, s in result["solvers"].items():
         st = s["step_time_s"]
-        print(f"{name:<12} {s['build_time_s']:>8.2f} {st['median'] * 1e3:>10.2f} {st['p99'] * 1e3:>8.2f} {st['p99_after_first_step'] * 1e3:>9.2f} "
+        print(f"{name:<17} {s['build_time_s']:>8.2f} {st['median'] * 1e3:>10.2f} {st['p99'] * 1e3:>8.2f} {st['p99_after_first_step'] * 1e3:>9.2f} "
               f"{s['iterations']['median']:>5.0f} {s['solver_fallback_steps'] + s['fallback_steps']:>7d} {s['tracking_error']['mean']:>7.4f} "
               f"{s.get('tracking_error_vs_ipopt', float('nan')):>9.3f} {s.get('tracking_error_median_vs_ipopt', float('nan')):>9.3f} "
+              f"{s.get('tracking_error_after_transient_vs_ipopt', float('nan')):>7.3f} "
               f"{s.get('speedup_vs_ipopt', float('nan')):>9.1f} {s.get('speedup_vs_uncompiled', float('nan')):>9.1f}")
     for name, s in result["solvers"].items():
         g = s.get("generated_c")

@@ -76,7 +76,7 @@ def measure(make, M: int, rank: int | None, data) -> dict:
 
 def _mpc(emb):
     problem = pk.MPCProblem(emb, horizon=HORIZON, stage_cost=pk.TrackingCost([0, 1]), input_box=uc.INPUT_BOX)
-    return pk.MPCController(problem), np.tile([0.3, 0.2], (HORIZON, 1))
+    return pk.MPCController(problem, compile=False), np.tile([0.3, 0.2], (HORIZON, 1))  # (the fresh builds would hit the compiled cache)
 
 
 def _continuous(emb):

@@ -135,7 +135,7 @@ def test_warm_start_options_apply_only_to_warm_solves(embedding):
 
 
 def test_plan_is_consistent_with_the_mean_prediction(embedding):
-    # the cold start's QPs converge (the default 10 leave a dynamics residual of about 1e-5 here)
+    # the cold start's QPs converge with enough of them (the default 6 stop before: RTI's plans are approximate)
     ctrl = MPCController(MPCProblem(embedding, horizon=4, stage_cost=TrackingCost([0, 1]), input_box=uc.INPUT_BOX, reference=uc.target(30)),
                          solver_options={"cold_iterations": 30})
     assert isinstance(ctrl, Controller) and ctrl.reference_horizon == 4

@@ -324,7 +324,7 @@ class RTIScheme:
     convexify_margin: float = 1e-7
     iterations: int = 3
     hessian: str = "exact"
-    cold_iterations: int = 10
+    cold_iterations: int = 6
 
 
 _RTI = RTIScheme()

@@ -46,35 +46,43 @@ class MPCController(ControllerBase):
         (5.42 against 4.18), the pole fell on one PIKE seed of five, and its median step was no
         faster (12.7 against 12.8 ms with PIKE at M = 300, 5.9 against 2.0 ms with the true
         model); fatrop gave IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models
-        but 17.6 against 12.8 ms with PIKE. With the true model on the two worst seeds, 10 QPs per
-        step still gave 4.35 and 4.36 against IPOPT's 4.00 and 4.18; with ``hard=True`` RTI matched
-        IPOPT only because its infeasible QPs fell back to IPOPT solves (3 and 8 of 100 steps),
-        exactly where the limit becomes active.
+        but 17.6 against 12.8 ms with PIKE. (10 QPs per step: 4.35 and 4.36 against 4.00 and 4.18
+        on the two worst seeds; ``hard=True``: equal, through IPOPT fallbacks where the limit is active.)
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
-        ``qrqp``; ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Lagrangian Hessian
-        and linearised constraints. **Fallback:** the first step of a run (no previous solution),
-        every step with ``warm_start=False``, and any step whose QP fails is a full solve of the
-        ``fallback`` NLP backend (default IPOPT, warm-started where it can be; the step's
-        ``details["solver_fallback"]`` says so); if that fails too, the failure rule below.
+        ``qrqp``; ``"daqp"``, ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Hessian
+        (``hessian``: the Lagrangian's, default, or ``"gauss-newton"``) and linearised
+        constraints. A **cold start** (the first step of a run, every step with
+        ``warm_start=False``) is ``cold_iterations`` QPs (default 6) from the cold guess and zero
+        multipliers. **Fallback:** a step whose QP fails (and a cold start with
+        ``cold_iterations=0``) is a full solve of the ``fallback`` NLP backend (default IPOPT,
+        warm-started where it can be; the step's ``details["solver_fallback"]`` says so); if
+        that fails too, the failure rule below.
         ``"ipopt"``, ``"sqpmethod"``: a full ``nlpsol`` solve per step. ``"fatrop"``: the
         structure-exploiting interior point on the NLP in stage order (:mod:`pikempc.mpc.stages`;
         not with ``input_rate``, whose rows couple stages).
 
         **The default** is the fastest configuration whose closed-loop tracking error stays
-        within 5 % of IPOPT's (problems without state or chance constraints), measured by
-        ``examples/benchmark_mpc.py`` (unicycle, M = 500, H = 10, 10 runs of 60 steps, the same
-        disturbance seeds for every solver, all solvers in one process, load average 2.0 on 2
-        cores; error = ratio of the mean tracking errors to IPOPT's). Median / p99 step time,
-        error ratio: IPOPT 12.2 / 64 ms, 1; fatrop 14.9 / 58 ms, 0.99; RTI with one QP per
-        step 1.9 / 33 ms, 1.15 (too far); two QPs 3.3 / 32 ms, 1.0497 (at the edge: its median
-        ratio is 1.051); **three QPs 4.8 / 32 ms, 1.024 (2.5x faster than IPOPT)**; three on
-        HPIPM 5.2 / 60 ms, 1.004 but 43 failed QPs (IPOPT fallbacks). The p99 includes the
-        cold first step of each run (an IPOPT solve); without it the default's p99 is 9.8 ms.
+        within 5 % of IPOPT's (problems without state or chance constraints), and whose SQP
+        iterations converge, measured by ``examples/benchmark_mpc.py`` (unicycle, M = 500,
+        H = 10, 10 runs of 60 steps, the same disturbance seeds for every solver, all in one
+        process, load average about 1 on 2 cores; error = the ratio of the mean tracking errors
+        to IPOPT's, over the whole run and after its first 5 steps). Median / p99 step time,
+        error ratios: IPOPT 7.7 / 37 ms, 1, 1; RTI compiled (the default with a C compiler)
+        **2.5 / 9.2 ms (p99 after the first step 3.6), 0.72, 0.95: 3.1x faster than IPOPT**;
+        uncompiled 4.1 / 11.4 ms, 0.75, 1.14. IPOPT's cold first solve of each run settles in a
+        worse local optimum of the first-step cost than the QPs from the action seed (cost 0.377
+        against 0.306), hence the lower whole-run ratios; with IPOPT cold starts
+        (``cold_iterations=0``) compiled RTI is 2.5 / 20 ms, 1.01, 1.07. Rejected (a run with 10
+        cold QPs): one QP per step 1.5 ms, 1.13, 4.4; two 2.7 ms, 0.75, 1.18; HPIPM 6.2 / 30 ms
+        with 55 failed QPs; daqp compiled 2.4 / 11 ms, 0.76, 1.26; the Gauss-Newton Hessian with
+        two QPs and ``convexify_margin=1e-3`` (compiled) **1.2 / 6.0 ms, 0.77, 1.31: 6.3x faster
+        than IPOPT**, but its iterations do not converge (:data:`pikempc.mpc.rti.HESSIANS`).
+        With an ``input_rate`` qrqp failed 4-11 of 360 QPs where daqp failed none.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
-        keys ``iterations``, ``qpsol``, ``qpsol_options``, ``fallback``, ``fallback_options``
-        and ``convexify_margin`` (:data:`pikempc.mpc.engines.RTI_OPTIONS`).
+        keys ``iterations``, ``cold_iterations``, ``hessian``, ``qpsol``, ``qpsol_options``,
+        ``fallback``, ``fallback_options`` and ``convexify_margin`` (:data:`pikempc.mpc.engines.RTI_OPTIONS`).
     warm_start : bool, default True
         Start each solve from the previous plan shifted by one step (its last input repeated,
         its last state extended by the mean prediction) and from its shifted multipliers.
@@ -95,23 +103,21 @@ class MPCController(ControllerBase):
         (:data:`WARM_START_IPOPT` with IPOPT and as RTI's fallback, none with sqpmethod). ``solver_options``
         take precedence. ``{}``: warm solves use the same options as cold ones (then only the
         shifted start differs).
-    compile : bool or "auto", default False
-        True: compile the NLP (on MX, as every controller builds it: the embedding's data as
-        dense constant matrices) with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else ``gcc``
-        or ``cc``; a :class:`~pikempc.SolverError` without one): ``"rti"``'s warm step becomes
-        one compiled function of its QPs, the nlpsol solvers (and RTI's fallback) JIT-compile
-        their functions (RTI's IPOPT fallback runs on the MX NLP uncompiled; RTI compiles only on
-        qrqp). ``"auto"``: compile when a compiler is found, else warn and run uncompiled.
-        Measured by ``examples/benchmark_mpc.py`` (M = 500, H = 10, 10 runs of 60 steps, load
-        average 2.8 on 2 cores), median step uncompiled / compiled: RTI 4.95 / 2.40 ms (p99 after
-        the first step 9.1 / 6.5), IPOPT 14.0 / 5.8, fatrop 16.4 / 9.3, sqpmethod 8.7 / 3.9, the
-        same tracking errors (to 1 %); build with the compilation 2.3 / 2.3 s for RTI, 1.6 / 4.0 s
-        for IPOPT, 2.2 / 8.5 s for fatrop. **Not the default**: the compiler costs 2-5 s whatever
-        the size (at M = 100, H = 5 RTI builds in 0.34 / 2.4 s; the test suite builds hundreds of
-        small controllers); an embedding update does not recompile (its data are parameters, refilled),
-        unless the data outgrow the NLP's capacity (:mod:`pikempc.embedding.data_parameters`). Large problems gain
-        most: at M = 2000, H = 20 (``--grid``, 2 runs) RTI builds in 19.8 / 3.4 s and steps in
-        39.6 / 13.2 ms, IPOPT in 142.6 / 35.0 ms.
+    compile : bool or "auto", default "auto"
+        True: compile the NLP (on MX, as every controller builds it; the embedding's data are
+        parameters) with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else
+        ``gcc`` or ``cc``; a :class:`~pikempc.SolverError` without one): ``"rti"``'s warm step
+        becomes one compiled function of its QPs (on qrqp or daqp; its IPOPT fallback runs
+        uncompiled), the nlpsol solvers JIT-compile their functions. ``"auto"``: compile the
+        real-time iteration when a compiler is found (else warn and run uncompiled), leave the
+        nlpsol solvers uncompiled (their JIT is not cached and gained 1.3x); ``$PIKEMPC_COMPILE=0``
+        makes ``"auto"`` uncompiled. Compiling takes 2-4 s, once per process for each problem
+        structure (horizon, costs, options, data capacity: the compiled code is cached by its
+        source), and an embedding update does not recompile unless the data outgrow the NLP's
+        capacity (:mod:`pikempc.embedding.data_parameters`). Measured by ``benchmark_mpc.py``
+        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 4.1 / 2.5 ms,
+        IPOPT 7.7 / 5.8, fatrop 17.4 / 10.7, sqpmethod 5.0 / 3.8; at M = 2000, H = 20 (``--grid``,
+        an earlier run on SX) RTI stepped in 39.6 / 13.2 ms.
 
     Notes
     -----
@@ -161,8 +167,9 @@ class MPCController(ControllerBase):
         self.solver = default_mpc_solver(nonlinear) if solver == AUTO else str(solver)
         self._solver_options, self._warm_solver_options = dict(solver_options or {}), warm_solver_options
         self._actions = None if actions is None else ActionStarts(problem, actions)
-        #: The C compiler's path when compiled, else None.
-        self.compiler = resolve_compiler(compile)
+        #: The C compiler's path when compiled, else None ("auto" compiles the real-time iteration only:
+        #: its compiled step is cached per structure, an nlpsol's JIT is not and gains less).
+        self.compiler = resolve_compiler(False if compile == "auto" and self.solver != "rti" else compile)
         #: How many times the NLP was built: once, and again only after an embedding update whose
         #: data do not fit its parameters (:mod:`pikempc.embedding.data_parameters`).
         self.n_builds = 0
