@@ -3,7 +3,7 @@
 A kernel, a representation or an embedded cost that supports it splits its symbolic form into
 named 2-D arrays (:class:`SymbolicArray`: samples, coefficients, weights) and an expression of
 CasADi forms of them. The forms are either the arrays themselves as constants
-(:func:`as_constants`) or parameter symbols of an NLP (:class:`pikempc.embedding.DataParameters`),
+(:func:`as_constants`) or parameter symbols of an NLP (:class:`pikempc.embedding.data_parameters.DataParameters`),
 so that new data change the parameter values and not the NLP. An axis that grows with the data
 (one row per sample or landmark) is labelled; a zero row or column on a labelled axis must
 contribute nothing (or a finite term that a zero elsewhere cancels), so that arrays can be padded.

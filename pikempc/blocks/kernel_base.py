@@ -166,7 +166,7 @@ class Kernel(Parameters, ABC):
 
         A kernel with this form lets controllers take an embedding's samples as NLP parameters,
         so that an online update changes parameter values instead of rebuilding the NLP
-        (:class:`~pikempc.embedding.DataParameters`); without it they rebuild.
+        (:class:`~pikempc.embedding.data_parameters.DataParameters`); without it they rebuild.
 
         Parameters
         ----------

@@ -112,7 +112,7 @@ class Transcription:
         # the chance constraints' smoothed indicators, embedded (None for a model)
         self._chance_costs = [pred.embed(c.smoothed_cost(c.distance_function(n_x))) for c in pb.chance_constraints]
         arrays = self.data_arrays()
-        #: The embedding's data as parameters (:class:`~pikempc.embedding.DataParameters`; None with a
+        #: The embedding's data as parameters (:class:`~pikempc.embedding.data_parameters.DataParameters`; None with a
         #: model or a kernel without symbolic arrays, whose data are then constants).
         self.data = None if arrays is None else DataParameters.for_embedding(arrays, sym, pred.source, grow_from)
         forms = None if self.data is None else self.data.symbols
