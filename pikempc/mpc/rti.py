@@ -37,7 +37,7 @@ __all__ = ["RealTimeIteration", "HESSIANS"]
 #: embedding instead of H. Measured (unicycle, PIKE at M = 500, H = 10, a cold start from the
 #: action seed): the exact Hessian's iterations converge (dynamics residual 3e-5 after 10 QPs, 3e-10
 #: after 20), the Gauss-Newton ones do not (1e-2 after 40, for margins 1e-5 to 1e-3), while a
-#: Gauss-Newton step costs 0.6 of an exact one; in closed loop they tracked 13-30 % worse than
+#: Gauss-Newton QP costs about 0.7 of an exact one; in closed loop they tracked 18-31 % worse than
 #: IPOPT after the first 5 steps (``examples/benchmark_mpc.py``).
 HESSIANS = ("exact", "gauss-newton")
 
