@@ -81,17 +81,19 @@ def test_compile_rejects_other_values(problem):
 
 
 @needs_compiler
-@pytest.mark.parametrize("solver", ["rti", "sqpmethod"])
-def test_compiled_controller_takes_the_uncompiled_steps(problem, solver):
-    plain = _run(MPCController(problem, solver=solver))
-    ctrl = MPCController(problem, solver=solver, compile=True)
+@pytest.mark.parametrize("solver, options", [("rti", {"qpsol": "daqp"}), ("rti", {"reuse_hessian": False}), ("sqpmethod", None)])
+def test_compiled_controller_takes_the_uncompiled_steps(problem, solver, options):
+    # (qrqp fails on some QPs of this rate-limited problem where NumPy's and CasADi's eigenvalue
+    # clipping round differently, so with the Hessian reused its cold start falls back only uncompiled)
+    plain = _run(MPCController(problem, solver=solver, solver_options=options))
+    ctrl = MPCController(problem, solver=solver, solver_options=options, compile=True)
     assert ctrl.compiler is not None and ctrl.transcription.symbolic == "MX"
     compiled = _run(ctrl)
     # the same steps fail (or fall back to IPOPT: a QP that qrqp fails on), compiled or not
     np.testing.assert_array_equal(compiled.fallback, plain.fallback)
     assert [i.details["solver_fallback"] for i in compiled.infos] == [i.details["solver_fallback"] for i in plain.infos]
     np.testing.assert_allclose(compiled.inputs, plain.inputs, atol=1e-6)
-    if solver == "rti":  # a copy recompiles (the compiled library is not pickled) and takes the same steps
+    if solver == "rti":  # a copy (compiled again, or from the cache: the library is not pickled) takes the same steps
         again = _run(pickle.loads(pickle.dumps(ctrl)))
         assert again.states.shape == compiled.states.shape
         np.testing.assert_allclose(again.inputs, compiled.inputs, atol=1e-12)

@@ -59,9 +59,10 @@ def _stage(x, u, r):
     return ca.sumsqr(x[:2] - r) + 1e-2 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
 
 
-def test_rti_converges_to_ipopt_at_a_fixed_state():
-    """The nonlinear unicycle: repeated real-time iterations from a perturbed start, one QP each,
-    at one state and reference converge to IPOPT's solution."""
+@pytest.mark.parametrize("reuse", [False, True])
+def test_rti_converges_to_ipopt_at_a_fixed_state(reuse):
+    """The nonlinear unicycle: repeated real-time iterations from a perturbed start at one state and
+    reference converge to IPOPT's solution (``reuse``: each Hessian kept for three QPs, as ``reuse_hessian``)."""
     problem = MPCProblem(uc.true_model(), horizon=4, stage_cost=_stage, n_reference=2, input_box=uc.INPUT_BOX)
     ref = np.tile([0.3, 0.4], (4, 1))
     ipopt = MPCController(problem, solver="ipopt", solver_options={"ipopt.tol": 1e-12}).step(uc.X0, 0, ref)
@@ -71,8 +72,8 @@ def test_rti_converges_to_ipopt_at_a_fixed_state():
     U = ipopt.info.predicted_inputs + np.array([0.1, -0.3])
     w, lam = tr.pack(U, problem.prediction.rollout(uc.X0, U)[1:]), np.zeros(tr.n_g)
     steps = []
-    for _ in range(15):
-        out = rti.step(w, lam, p, tr.lbw, tr.ubw, tr.lbg, tr.ubg)
+    for i in range(30 if reuse else 15):
+        out = rti.step(w, lam, p, tr.lbw, tr.ubw, tr.lbg, tr.ubg, hessian=rti.last_hessian if reuse and i % 3 else None)
         assert out.success, out.status
         steps.append(np.max(np.abs(out.x - w)))
         w, lam = out.x, out.lam_g

@@ -316,6 +316,8 @@ class RTIScheme:
     cold_iterations : int
         QP steps of a cold start (no previous solution) from zero multipliers; 0: a full solve of
         the fallback NLP backend.
+    reuse_hessian : bool
+        The later QPs of a step (of each ``iterations`` QPs) reuse its first QP's Hessian.
     """
 
     name: str = "rti"
@@ -325,6 +327,7 @@ class RTIScheme:
     iterations: int = 3
     hessian: str = "exact"
     cold_iterations: int = 6
+    reuse_hessian: bool = True
 
 
 _RTI = RTIScheme()

@@ -134,11 +134,12 @@ RTI_OUTPUTS = ("x", "lam_x", "lam_g")
 
 def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: str = "qrqp",
                       qpsol_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7, hessian: str = "exact",
-                      name: str = "rti_step") -> ca.Function:
+                      reuse_hessian: bool = True, name: str = "rti_step") -> ca.Function:
     """``iterations`` real-time-iteration QPs from ``(x0, lam_g0)`` as one MX Function.
 
     Each iteration is the QP of :class:`~pikempc.mpc.rti.RealTimeIteration` (the same Hessian
-    blocks, eigenvalues clipped at ``convexify_margin``) and the full step. Inputs
+    blocks, eigenvalues clipped at ``convexify_margin``; with ``reuse_hessian`` the first QP's
+    Hessian for all of them) and the full step. Inputs
     :data:`RTI_INPUTS`, outputs :data:`RTI_OUTPUTS` (flat columns in the transcription's order).
     A failed QP makes the call raise (``RuntimeError``), compiled or not.
     """
@@ -151,9 +152,12 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
     args = {"x0": ca.MX.sym("x0", tr.n_w), "p": ca.MX.sym("p", tr.n_p), "lbx": ca.MX.sym("lbx", tr.n_w), "ubx": ca.MX.sym("ubx", tr.n_w),
             "lbg": ca.MX.sym("lbg", tr.n_g), "ubg": ca.MX.sym("ubg", tr.n_g), "lam_g0": ca.MX.sym("lam_g0", tr.n_g)}
     w, lam, lam_x = args["x0"], args["lam_g0"], ca.MX.zeros(tr.n_w)
-    for _ in range(iterations):
-        H, grad, A, g = rti.data(w, args["p"], lam)
-        H = ca.convexify(ca.project(H, rti.h_sparsity), {"strategy": "eigen-clip", "margin": rti.margin, "max_iter_eig": CONVEXIFY_MAX_ITER})
+    for i in range(iterations):
+        if i == 0 or not reuse_hessian:
+            H, grad, A, g = rti.data(w, args["p"], lam)
+            H = ca.convexify(ca.project(H, rti.h_sparsity), {"strategy": "eigen-clip", "margin": rti.margin, "max_iter_eig": CONVEXIFY_MAX_ITER})
+        else:
+            grad, A, g = rti.first_order(w, args["p"])
         sol = rti.solver(h=H, g=grad, a=A, lba=args["lbg"] - g, uba=args["ubg"] - g, lbx=args["lbx"] - w, ubx=args["ubx"] - w)
         w, lam, lam_x = w + sol["x"], sol["lam_a"], sol["lam_x"]
     return ca.Function(name, [args[k] for k in RTI_INPUTS], [w, lam_x, lam], list(RTI_INPUTS), list(RTI_OUTPUTS))
@@ -243,7 +247,7 @@ def write_c(controller: "MPCController", directory: Any, name: str = "mpc_step")
     if isinstance(backend, RTIScheme):
         engine = controller._engine
         qp = {k: options[k] for k in ("qpsol", "qpsol_options", "convexify_margin", "hessian") if k in options}
-        functions.append(_wrap(tr, rti_step_function(tr, iterations=engine.iterations, **qp), name))
+        functions.append(_wrap(tr, rti_step_function(tr, iterations=engine.iterations, reuse_hessian=engine.reuse_hessian, **qp), name))
         full = generated_nlp_backend()  # the cold start: a full SQP solve (IPOPT cannot be generated)
         functions.append(_wrap(tr, _solve_function(full, tr, {}, name + "_solve_inner"), name + "_solve"))
         what = f"{engine.iterations} real-time-iteration QPs (qrqp) from w0 and lam_g0 (lam_x0 unused)"

@@ -23,7 +23,8 @@ from .transcription import Transcription, column
 __all__ = ["NLPEngine", "RTIEngine", "make_engine", "RTI_OPTIONS"]
 
 #: The keys of ``solver_options`` with ``solver="rti"``.
-RTI_OPTIONS = ("qpsol", "qpsol_options", "fallback", "fallback_options", "convexify_margin", "iterations", "hessian", "cold_iterations")
+RTI_OPTIONS = ("qpsol", "qpsol_options", "fallback", "fallback_options", "convexify_margin", "iterations", "hessian", "cold_iterations",
+               "reuse_hessian")
 
 
 class NLPEngine:
@@ -90,6 +91,8 @@ class RTIEngine:
         self.fallback = NLPEngine(fallback, transcription, dict(options.get("fallback_options", {})), warm_options)
         qp = {"qpsol_options": dict(options.get("qpsol_options", {})), "convexify_margin": options.get("convexify_margin", scheme.convexify_margin),
               "hessian": str(options.get("hessian", scheme.hessian))}
+        #: The later QPs of a step reuse its first QP's Hessian (compiled: of each call of ``iterations`` QPs).
+        self.reuse_hessian = bool(options.get("reuse_hessian", scheme.reuse_hessian))
         qpsol = str(options.get("qpsol", scheme.qpsol))
         self.name = scheme.name
         self.iterations = as_int(options.get("iterations", scheme.iterations), "solver_options['iterations']", minimum=1)
@@ -102,7 +105,7 @@ class RTIEngine:
             self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"],
                                                hessian=qp["hessian"])
         else:
-            step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, **qp)
+            step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, reuse_hessian=self.reuse_hessian, **qp)
             self.compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link)
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
@@ -126,7 +129,8 @@ class RTIEngine:
             if self.compiled is not None:
                 out = self._compiled_step(**{**args, "x0": w, "lam_g0": lam})
             else:
-                out = self.iteration.step(w, lam, args["p"], args["lbx"], args["ubx"], args["lbg"], args["ubg"])
+                reuse = self.iteration.last_hessian if self.reuse_hessian and done % self.iterations else None
+                out = self.iteration.step(w, lam, args["p"], args["lbx"], args["ubx"], args["lbg"], args["ubg"], hessian=reuse)
             if not out.success:
                 return out
             done += out.iterations

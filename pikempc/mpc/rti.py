@@ -90,6 +90,10 @@ class RealTimeIteration:
         self.h_sparsity = ca.Sparsity.triplet(n, n, dense_rows.tolist(), dense_cols.tolist())
         self._h_rows, self._h_cols = (np.asarray(v) for v in self.h_sparsity.get_triplet())
         self.data = ca.Function("rti_qp_data", [w, p, lam], [hess, ca.gradient(f, w), jac, g], ["w", "p", "lam_g"], ["H", "grad_f", "A", "g"])
+        #: ``(w, p) -> (grad_f, A, g)``: the QP data but its Hessian, for QPs that reuse one.
+        self.first_order = ca.Function("rti_qp_first_order", [w, p], [ca.gradient(f, w), jac, g], ["w", "p"], ["grad_f", "A", "g"])
+        #: The convexified Hessian (a DM of :attr:`h_sparsity`) of the last :meth:`step`.
+        self.last_hessian: ca.DM | None = None
         self.qp = qp
         self.solver = qp.build("rti_qp", self.h_sparsity, jac.sparsity(), qp.options({**self._structure(), **(qp_options or {})}))
 
@@ -116,9 +120,11 @@ class RealTimeIteration:
         return out
 
     def step(
-        self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray
+        self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray,
+        hessian: ca.DM | None = None,
     ) -> SolverOutcome:
-        """One SQP step from ``w`` with multipliers ``lam_g`` (all flat arrays in the transcription's order).
+        """One SQP step from ``w`` with multipliers ``lam_g`` (all flat arrays in the transcription's order);
+        ``hessian``: a previous step's :attr:`last_hessian` instead of the one at ``w``.
 
         Returns
         -------
@@ -131,12 +137,16 @@ class RealTimeIteration:
             args = self.order.to_stage(**args)
         w_s, lam_s = np.asarray(args["x0"], dtype=float), np.asarray(args["lam_g0"], dtype=float)
         try:
-            H, grad, A, g = self.data(column(w_s), column(p), column(lam_s))
-            H = self.convexify(np.asarray(H.full()))
+            if hessian is None:
+                H, grad, A, g = self.data(column(w_s), column(p), column(lam_s))
+                H = self.convexify(np.asarray(H.full()))
+                hessian = ca.DM(self.h_sparsity, H[self._h_rows, self._h_cols])
+            else:
+                grad, A, g = self.first_order(column(w_s), column(p))
         except RuntimeError as exc:
             return SolverOutcome(False, f"qp data: {exc}", 0)
         g = np.asarray(g.full()).ravel()
-        h = ca.DM(self.h_sparsity, H[self._h_rows, self._h_cols])
+        h = self.last_hessian = hessian
         out = self.qp.solve(
             self.solver, h=h, g=grad, a=A, lba=column(args["lbg"] - g), uba=column(args["ubg"] - g),
             lbx=column(args["lbx"] - w_s), ubx=column(args["ubx"] - w_s),
