@@ -1,8 +1,9 @@
 """Benchmark: the H-step MPC step time per solver, compiled or not, on the unicycle tracking problem.
 
 Every solver configuration (:data:`CONFIGURATIONS`: IPOPT, fatrop, sqpmethod, the real-time
-iteration with one, two or three (the default) QPs per step on qrqp, its cold start by a full
-IPOPT solve instead of 10 QPs, on daqp and HPIPM, with the Gauss-Newton Hessian) runs the same
+iteration with one, two or three (the default) QPs per step on daqp, its cold start by a full
+IPOPT solve instead of 6 QPs, a fresh Hessian for every QP, on qrqp and HPIPM, with the
+Gauss-Newton Hessian) runs the same
 closed-loop runs in one process, so their ratios are measured under the same load. Per
 configuration: build time, median / p90 / p99 / max step time (seconds of ``controller.step``,
 measured by the simulator; the first step of a run is a cold start), median solver iterations,
@@ -54,10 +55,11 @@ CONFIGURATIONS = {
     "sqpmethod_c": ("sqpmethod", None, True),
     "rti1": ("rti", {"iterations": 1}, False),
     "rti2": ("rti", {"iterations": 2}, False),
-    "rti": ("rti", None, False),  # three QPs per step (exact Hessian, qrqp), cold starts by 10 QPs
+    "rti": ("rti", None, False),  # three QPs per step (exact Hessian, reused in a step; daqp), cold starts by 6 QPs
     "rti_c": ("rti", None, True),  # the default where a C compiler is found (compile="auto")
     "rti_ipopt_cold_c": ("rti", {"cold_iterations": 0}, True),  # cold starts by a full IPOPT solve
-    "rti_daqp_c": ("rti", {"qpsol": "daqp"}, True),
+    "rti_fresh_hessians_c": ("rti", {"reuse_hessian": False}, True),
+    "rti_qrqp_c": ("rti", {"qpsol": "qrqp"}, True),
     "rti_gn_c": ("rti", {"hessian": "gauss-newton", "iterations": 2, "convexify_margin": 1e-3}, True),
     "rti_hpipm": ("rti", {"qpsol": "hpipm"}, False),
 }
@@ -134,7 +136,7 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
         if plain in out["solvers"]:
             s["speedup_vs_uncompiled"] = out["solvers"][plain]["step_time_s"]["median"] / s["step_time_s"]["median"]
         solver, options, compiled = CONFIGURATIONS[name]
-        if compiled and solver in ("rti", "sqpmethod") and (options or {}).get("qpsol", "qrqp") == "qrqp":  # self-contained C
+        if compiled and name in ("rti_qrqp_c", "sqpmethod_c"):  # the generated C solves its QPs with qrqp: against a qrqp controller
             s["generated_c"] = generated_c(controllers[name], min(n_steps, 30), seed)
     out["times"] = {name: np.concatenate(log[name]["times"]).tolist() for name in names}
     return out

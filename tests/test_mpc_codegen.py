@@ -183,13 +183,22 @@ def _run_c(exe, inputs, controller, name="mpc_step"):
     return flag, {k: np.array([float(a) for a in row.split()]) for k, row in zip(STEP_OUTPUTS, rows[1:])}
 
 
+def test_generated_c_stays_self_contained_with_daqp(problem, tmp_path):
+    """The default QP solver, daqp, links a library: the generated C uses qrqp, CasADi's own."""
+    ctrl = MPCController(problem, solver="rti")
+    assert ctrl._engine.iteration.qp.name == "daqp"
+    source = ctrl.generate_c(tmp_path)["source"].read_text()
+    assert "daqp" not in source and "qrqp" in source
+
+
 @needs_compiler
 @pytest.mark.parametrize("solver", ["sqpmethod", "rti"])
 def test_generated_c_matches_the_python_step(problem, solver, tmp_path):
     """The stand-alone executable of the generated C, fed the inputs of the controller's next step,
     returns that step's input, plan and cost (cold and warm steps for sqpmethod; warm steps for RTI,
-    whose cold steps are IPOPT solves)."""
-    ctrl = MPCController(problem, solver=solver)
+    whose cold steps are QPs from zero multipliers). The generated C solves its QPs with qrqp (CasADi's
+    own, self-contained), so the controller does too here (the default daqp agrees with it to about 3e-8)."""
+    ctrl = MPCController(problem, solver=solver, solver_options={"qpsol": "qrqp"} if solver == "rti" else None)
     exe = _build_executable(ctrl, tmp_path)
     plant, target = uc.true_model(), uc.target(20)
     x, rng = uc.X0.copy(), np.random.default_rng(1)

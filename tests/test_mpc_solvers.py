@@ -86,10 +86,10 @@ def test_rti_fallback_and_cold_start_are_reported(monkeypatch):
     assert first.info.solver_status.startswith("cold start, ipopt:") and not first.info.details["solver_fallback"]
     ctrl = MPCController(lq_problem(), solver="rti")
     cold = ctrl.step(X0, 0)  # the default cold start: QPs from zero multipliers
-    assert cold.info.solver_status.startswith("cold start, 6 QPs: qrqp:") and cold.info.iterations == 6
+    assert cold.info.solver_status.startswith("cold start, 6 QPs: daqp:") and cold.info.iterations == 6
     np.testing.assert_allclose(cold.u, first.u, atol=1e-8)  # a convex problem: the same optimum
     x = linear_plant()(X0, first.u)[0]
-    assert ctrl.step(x, 1).info.solver_status.startswith("qrqp:")
+    assert ctrl.step(x, 1).info.solver_status.startswith("daqp:")
     rti = ctrl._engine.iteration
     monkeypatch.setattr(rti, "solver", lambda **kw: (_ for _ in ()).throw(RuntimeError("qp crashed")))
     step = ctrl.step(x, 2)

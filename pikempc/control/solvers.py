@@ -321,7 +321,7 @@ class RTIScheme:
     """
 
     name: str = "rti"
-    qpsol: str = "qrqp"
+    qpsol: str = "daqp"
     fallback: str = "ipopt"
     convexify_margin: float = 1e-7
     iterations: int = 3

@@ -239,14 +239,12 @@ def write_c(controller: "MPCController", directory: Any, name: str = "mpc_step")
         tr = Transcription(controller.problem, symbolic="MX")
     backend, options = mpc_backend(controller.solver), dict(controller._solver_options)
     functions = []
-    if isinstance(backend, RTIScheme) and qp_backend(str(options.get("qpsol", backend.qpsol))).link:
-        raise ValidationError(
-            f"generate_c: the QP solver {options['qpsol']!r} links a library of its own; generate self-contained C with "
-            "solver_options={'qpsol': 'qrqp'}"
-        )
     if isinstance(backend, RTIScheme):
         engine = controller._engine
         qp = {k: options[k] for k in ("qpsol", "qpsol_options", "convexify_margin", "hessian") if k in options}
+        if qp_backend(str(qp.get("qpsol", backend.qpsol))).link:  # self-contained C: CasADi's own QP solver
+            qp["qpsol"] = "qrqp"
+            qp.pop("qpsol_options", None)
         functions.append(_wrap(tr, rti_step_function(tr, iterations=engine.iterations, reuse_hessian=engine.reuse_hessian, **qp), name))
         full = generated_nlp_backend()  # the cold start: a full SQP solve (IPOPT cannot be generated)
         functions.append(_wrap(tr, _solve_function(full, tr, {}, name + "_solve_inner"), name + "_solve"))

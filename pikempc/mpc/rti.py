@@ -104,7 +104,7 @@ class RealTimeIteration:
         if o["nu"][-1]:
             raise ValidationError(
                 f"qpsol: {self.qp.name!r} takes no controls on the last stage, but the exact-penalty rows of x_H add {o['nu'][-1]} "
-                "slacks there (state constraints are exact-penalty slacks by default); use another qpsol (the default 'qrqp') "
+                "slacks there (state constraints are exact-penalty slacks by default); use another qpsol (the default 'daqp') "
                 "or hard=True"
             )
         return {"N": o["N"], "nx": o["nx"], "nu": o["nu"], "ng": o["ng"]}
