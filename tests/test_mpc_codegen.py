@@ -56,7 +56,7 @@ def test_compile_auto_without_a_compiler_warns_and_runs_uncompiled(problem, monk
     monkeypatch.delenv(COMPILE_ENV, raising=False)  # (the suite's conftest sets it to 0)
     monkeypatch.setenv(COMPILER_ENV, "/nonexistent/cc")
     with pytest.warns(RuntimeWarning, match="no C compiler found.*runs uncompiled"):
-        ctrl = MPCController(problem, compile="auto")
+        ctrl = MPCController(problem, solver="rti", compile="auto")
     assert ctrl.compiler is None and ctrl.transcription.symbolic == "MX"
     assert ctrl.step(uc.X0, 0, uc.target(H)).info.status == "optimal"
 
@@ -64,15 +64,16 @@ def test_compile_auto_without_a_compiler_warns_and_runs_uncompiled(problem, monk
 @needs_compiler
 def test_the_default_compiles_once_per_structure_unless_disabled(problem, monkeypatch):
     monkeypatch.delenv(COMPILE_ENV, raising=False)
-    first = MPCController(problem)
+    first = MPCController(problem, solver="rti")
     assert first.compiler is not None and first._engine.compiled is not None
-    again = MPCController(problem)  # the same structure: the compiled code of the first
+    again = MPCController(problem, solver="rti")  # the same structure: the compiled code of the first
     assert again._engine.compiled is first._engine.compiled
+    assert MPCController(problem, solver="ipopt").compiler is None  # "auto" compiles the RTI only
     monkeypatch.setenv(COMPILE_ENV, "0")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert MPCController(problem).compiler is None
-    assert MPCController(problem, compile=True).compiler is not None  # explicit: compiles
+        assert MPCController(problem, solver="rti").compiler is None
+    assert MPCController(problem, solver="rti", compile=True).compiler is not None  # explicit: compiles
 
 
 def test_compile_rejects_other_values(problem):

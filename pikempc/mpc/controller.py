@@ -37,7 +37,10 @@ class MPCController(ControllerBase):
     ----------
     problem : MPCProblem
     solver : {"auto", "rti", "ipopt", "sqpmethod", "fatrop"}, default "auto"
-        ``"auto"``: ``"rti"``, or ``"ipopt"`` when the problem has state or chance constraints
+        ``"auto"``: ``"rti"``, or ``"ipopt"`` when the problem has an ``input_rate`` (on the
+        unicycle below with ``|du| <= (1, 15)``, 6 runs: RTI on daqp tracked 36 % worse over the
+        run and 29 % after its first 5 steps, on qrqp it matched IPOPT only through IPOPT
+        fallbacks in 19 of 360 steps) or state or chance constraints
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
         RTI violates hard state constraints and chance constraints that IPOPT keeps). Also with
         the default exact-penalty state constraints (always feasible): on
@@ -50,39 +53,37 @@ class MPCController(ControllerBase):
         on the two worst seeds; ``hard=True``: equal, through IPOPT fallbacks where the limit is active.)
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
-        ``qrqp``; ``"daqp"``, ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Hessian
-        (``hessian``: the Lagrangian's, default, or ``"gauss-newton"``) and linearised
-        constraints. A **cold start** (the first step of a run, every step with
-        ``warm_start=False``) is ``cold_iterations`` QPs (default 6) from the cold guess and zero
-        multipliers. **Fallback:** a step whose QP fails (and a cold start with
-        ``cold_iterations=0``) is a full solve of the ``fallback`` NLP backend (default IPOPT,
-        warm-started where it can be; the step's ``details["solver_fallback"]`` says so); if
-        that fails too, the failure rule below.
+        ``daqp``; ``"qrqp"``, ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Hessian
+        (``hessian``: the Lagrangian's, default, or ``"gauss-newton"``; with ``reuse_hessian``,
+        default, the step's first QP's for all of them) and linearised constraints. A **cold
+        start** (the first step of a run, every step with ``warm_start=False``) is
+        ``cold_iterations`` QPs (default 6) from the cold guess and zero multipliers.
+        **Fallback:** a step whose QP fails (and a cold start with ``cold_iterations=0``) is a
+        full solve of the ``fallback`` NLP backend (default IPOPT, warm-started where it can be;
+        the step's ``details["solver_fallback"]`` says so); if that fails too, the failure rule below.
         ``"ipopt"``, ``"sqpmethod"``: a full ``nlpsol`` solve per step. ``"fatrop"``: the
         structure-exploiting interior point on the NLP in stage order (:mod:`pikempc.mpc.stages`;
         not with ``input_rate``, whose rows couple stages).
 
         **The default** is the fastest configuration whose closed-loop tracking error stays
-        within 5 % of IPOPT's (problems without state or chance constraints), and whose SQP
-        iterations converge, measured by ``examples/benchmark_mpc.py`` (unicycle, M = 500,
-        H = 10, 10 runs of 60 steps, the same disturbance seeds for every solver, all in one
-        process, load average about 1 on 2 cores; error = the ratio of the mean tracking errors
-        to IPOPT's, over the whole run and after its first 5 steps). Median / p99 step time,
-        error ratios: IPOPT 7.7 / 37 ms, 1, 1; RTI compiled (the default with a C compiler)
-        **2.5 / 9.2 ms (p99 after the first step 3.6), 0.72, 0.95: 3.1x faster than IPOPT**;
-        uncompiled 4.1 / 11.4 ms, 0.75, 1.14. IPOPT's cold first solve of each run settles in a
-        worse local optimum of the first-step cost than the QPs from the action seed (cost 0.377
-        against 0.306), hence the lower whole-run ratios; with IPOPT cold starts
-        (``cold_iterations=0``) compiled RTI is 2.5 / 20 ms, 1.01, 1.07. Rejected (a run with 10
-        cold QPs): one QP per step 1.5 ms, 1.13, 4.4; two 2.7 ms, 0.75, 1.18; HPIPM 6.2 / 30 ms
-        with 55 failed QPs; daqp compiled 2.4 / 11 ms, 0.76, 1.26; the Gauss-Newton Hessian with
-        two QPs and ``convexify_margin=1e-3`` (compiled) **1.2 / 6.0 ms, 0.77, 1.31: 6.3x faster
-        than IPOPT**, but its iterations do not converge (:data:`pikempc.mpc.rti.HESSIANS`).
-        With an ``input_rate`` qrqp failed 4-11 of 360 QPs where daqp failed none.
+        within 5 % of IPOPT's and whose SQP iterations converge, measured by
+        ``examples/benchmark_mpc.py`` (unicycle, M = 500, H = 10, 10 runs of 60 steps, the same
+        disturbance seeds for every solver, all in one process, load average 0.9 on 2 cores;
+        error = the ratio of the mean tracking errors to IPOPT's over the whole run, and after
+        its first 5 steps). Median / p99 step, error ratios: IPOPT 8.3 / 41 ms, 1, 1; **RTI
+        compiled (the default with a C compiler) 2.0 / 7.7 ms, 0.74, 1.06: 4.1x faster than
+        IPOPT**; uncompiled 2.9 / 8.3 ms, 0.73, 0.95. IPOPT's cold first solve of each run
+        settles in a worse local optimum of the first-step cost than the QPs from the action seed
+        (0.377 against 0.306), hence the whole-run ratios below 1. Compiled variants: IPOPT cold
+        starts (``cold_iterations=0``) 2.0 / 21 ms, 1.02, 1.16; a fresh Hessian for every QP
+        2.5 / 7.6 ms, 0.73, 1.01; qrqp 2.1 / 6.6 ms, 0.74, 1.05; the Gauss-Newton Hessian with two
+        QPs and ``convexify_margin=1e-3`` **1.3 / 6.0 ms, 0.76, 1.24: 6.6x faster**, but its
+        iterations do not converge (:data:`pikempc.mpc.rti.HESSIANS`). Uncompiled: one QP per
+        step 1.7 ms, 1.19, 4.8; two 2.3 ms, 0.74, 1.12; HPIPM 4.9 / 44 ms with 68 failed QPs.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
-        keys ``iterations``, ``cold_iterations``, ``hessian``, ``qpsol``, ``qpsol_options``,
-        ``fallback``, ``fallback_options`` and ``convexify_margin`` (:data:`pikempc.mpc.engines.RTI_OPTIONS`).
+        keys ``iterations``, ``cold_iterations``, ``hessian``, ``reuse_hessian``, ``qpsol``,
+        ``qpsol_options``, ``fallback``, ``fallback_options`` and ``convexify_margin`` (:data:`pikempc.mpc.engines.RTI_OPTIONS`).
     warm_start : bool, default True
         Start each solve from the previous plan shifted by one step (its last input repeated,
         its last state extended by the mean prediction) and from its shifted multipliers.
@@ -107,17 +108,16 @@ class MPCController(ControllerBase):
         True: compile the NLP (on MX, as every controller builds it; the embedding's data are
         parameters) with the system C compiler (:mod:`pikempc.mpc.codegen`; ``$PIKEMPC_CC``, else
         ``gcc`` or ``cc``; a :class:`~pikempc.SolverError` without one): ``"rti"``'s warm step
-        becomes one compiled function of its QPs (on qrqp or daqp; its IPOPT fallback runs
+        becomes one compiled function of its QPs (on daqp or qrqp; its IPOPT fallback runs
         uncompiled), the nlpsol solvers JIT-compile their functions. ``"auto"``: compile the
         real-time iteration when a compiler is found (else warn and run uncompiled), leave the
-        nlpsol solvers uncompiled (their JIT is not cached and gained 1.3x); ``$PIKEMPC_COMPILE=0``
+        nlpsol solvers uncompiled (their JIT is not cached and gained 1.2-1.5x); ``$PIKEMPC_COMPILE=0``
         makes ``"auto"`` uncompiled. Compiling takes 2-4 s, once per process for each problem
         structure (horizon, costs, options, data capacity: the compiled code is cached by its
         source), and an embedding update does not recompile unless the data outgrow the NLP's
         capacity (:mod:`pikempc.embedding.data_parameters`). Measured by ``benchmark_mpc.py``
-        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 4.1 / 2.5 ms,
-        IPOPT 7.7 / 5.8, fatrop 17.4 / 10.7, sqpmethod 5.0 / 3.8; at M = 2000, H = 20 (``--grid``,
-        an earlier run on SX) RTI stepped in 39.6 / 13.2 ms.
+        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 2.9 / 2.0 ms,
+        IPOPT 8.3 / 6.6, fatrop 19.4 / 12.6, sqpmethod 5.7 / 4.6.
 
     Notes
     -----
@@ -164,7 +164,7 @@ class MPCController(ControllerBase):
         self.warm_start = bool(warm_start)
         nonlinear = bool(problem.state_constraints or problem.chance_constraints)
         #: The solver name in use (``"auto"`` resolved).
-        self.solver = default_mpc_solver(nonlinear) if solver == AUTO else str(solver)
+        self.solver = default_mpc_solver(nonlinear, problem.input_rate is not None) if solver == AUTO else str(solver)
         self._solver_options, self._warm_solver_options = dict(solver_options or {}), warm_solver_options
         self._actions = None if actions is None else ActionStarts(problem, actions)
         #: The C compiler's path when compiled, else None ("auto" compiles the real-time iteration only:
