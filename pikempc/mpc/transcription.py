@@ -109,8 +109,9 @@ class Transcription:
         self.H, self.n_x, self.n_u, self.n_r = H, n_x, n_u, n_r
         #: The embedded first-step state cost ``E[l(y, 0, r_0)]`` (None with a model as prediction).
         self.first_step = pred.embed(pb.stage_cost.state_part)
+        self.chance_distance: list[ca.Function] = [c.distance_function(n_x) for c in pb.chance_constraints]
         # the chance constraints' smoothed indicators, embedded (None for a model)
-        self._chance_costs = [pred.embed(c.smoothed_cost(c.distance_function(n_x))) for c in pb.chance_constraints]
+        self._chance_costs = [pred.embed(c.smoothed_cost(d)) for c, d in zip(pb.chance_constraints, self.chance_distance)]
         arrays = self.data_arrays()
         #: The embedding's data as parameters (:class:`~pikempc.embedding.data_parameters.DataParameters`; None with a
         #: model or a kernel without symbolic arrays, whose data are then constants).
@@ -213,10 +214,7 @@ class Transcription:
 
         # --- chance constraints
         first: list[Any] = []
-        self.chance_distance: list[ca.Function] = []
-        for i, (c, smoothed) in enumerate(zip(pb.chance_constraints, self._chance_costs)):
-            dist = c.distance_function(n_x)
-            self.chance_distance.append(dist)
+        for i, (c, dist, smoothed) in enumerate(zip(pb.chance_constraints, self.chance_distance, self._chance_costs)):
             if smoothed is not None:
                 mine = None if forms is None else subset(f"chance{i}", forms)
                 b = column(smoothed.weights()) if mine is None else mine.get("weights", ca.DM(0, 1))
