@@ -43,14 +43,11 @@ class MPCController(ControllerBase):
         fallbacks in 19 of 360 steps) or state or chance constraints
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
         RTI violates hard state constraints and chance constraints that IPOPT keeps). Also with
-        the default exact-penalty state constraints (always feasible): on
-        ``examples/cartpole_mpc.py`` (5 seeds, H = 10, ``|p| <= 0.5``, load average about 5 on
-        2 cores) RTI's stabilisation error was up to 30 % above IPOPT's with the true model
-        (5.42 against 4.18), the pole fell on one PIKE seed of five, and its median step was no
-        faster (12.7 against 12.8 ms with PIKE at M = 300, 5.9 against 2.0 ms with the true
-        model); fatrop gave IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models
-        but 17.6 against 12.8 ms with PIKE. (10 QPs per step: 4.35 and 4.36 against 4.00 and 4.18
-        on the two worst seeds; ``hard=True``: equal, through IPOPT fallbacks where the limit is active.)
+        the default exact-penalty state constraints: on ``examples/cartpole_mpc.py`` (5 seeds,
+        H = 10, ``|p| <= 0.5``, load average about 5) RTI's stabilisation error was up to 30 %
+        above IPOPT's with the true model (5.42 against 4.18), the pole fell on one PIKE seed of
+        five, at no gain in speed (12.7 against 12.8 ms with PIKE at M = 300); fatrop gave
+        IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models, 17.6 against 12.8 with PIKE.
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``daqp``; ``"qrqp"``, ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Hessian
@@ -80,6 +77,9 @@ class MPCController(ControllerBase):
         QPs and ``convexify_margin=1e-3`` **1.3 / 6.0 ms, 0.76, 1.24: 6.6x faster**, but its
         iterations do not converge (:data:`pikempc.mpc.rti.HESSIANS`). Uncompiled: one QP per
         step 1.7 ms, 1.19, 4.8; two 2.3 ms, 0.74, 1.12; HPIPM 4.9 / 44 ms with 68 failed QPs.
+        **Larger embeddings:** at M = 2000, H = 10 (``--grid``) compiled RTI stepped in 4.5 against
+        25 ms but tracked 27 % worse over the run, some runs far worse (five QPs per step or fresh
+        Hessians did not make it reliable): where tracking matters more, use ``solver="ipopt"``.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
         keys ``iterations``, ``cold_iterations``, ``hessian``, ``reuse_hessian``, ``qpsol``,
