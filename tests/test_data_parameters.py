@@ -9,6 +9,7 @@ import pytest
 import pikempc as pk
 from pikempc.base.symbolic_arrays import SymbolicArray
 from pikempc.embedding.data_parameters import GROWTH, HEADROOM, DataParameters
+from pikempc.mpc.codegen import find_compiler
 from pikempc.models import unicycle as uc
 
 KW = dict(kernel=pk.GaussianKernel(2.0), input_kernel=pk.GaussianKernel(10.0), regularization=1e-3)
@@ -158,3 +159,18 @@ def test_a_kernel_without_arrays_rebuilds_and_stays_right(data):
     fresh = _mpc(_emb(**kw).fit(X[:60], U[:60], Y[:60])).step(X_TEST, 0, np.tile(R_TEST, (4, 1)))
     np.testing.assert_allclose(a.info.predicted_inputs, fresh.info.predicted_inputs, rtol=1e-6, atol=1e-8)
     assert c.info.cost == pytest.approx(emb.embed(pk.TrackingCost([0, 1]))(X_TEST[None], c.u[None], R_TEST)[0], rel=1e-8)
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+def test_a_compiled_controller_takes_updates_without_recompiling(data):
+    X, U, Y = data.X, data.U, data.Y
+    emb = _emb(max_samples=60).fit(X[:60], U[:60], Y[:60])
+    problem = pk.MPCProblem(emb, horizon=4, stage_cost=pk.TrackingCost([0, 1]), input_box=uc.INPUT_BOX)
+    ctrl = pk.MPCController(problem, solver="rti", compile=True)
+    compiled = ctrl._engine.compiled
+    emb.update(X[60:80], U[60:80], Y[60:80])
+    ctrl.reset()
+    a = ctrl.step(X_TEST, 0, np.tile(R_TEST, (4, 1)))
+    assert ctrl.n_builds == 1 and ctrl._engine.compiled is compiled
+    b = pk.MPCController(pk.MPCProblem(emb, horizon=4, stage_cost=pk.TrackingCost([0, 1]), input_box=uc.INPUT_BOX), solver="rti", compile=False)
+    np.testing.assert_allclose(a.info.predicted_inputs, b.step(X_TEST, 0, np.tile(R_TEST, (4, 1))).info.predicted_inputs, atol=1e-6)
