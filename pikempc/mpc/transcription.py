@@ -70,8 +70,8 @@ class Transcription:
         calls of one MX function of dense matrix products (:meth:`PredictionModel.mean_step`),
         whose code stays small; :class:`~pikempc.MPCController` always builds on MX
         (``examples/benchmark_mpc.py``, unicycle, M = 500, H = 10: builds of 0.02-0.03 s, against
-        1.6-2.3 s on SX in an earlier run, and median steps of 3.98 ms for RTI and 7.56 ms for
-        IPOPT, against 4.95 and 13.95 ms).
+        1.6-2.3 s on SX in an earlier run, and uncompiled median steps of 3.98 ms for RTI (with
+        the former defaults: fresh Hessians, qrqp) and 7.56 ms for IPOPT, against 4.95 and 13.95 ms).
     grow_from : DataParameters, optional
         The data parameters of the NLP this one replaces because an update outgrew them: the
         capacities grow from theirs (:func:`~pikempc.embedding.data_parameters.grown`).
