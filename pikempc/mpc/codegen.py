@@ -1,8 +1,9 @@
 """Compiled MPC controllers and generated C code of one MPC step (issue 12, item 2).
 
 Both start from the NLP on **MX** symbols (:class:`~pikempc.mpc.Transcription` with
-``symbolic="MX"``): the embedding's samples stay dense constant matrices of matrix-vector
-products, so the generated C code is small and compiles in seconds. Measured at M = 500,
+``symbolic="MX"``): the embedding's samples stay dense matrices of matrix-vector products
+(parameters of the compiled functions, so that an update does not recompile; constants of the
+generated C), so the C code is small and compiles in seconds. Measured at M = 500,
 H = 10 on the unicycle: the RTI QP data (Hessian, gradient, Jacobian) of the SX NLP are 15 MB of
 C, 21 s to compile with ``-O0`` (slower than CasADi's virtual machine) and 89 s with ``-O1`` (1.3x
 faster than it); on MX 0.4 MB, 1.0 s with ``-O1``; the whole step of :func:`write_c` 0.7 MB,
