@@ -103,7 +103,8 @@ class BufferedFunction:
     Function's argument buffers, evaluates it and returns a copy of its first output, flat in
     CasADi's column-major order. This skips the DM conversions of an ordinary call (measured on a
     3 x 210 output: 19 us against 66 us): the hot path of the per-step batched model calls.
-    Pickles as its Function (the buffers are rebuilt).
+    Pickles as its Function (the buffers are rebuilt). Not thread-safe: the buffers are shared
+    (studies run one thread per worker process).
     """
 
     def __init__(self, function: ca.Function) -> None:

@@ -21,7 +21,7 @@ from ..base.symbolic_arrays import relabelled, subset
 from ..base.validation import as_int, check_kwargs_empty
 from ..blocks.spaces import InputBox
 from ..embedding import EmbeddedCost, KernelEmbedding
-from ..embedding.data_parameters import DataParameters
+from ..embedding.data_parameters import DataParameters, ParameterColumn
 from ..tools.costs import as_cost
 from .action_set import ActionSetController
 from .action_values import EmbeddedActionValues, as_actions
@@ -125,9 +125,9 @@ class ContinuousController(ControllerBase):
         ec.sync()
         arrays = self._data_arrays()
         self._data = None if arrays is None else DataParameters.for_embedding(arrays, ca.SX.sym, emb, grow_from)
-        self._data_values = np.zeros(0) if self._data is None else self._data.values(arrays)
         forms = None if self._data is None else self._data.symbols
         n_weights = ec.n_weights if self._data is None or not ec.n_weights else self._data.capacity["features"]
+        self._params = ParameterColumn(self.n_states + self.n_reference + n_weights, np.zeros(0) if self._data is None else self._data.values(arrays))
         x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u", self.n_inputs)
         reference, a = ca.SX.sym("reference", self.n_reference), ca.SX.sym("weights", n_weights)
         terms = emb.symbolic_terms(x, u, forms)
@@ -145,16 +145,16 @@ class ContinuousController(ControllerBase):
         if values is None:
             self._build_nlp(grow_from=self._data)
         else:
-            self._data_values, self._nlp_version = values, self.embedding.data_version_
+            self._params, self._nlp_version = ParameterColumn(self._params.n_head, values), self.embedding.data_version_
 
-    def _parameters(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    def _parameters(self, x: np.ndarray, reference: np.ndarray, weights: np.ndarray) -> ca.DM:
         if self._data is not None and weights.size:
             weights = self._data.padded(weights, "features")
-        return np.concatenate([x, reference, weights, self._data_values])
+        return self._params(np.concatenate([x, reference, weights]))
 
     def __getstate__(self) -> dict[str, Any]:
         # the built NLP (tens of MB of serialised CasADi Functions) is rebuilt on unpickling
-        return {k: v for k, v in vars(self).items() if k not in ("nlp", "_nlp_version", "_objective", "_data", "_data_values")}
+        return {k: v for k, v in vars(self).items() if k not in ("nlp", "_nlp_version", "_objective", "_data", "_params")}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         vars(self).update(state)

@@ -26,7 +26,7 @@ import numpy as np
 from ..base.casadi_bridge import BufferedFunction, to_dm, to_numpy
 from ..base.symbolic_arrays import SymbolicArray, relabelled, subset
 from ..control.solvers import NLP_SOLVERS, nlp_backend
-from ..embedding.data_parameters import DataParameters
+from ..embedding.data_parameters import DataParameters, ParameterColumn
 from .problem import MPCProblem
 
 __all__ = ["Transcription", "NLP_SOLVERS", "solver_options", "column"]
@@ -295,11 +295,12 @@ class Transcription:
         return True
 
     def _take_data(self, values: np.ndarray) -> None:
-        """The data's parameter values, and ``p``'s template holding them (converted to CasADi once, not per step:
-        measured, a NumPy array of 6000 entries takes 0.3 ms to convert, a copy of the template 0.01 ms)."""
-        #: The current values of :attr:`data` (the last entries of ``p``), flat.
-        self.data_values = values
-        self._p_template = column(np.concatenate([np.zeros(self.n_p - values.size), values]))
+        self._p = ParameterColumn(self.n_p - values.size, values)
+
+    @property
+    def data_values(self) -> np.ndarray:
+        """The current values of :attr:`data` (the last entries of ``p``), flat."""
+        return self._p.values
 
     def next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The prediction's mean next state (n_states,) of ``x`` (n_states,) and ``u`` (n_inputs,), on :attr:`data_values`."""
@@ -323,10 +324,7 @@ class Transcription:
             parts.append(self.padded_weights(weights))
         if self.n_change:
             parts += [np.zeros(self.n_u), [0.0]] if u_prev is None else [u_prev, [1.0]]
-        head = np.concatenate(parts)
-        p = ca.DM(self._p_template)
-        p[: head.size] = head
-        return p
+        return self._p(np.concatenate(parts))
 
     def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:
         """``w`` from inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks."""
