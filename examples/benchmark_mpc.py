@@ -2,7 +2,7 @@
 
 Every solver configuration (:data:`CONFIGURATIONS`: IPOPT, fatrop, sqpmethod, the real-time
 iteration with one, two or three (the default) QPs per step on daqp, its cold start by a full
-IPOPT solve instead of 6 QPs, a fresh Hessian for every QP, on qrqp and HPIPM, with the
+IPOPT solve instead of 6 QPs, the step's first Hessian reused, on qrqp and HPIPM, with the
 Gauss-Newton Hessian) runs the same
 closed-loop runs in one process, so their ratios are measured under the same load. Per
 configuration: build time, median / p90 / p99 / max step time (seconds of ``controller.step``,
@@ -12,7 +12,8 @@ the mean and median tracking error over the runs (the same disturbance seeds for
 the ratio of the mean to IPOPT's (the 5 % criterion of the default; the closed loop is
 sensitive, so single runs differ by 10-20 %), the same ratio without the first
 :data:`TRANSIENT_STEPS` steps (the cold start's transient dominates the sum) and the speed-up of
-the median step over IPOPT's. The machine's load average is stored: other
+the median step over IPOPT's. Beside them, PIKE's references: the default controller on the
+prior alone and on the oracle (the true model at its mean disturbance), the same runs. The machine's load average is stored: other
 processes on the 2 cores inflate the times.
 
 Compiled variants (suffix ``_c``, ``MPCController(..., compile=True)``; skipped without a C
@@ -55,10 +56,10 @@ CONFIGURATIONS = {
     "sqpmethod_c": ("sqpmethod", None, True),
     "rti1": ("rti", {"iterations": 1}, False),
     "rti2": ("rti", {"iterations": 2}, False),
-    "rti": ("rti", None, False),  # three QPs per step (exact Hessian, reused in a step; daqp), cold starts by 6 QPs
+    "rti": ("rti", None, False),  # three QPs per step (exact Hessian, daqp), cold starts by 6 QPs
     "rti_c": ("rti", None, True),  # the default where a C compiler is found (compile="auto")
     "rti_ipopt_cold_c": ("rti", {"cold_iterations": 0}, True),  # cold starts by a full IPOPT solve
-    "rti_fresh_hessians_c": ("rti", {"reuse_hessian": False}, True),
+    "rti_reuse_hessian_c": ("rti", {"reuse_hessian": True}, True),
     "rti_qrqp_c": ("rti", {"qpsol": "qrqp"}, True),
     "rti_gn_c": ("rti", {"hessian": "gauss-newton", "iterations": 2, "convexify_margin": 1e-3}, True),
     "rti_hpipm": ("rti", {"qpsol": "hpipm"}, False),
@@ -77,7 +78,9 @@ def stage_cost(x, u, r):
 def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str]) -> dict:
     data = uc.sample_data(M, rng=seed)
     t0 = time.perf_counter()
-    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization=1e-3).fit(data.X, data.U, data.Y)
+    # lambda by leave-one-out, as examples/unicycle_mpc.py: with the fixed 1e-3 of SOCKS's workload
+    # this embedding tracked worse than its prior (E 0.43 against 0.30 with the default controller)
+    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo").fit(data.X, data.U, data.Y)
     fit_time = time.perf_counter() - t0
     problem = pk.MPCProblem(emb, horizon=H, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
     controllers, build = {}, {}
@@ -139,6 +142,25 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
         if compiled and name in ("rti_qrqp_c", "sqpmethod_c"):  # the generated C solves its QPs with qrqp: against a qrqp controller
             s["generated_c"] = generated_c(controllers[name], min(n_steps, 30), seed)
     out["times"] = {name: np.concatenate(log[name]["times"]).tolist() for name in names}
+    out["reference_models"] = reference_models(H, n_steps, seed, repeats)
+    return out
+
+
+def reference_models(H: int, n_steps: int, seed: int, repeats: int) -> dict:
+    """PIKE's references: the default MPC controller on the prior alone and on the oracle (the true
+    model at its mean disturbance), the same runs and seeds, their mean tracking errors (whole run
+    and after the transient)."""
+    out = {}
+    for label, model in (("prior", uc.prior_model()), ("oracle", uc.mean_model())):
+        problem = pk.MPCProblem(model, horizon=H, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
+        ctrl = pk.MPCController(problem, actions=uc.action_set())
+        runs = [pk.simulate(uc.true_model(), ctrl, uc.X0, n_steps, reference=uc.target(n_steps), disturbance=uc.disturbance, rng=seed + 100 + r)
+                for r in range(repeats)]
+        errors = [res.tracking_errors((0, 1)) for res in runs]
+        out[label] = {"solver": ctrl.solver, "compiled": ctrl.compiler is not None,
+                      "tracking_error_mean": float(np.mean([e.sum() for e in errors])),
+                      "tracking_error_after_transient_mean": float(np.mean([e[TRANSIENT_STEPS:].sum() for e in errors])),
+                      "median_step_s": float(np.median(np.concatenate([res.step_times for res in runs])))}
     return out
 
 
@@ -186,6 +208,9 @@ def print_table(result: dict) -> None:
               f"{s.get('tracking_error_vs_ipopt', float('nan')):>9.3f} {s.get('tracking_error_median_vs_ipopt', float('nan')):>9.3f} "
               f"{s.get('tracking_error_after_transient_vs_ipopt', float('nan')):>7.3f} "
               f"{s.get('speedup_vs_ipopt', float('nan')):>9.1f} {s.get('speedup_vs_uncompiled', float('nan')):>9.1f}")
+    for label, r in result["reference_models"].items():
+        print(f"  PIKE's reference, the default controller on the {label} model: tracking error {r['tracking_error_mean']:.4f} "
+              f"({r['tracking_error_after_transient_mean']:.4f} after the first {TRANSIENT_STEPS} steps), median step {r['median_step_s'] * 1e3:.2f} ms")
     for name, s in result["solvers"].items():
         g = s.get("generated_c")
         if g:

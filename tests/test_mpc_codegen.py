@@ -82,10 +82,10 @@ def test_compile_rejects_other_values(problem):
 
 
 @needs_compiler
-@pytest.mark.parametrize("solver, options", [("rti", {"qpsol": "daqp"}), ("rti", {"reuse_hessian": False}), ("sqpmethod", None)])
+@pytest.mark.parametrize("solver, options", [("rti", None), ("rti", {"qpsol": "qrqp"}), ("sqpmethod", None)])
 def test_compiled_controller_takes_the_uncompiled_steps(problem, solver, options):
-    # (qrqp fails on some QPs of this rate-limited problem where NumPy's and CasADi's eigenvalue
-    # clipping round differently, so with the Hessian reused its cold start falls back only uncompiled)
+    # (with reuse_hessian=True qrqp fails on a QP of this rate-limited problem where NumPy's and
+    # CasADi's eigenvalue clipping round differently: its cold start then falls back only uncompiled)
     plain = _run(MPCController(problem, solver=solver, solver_options=options))
     ctrl = MPCController(problem, solver=solver, solver_options=options, compile=True)
     assert ctrl.compiler is not None and ctrl.transcription.symbolic == "MX"

@@ -317,7 +317,8 @@ class RTIScheme:
         QP steps of a cold start (no previous solution) from zero multipliers; 0: a full solve of
         the fallback NLP backend.
     reuse_hessian : bool
-        The later QPs of a step (of each ``iterations`` QPs) reuse its first QP's Hessian.
+        The later QPs of a step (of each ``iterations`` QPs) reuse its first QP's Hessian (off by
+        default: measured, PIKE then tracked worse than its prior, see :class:`~pikempc.MPCController`).
     """
 
     name: str = "rti"
@@ -327,7 +328,7 @@ class RTIScheme:
     iterations: int = 3
     hessian: str = "exact"
     cold_iterations: int = 6
-    reuse_hessian: bool = True
+    reuse_hessian: bool = False
 
 
 _RTI = RTIScheme()

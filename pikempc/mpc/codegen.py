@@ -135,7 +135,7 @@ RTI_OUTPUTS = ("x", "lam_x", "lam_g")
 
 def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: str = "qrqp",
                       qpsol_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7, hessian: str = "exact",
-                      reuse_hessian: bool = True, name: str = "rti_step") -> ca.Function:
+                      reuse_hessian: bool = False, name: str = "rti_step") -> ca.Function:
     """``iterations`` real-time-iteration QPs from ``(x0, lam_g0)`` as one MX Function.
 
     Each iteration is the QP of :class:`~pikempc.mpc.rti.RealTimeIteration` (the same Hessian
