@@ -113,7 +113,7 @@ def test_rti_options_reach_the_lq_optimum(options):
 
 def test_auto_is_rti_without_and_ipopt_with_state_constraints():
     assert MPCController(lq_problem()).solver == "rti"
-    assert MPCController(lq_problem(input_rate=[0.5])).solver == "ipopt"  # rate limits too (measured, see MPCController)
+    assert MPCController(lq_problem(input_rate=[0.5])).solver == "rti"  # rate limits keep it (measured, see MPCController)
     for hard in (False, True):  # exact-penalty (default) or strict: both keep IPOPT (measured on the cart-pole)
         constrained = lq_problem(state_constraints=[state_box([-5.0, -5.0], [5.0, 5.0], hard=hard)])
         assert MPCController(constrained).solver == "ipopt"

@@ -341,13 +341,12 @@ MPC_SOLVERS: tuple[str, ...] = NLP_SOLVERS + tuple(_MPC_NLP) + (_RTI.name,)
 AUTO = "auto"
 
 
-def default_mpc_solver(nonlinear_inequalities: bool, rate_limits: bool = False) -> str:
+def default_mpc_solver(nonlinear_inequalities: bool) -> str:
     """``"auto"`` resolved: IPOPT when the problem has nonlinear inequality rows (state or chance
     constraints, hard or exact-penalty: a fixed number of SQP steps does not make them hold, and
-    on the cart-pole RTI with exact-penalty slacks tracked up to 30 % worse at no gain in speed)
-    or input rate limits (RTI tracked 29-36 % worse on the unicycle), else the RTI; see
-    :class:`~pikempc.mpc.MPCController`."""
-    return _NLP["ipopt"].name if nonlinear_inequalities or rate_limits else _RTI.name
+    on the cart-pole RTI with exact-penalty slacks tracked up to 30 % worse at no gain in speed;
+    see :class:`~pikempc.mpc.MPCController`), else the RTI."""
+    return _NLP["ipopt"].name if nonlinear_inequalities else _RTI.name
 
 
 def mpc_backend(name: str) -> NLPBackend | RTIScheme:

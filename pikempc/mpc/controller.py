@@ -37,10 +37,9 @@ class MPCController(ControllerBase):
     ----------
     problem : MPCProblem
     solver : {"auto", "rti", "ipopt", "sqpmethod", "fatrop"}, default "auto"
-        ``"auto"``: ``"rti"``, or ``"ipopt"`` when the problem has an ``input_rate`` (on the
-        unicycle below with ``|du| <= (1, 15)``, 6 runs: RTI on daqp tracked 36 % worse over the
-        run and 29 % after its first 5 steps, on qrqp it matched IPOPT only through IPOPT
-        fallbacks in 19 of 360 steps) or state or chance constraints
+        ``"auto"``: ``"rti"`` (also with an ``input_rate``: on the unicycle below with
+        ``|du| <= (1, 15)``, 6 runs, RTI tracked within 1 % of IPOPT, with no failed QP on daqp
+        and 9 IPOPT fallbacks in 360 steps on qrqp), or ``"ipopt"`` when the problem has state or chance constraints
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
         RTI violates hard state constraints and chance constraints that IPOPT keeps). Also with
         the default exact-penalty state constraints: on ``examples/cartpole_mpc.py`` (5 seeds,
@@ -51,8 +50,8 @@ class MPCController(ControllerBase):
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``daqp``; ``"qrqp"``, ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Hessian
-        (``hessian``: the Lagrangian's, default, or ``"gauss-newton"``; with ``reuse_hessian``,
-        default, the step's first QP's for all of them) and linearised constraints. A **cold
+        (``hessian``: the Lagrangian's, default, or ``"gauss-newton"``; with ``reuse_hessian``
+        the step's first QP's for all of them) and linearised constraints. A **cold
         start** (the first step of a run, every step with ``warm_start=False``) is
         ``cold_iterations`` QPs (default 6) from the cold guess and zero multipliers.
         **Fallback:** a step whose QP fails (and a cold start with ``cold_iterations=0``) is a
@@ -63,23 +62,23 @@ class MPCController(ControllerBase):
         not with ``input_rate``, whose rows couple stages).
 
         **The default** is the fastest configuration whose closed-loop tracking error stays
-        within 5 % of IPOPT's and whose SQP iterations converge, measured by
-        ``examples/benchmark_mpc.py`` (unicycle, M = 500, H = 10, 10 runs of 60 steps, the same
-        disturbance seeds for every solver, all in one process, load average 0.9 on 2 cores;
-        error = the ratio of the mean tracking errors to IPOPT's over the whole run, and after
-        its first 5 steps). Median / p99 step, error ratios: IPOPT 8.3 / 41 ms, 1, 1; **RTI
-        compiled (the default with a C compiler) 2.0 / 7.7 ms, 0.74, 1.06: 4.1x faster than
-        IPOPT**; uncompiled 2.9 / 8.3 ms, 0.73, 0.95. IPOPT's cold first solve of each run
-        settles in a worse local optimum of the first-step cost than the QPs from the action seed
-        (0.377 against 0.306), hence the whole-run ratios below 1. Compiled variants: IPOPT cold
-        starts (``cold_iterations=0``) 2.0 / 21 ms, 1.02, 1.16; a fresh Hessian for every QP
-        2.5 / 7.6 ms, 0.73, 1.01; qrqp 2.1 / 6.6 ms, 0.74, 1.05; the Gauss-Newton Hessian with two
-        QPs and ``convexify_margin=1e-3`` **1.3 / 6.0 ms, 0.76, 1.24: 6.6x faster**, but its
-        iterations do not converge (:data:`pikempc.mpc.rti.HESSIANS`). Uncompiled: one QP per
-        step 1.7 ms, 1.19, 4.8; two 2.3 ms, 0.74, 1.12; HPIPM 4.9 / 44 ms with 68 failed QPs.
-        **Larger embeddings:** at M = 2000, H = 10 (``--grid``) compiled RTI stepped in 4.5 against
-        25 ms but tracked 27 % worse over the run, some runs far worse (five QPs per step or fresh
-        Hessians did not make it reliable): where tracking matters more, use ``solver="ipopt"``.
+        within 5 % of IPOPT's, whose SQP iterations converge and with which PIKE beats its prior,
+        measured by ``examples/benchmark_mpc.py`` (unicycle, PIKE at M = 500 with lambda by
+        leave-one-out, H = 10, 10 runs of 60 steps, the same disturbance seeds for every solver,
+        all in one process, load average about 1 on 2 cores; error = the ratio of the mean
+        tracking errors to IPOPT's over the whole run, and after its first 5 steps). Median / p99
+        step, error ratios: IPOPT 6.5 / 37 ms, 1, 1 (E = 0.291); **RTI compiled (the default with
+        a C compiler) 2.4 / 8.4 ms, 1.00, 1.03 (E = 0.292): 2.7x faster than IPOPT**; uncompiled
+        4.1 / 10.5 ms, 1.00, 1.01. The same default controller on the prior alone gives
+        E = 0.297, on the oracle 0.276. Compiled variants: the Hessian reused
+        (``reuse_hessian=True``) 1.9 / 6.2 ms but E = 0.300, worse than the prior; IPOPT cold
+        starts (``cold_iterations=0``) 2.4 / 33 ms; qrqp 2.4 / 7.8 ms, 1.00 (9 IPOPT fallbacks in
+        360 steps with an ``input_rate``, daqp none); the Gauss-Newton Hessian with two QPs and
+        ``convexify_margin=1e-3`` 1.2 / 5.7 ms (5.5x) but E = 0.316 and its iterations do not
+        converge (:data:`pikempc.mpc.rti.HESSIANS`). Uncompiled: one QP per step 1.6 ms, 1.02,
+        1.13; two 2.8 ms, 1.02, 1.10; HPIPM 6.3 / 35 ms with 39 failed QPs. On the grid
+        (``--grid``, the Hessian then reused) RTI was 2.9-4.5x faster than IPOPT at M = 500 and
+        2000, H = 5 to 20, within 4 % of its whole-run error or better.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
         keys ``iterations``, ``cold_iterations``, ``hessian``, ``reuse_hessian``, ``qpsol``,
@@ -116,8 +115,8 @@ class MPCController(ControllerBase):
         structure (horizon, costs, options, data capacity: the compiled code is cached by its
         source), and an embedding update does not recompile unless the data outgrow the NLP's
         capacity (:mod:`pikempc.embedding.data_parameters`). Measured by ``benchmark_mpc.py``
-        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 2.9 / 2.0 ms,
-        IPOPT 8.3 / 6.6, fatrop 19.4 / 12.6, sqpmethod 5.7 / 4.6.
+        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 4.1 / 2.4 ms,
+        IPOPT 6.5 / 5.1, fatrop 14.6 / 9.4, sqpmethod 4.1 / 3.1.
 
     Notes
     -----
@@ -164,7 +163,7 @@ class MPCController(ControllerBase):
         self.warm_start = bool(warm_start)
         nonlinear = bool(problem.state_constraints or problem.chance_constraints)
         #: The solver name in use (``"auto"`` resolved).
-        self.solver = default_mpc_solver(nonlinear, problem.input_rate is not None) if solver == AUTO else str(solver)
+        self.solver = default_mpc_solver(nonlinear) if solver == AUTO else str(solver)
         self._solver_options, self._warm_solver_options = dict(solver_options or {}), warm_solver_options
         self._actions = None if actions is None else ActionStarts(problem, actions)
         #: The C compiler's path when compiled, else None ("auto" compiles the real-time iteration only:

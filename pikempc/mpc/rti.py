@@ -34,11 +34,12 @@ __all__ = ["RealTimeIteration", "HESSIANS"]
 #: The QP Hessians: ``"exact"``, the Lagrangian's; ``"gauss-newton"``, the objective's alone (the
 #: dynamics' and constraints' curvature dropped: with stage costs quadratic in the states and inputs,
 #: the Gauss-Newton Hessian of multiple shooting), which costs one stage's second derivatives of the
-#: embedding instead of H. Measured (unicycle, PIKE at M = 500, H = 10, a cold start from the
-#: action seed): the exact Hessian's iterations converge (dynamics residual 3e-5 after 10 QPs, 3e-10
+#: embedding instead of H. Measured (unicycle, PIKE at M = 500 with lambda = 1e-3, H = 10, a cold
+#: start from the action seed): the exact Hessian's iterations converge (dynamics residual 3e-5 after 10 QPs, 3e-10
 #: after 20), the Gauss-Newton ones do not (1e-2 after 40, for margins 1e-5 to 1e-3), while a
-#: Gauss-Newton QP costs about 0.7 of an exact one; in closed loop they tracked 18-31 % worse than
-#: IPOPT after the first 5 steps (``examples/benchmark_mpc.py``).
+#: Gauss-Newton QP costs about 0.7 of an exact one; in closed loop (``examples/benchmark_mpc.py``)
+#: they tracked 18-31 % worse than IPOPT after the first 5 steps with lambda = 1e-3, and 43 % worse
+#: with lambda by leave-one-out, where PIKE's exact-Hessian RTI beats its prior and this does not.
 HESSIANS = ("exact", "gauss-newton")
 
 

@@ -16,7 +16,8 @@ Speed benchmarks
 * ``examples/benchmark_mpc.py``: the H = 10 MPC step time per solver (IPOPT, fatrop, sqpmethod,
   the real-time iteration with one to three QPs, on daqp, qrqp and HPIPM, compiled or not, with
   IPOPT or QP cold starts, with the exact or the Gauss-Newton Hessian), with the tracking error of
-  each (``benchmark_mpc.json``; ``--grid``: M in {500, 2000} x H in {5, 10, 20} and a figure).
+  each beside the prior's and the oracle's (``benchmark_mpc.json``; ``--grid``: M in {500, 2000}
+  x H in {5, 10, 20} and a figure).
 * ``examples/benchmark_f16.py``: batched F-16 closed-loop simulation, 500 × 1500 steps
   (``--quick``: 50 × 300; ``benchmark_f16.json``).
 * ``examples/benchmark_updates.py``: the MPC's and the continuous controller's step before and
@@ -33,8 +34,8 @@ Speed benchmarks
 **Measured** (quiet 2-core machine, from the README): fit at M = 5000 in 0.6 s against 0.65 s
 for a bare ``cho_factor``; action-set step 0.12 ms (M = 500, P = 210); continuous-input step
 2.6 ms (IPOPT) or 1.0 ms (``sqpmethod``); MPC step (H = 10, M = 500) 19 ms with IPOPT on the SX
-NLP the controllers built before, on MX 8.3 ms with IPOPT and 2.0 ms with the default, compiled
-RTI (2.9 ms uncompiled); 1000
+NLP the controllers built before, on MX 6.5 ms with IPOPT and 2.4 ms with the default, compiled
+RTI (4.1 ms uncompiled); 1000
 F-16 closed-loop trajectories of 1500 steps in 6.5 s.
 """
 
