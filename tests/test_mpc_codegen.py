@@ -67,7 +67,7 @@ def test_the_default_compiles_once_per_structure_unless_disabled(problem, monkey
     first = MPCController(problem, solver="rti")
     assert first.compiler is not None and first._engine.compiled is not None
     again = MPCController(problem, solver="rti")  # the same structure: the compiled code of the first
-    assert again._engine.compiled is first._engine.compiled
+    assert again._engine.compiled.function is first._engine.compiled.function
     assert MPCController(problem, solver="ipopt").compiler is None  # "auto" compiles the RTI only
     monkeypatch.setenv(COMPILE_ENV, "0")
     with warnings.catch_warnings():

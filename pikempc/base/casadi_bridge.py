@@ -101,7 +101,8 @@ class BufferedFunction:
 
     ``buffered(a, b, ...)`` copies the inputs (array_like of each input's size) into the
     Function's argument buffers, evaluates it and returns a copy of its first output, flat in
-    CasADi's column-major order. This skips the DM conversions of an ordinary call (measured on a
+    CasADi's column-major order (:meth:`all_outputs`: of every output); a failed evaluation (a
+    nonzero return, e.g. a compiled QP that fails) raises ``RuntimeError``. This skips the DM conversions of an ordinary call (measured on a
     3 x 210 output: 19 us against 66 us): the hot path of the per-step batched model calls.
     Pickles as its Function (the buffers are rebuilt). Not thread-safe: the buffers are shared
     (studies run one thread per worker process).
@@ -115,10 +116,12 @@ class BufferedFunction:
         f = self.function
         self._buffer, self._trigger = f.buffer()
         self._args = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
-        self._out = np.zeros(f.numel_out(0))
+        self._outs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
+        self._out = self._outs[0]
         for i, arg in enumerate(self._args):
             self._buffer.set_arg(i, memoryview(arg))
-        self._buffer.set_res(0, memoryview(self._out))
+        for i, out in enumerate(self._outs):
+            self._buffer.set_res(i, memoryview(out))
 
     def __getstate__(self) -> dict[str, Any]:
         return {"function": self.function}
@@ -128,7 +131,17 @@ class BufferedFunction:
         self._setup()
 
     def __call__(self, *args: Any) -> np.ndarray:
+        self._evaluate(args)
+        return self._out.copy()
+
+    def all_outputs(self, *args: Any) -> tuple[np.ndarray, ...]:
+        """Like calling it, but a copy of every output (flat, column-major), in order."""
+        self._evaluate(args)
+        return tuple(out.copy() for out in self._outs)
+
+    def _evaluate(self, args: tuple[Any, ...]) -> None:
         for buffer, value in zip(self._args, args):
             buffer[:] = np.ravel(value)
         self._trigger()
-        return self._out.copy()
+        if self._buffer.ret() != 0:
+            raise RuntimeError(f"{self.function.name()}: evaluation failed")

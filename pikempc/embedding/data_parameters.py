@@ -162,4 +162,13 @@ class ParameterColumn:
         p = ca.DM(self._template)
         if self.n_head:
             p[: self.n_head] = head
+        self._last = (p, np.array(head, dtype=np.float64))
         return p
+
+    def array(self, p: ca.DM) -> np.ndarray:
+        """``p`` as a flat NumPy array: for the column of the last call from its head and the
+        values (converting a CasADi column of 6000 entries to NumPy takes 0.2 ms), else converted."""
+        last = getattr(self, "_last", None)
+        if last is not None and last[0] is p:
+            return np.concatenate([last[1], self.values])
+        return np.asarray(p, dtype=np.float64).ravel()

@@ -10,8 +10,8 @@ faster than it); on MX 0.4 MB, 1.0 s with ``-O1``; the whole step of :func:`writ
 generated and compiled with ``-O2`` in 3.8 to 5.4 s (two runs).
 
 * :func:`rti_step_function`: ``iterations`` real-time-iteration QPs as **one** CasADi Function
-  (QP data, :func:`casadi.convexify` of the same diagonal blocks as
-  :class:`~pikempc.mpc.rti.RealTimeIteration`, qrqp, full step), so a compiled controller makes
+  (QP data, the eigenvalues of the same diagonal blocks as
+  :class:`~pikempc.mpc.rti.RealTimeIteration` clipped by :func:`~pikempc.mpc.convexify.clip_diagonal_blocks`, the QP, full step), so a compiled controller makes
   one call per step instead of three QP calls and NumPy work between them.
 * :func:`compile_function`: generate a Function's C code, compile it with the system C compiler
   (:func:`find_compiler`, ``$PIKEMPC_CC``, default ``gcc`` then ``cc``; flags
@@ -40,6 +40,7 @@ import numpy as np
 
 from ..base.errors import SolverError, ValidationError
 from ..control.solvers import NLPBackend, RTIScheme, generated_nlp_backend, mpc_backend, qp_backend
+from .convexify import clip_diagonal_blocks
 from .rti import RealTimeIteration
 from .transcription import Transcription
 
@@ -122,12 +123,6 @@ def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, 
     return loaded, time.perf_counter() - start
 
 
-#: Iteration limit of :func:`casadi.convexify`'s eigenvalue computation in the compiled RTI step. CasADi's
-#: default 200 fails now and then on the 5 x 5 stage blocks of the unicycle where NumPy's ``eigh``
-#: (the uncompiled RTI) does not: measured at M = 500, H = 20, 18 of 120 warm steps fell back to
-#: IPOPT with 200 and with 1000, none with this limit (one failing block needed 10 000).
-CONVEXIFY_MAX_ITER = 100_000
-
 #: Inputs and outputs of :func:`rti_step_function`: the nlpsol names.
 RTI_INPUTS = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_g0")
 RTI_OUTPUTS = ("x", "lam_x", "lam_g")
@@ -156,7 +151,7 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
     for i in range(iterations):
         if i == 0 or not reuse_hessian:
             H, grad, A, g = rti.data(w, args["p"], lam)
-            H = ca.convexify(ca.project(H, rti.h_sparsity), {"strategy": "eigen-clip", "margin": rti.margin, "max_iter_eig": CONVEXIFY_MAX_ITER})
+            H = clip_diagonal_blocks(H, rti.blocks, rti.margin)
         else:
             grad, A, g = rti.first_order(w, args["p"])
         sol = rti.solver(h=H, g=grad, a=A, lba=args["lbg"] - g, uba=args["ubg"] - g, lbx=args["lbx"] - w, ubx=args["ubx"] - w)

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base.casadi_bridge import BufferedFunction
 from ..base.errors import ValidationError
 from ..base.validation import as_int
 from ..control.solvers import NLPBackend, RTIScheme, SolverOutcome, compiled_nlp_options, mpc_backend, qp_backend
@@ -99,14 +100,17 @@ class RTIEngine:
         #: QP steps of a cold start from zero multipliers (0: the fallback's full solve).
         self.cold_iterations = as_int(options.get("cold_iterations", scheme.cold_iterations), "solver_options['cold_iterations']", minimum=0)
         self.n_g = transcription.n_g
-        #: The compiled warm step (None uncompiled) and the seconds its compilation took.
+        #: The compiled warm step (a :class:`~pikempc.base.casadi_bridge.BufferedFunction`; None uncompiled)
+        #: and the seconds its compilation took.
         self.compiled, self.compile_time = None, 0.0
         if compiler is None:
             self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"],
                                                hessian=qp["hessian"])
         else:
             step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, reuse_hessian=self.reuse_hessian, **qp)
-            self.compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link)
+            compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link)
+            self.compiled = BufferedFunction(compiled)
+        self._p_array = transcription.parameter_array
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
         """``iterations`` QP steps from ``x0`` when multipliers are given, else ``cold_iterations`` from
@@ -140,7 +144,7 @@ class RTIEngine:
     def _compiled_step(self, **args: np.ndarray) -> SolverOutcome:
         """The compiled QPs (a failed QP raises there); not finite counts as failed."""
         try:
-            x, lam_x, lam_g = (v.full().ravel() for v in self.compiled(*(column(args[k]) for k in RTI_INPUTS)))
+            x, lam_x, lam_g = self.compiled.all_outputs(*(self._p_array(args[k]) if k == "p" else args[k] for k in RTI_INPUTS))
         except RuntimeError as exc:
             return SolverOutcome(False, f"compiled QP failed: {str(exc).splitlines()[0]}", 0)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lam_g))):

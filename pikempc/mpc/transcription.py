@@ -250,6 +250,7 @@ class Transcription:
         self.ubg = np.concatenate(lay.ubg) if lay.ubg else np.zeros(0)
         g_all = ca.vertcat(*g)
         self.objective = ca.Function("mpc_objective", [w, p], [f], ["w", "p"], ["f"])
+        self._objective = BufferedFunction(self.objective)
         #: ``(w, p) -> J0``: the first-step (embedded) cost of a plan.
         self.first_cost = ca.Function("mpc_first_cost", [w, p], [f_first], ["w", "p"], ["J0"])
         self.constraints = ca.Function("mpc_constraints", [w, p], [g_all], ["w", "p"], ["g"])
@@ -326,6 +327,10 @@ class Transcription:
             parts += [np.zeros(self.n_u), [0.0]] if u_prev is None else [u_prev, [1.0]]
         return self._p(np.concatenate(parts))
 
+    def parameter_array(self, p: ca.DM) -> np.ndarray:
+        """``p`` of :meth:`parameters` as a flat NumPy array (cheaply for the column of its last call)."""
+        return self._p.array(p)
+
     def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:
         """``w`` from inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks."""
         n_s = self.slack_index.stop - self.slack_index.start
@@ -351,7 +356,7 @@ class Transcription:
 
     def cost(self, w: np.ndarray, p: np.ndarray) -> float:
         """The objective of a plan ``w`` at parameters ``p`` (numeric)."""
-        return float(to_numpy(self.objective(column(w), column(p))).item())
+        return float(self._objective(w, self.parameter_array(p))[0])
 
     def first_step_cost(self, w: np.ndarray, p: np.ndarray) -> float:
         """The first-step (embedded) cost of a plan ``w`` at parameters ``p`` (numeric)."""
