@@ -1,7 +1,7 @@
 """Benchmark: the H-step MPC step time per solver, compiled or not, on the unicycle tracking problem.
 
 Every solver configuration (:data:`CONFIGURATIONS`: IPOPT, fatrop, sqpmethod, the real-time
-iteration with one, two or three (the default) QPs per step on daqp, its cold start by a full
+iteration with one, two or three (the default) QPs per step on daqp, compiled or not, its cold start by a full
 IPOPT solve instead of 6 QPs, the step's first Hessian reused, on qrqp and HPIPM, with the
 Gauss-Newton Hessian) runs the same
 closed-loop runs in one process, so their ratios are measured under the same load. Per
@@ -56,6 +56,8 @@ CONFIGURATIONS = {
     "sqpmethod_c": ("sqpmethod", None, True),
     "rti1": ("rti", {"iterations": 1}, False),
     "rti2": ("rti", {"iterations": 2}, False),
+    "rti1_c": ("rti", {"iterations": 1}, True),
+    "rti2_c": ("rti", {"iterations": 2}, True),
     "rti": ("rti", None, False),  # three QPs per step (exact Hessian, daqp), cold starts by 6 QPs
     "rti_c": ("rti", None, True),  # the default where a C compiler is found (compile="auto")
     "rti_ipopt_cold_c": ("rti", {"cold_iterations": 0}, True),  # cold starts by a full IPOPT solve
@@ -65,7 +67,7 @@ CONFIGURATIONS = {
     "rti_hpipm": ("rti", {"qpsol": "hpipm"}, False),
 }
 #: the grid's configurations (--grid): each solver's default form, compiled and not
-GRID_CONFIGURATIONS = ("ipopt", "ipopt_c", "rti", "rti_c", "sqpmethod_c")
+GRID_CONFIGURATIONS = ("ipopt", "ipopt_c", "rti", "rti_c", "rti2_c", "sqpmethod_c")
 #: the tracking error is also reported without the first steps (the cold start's transient dominates the sum)
 TRANSIENT_STEPS = 5
 

@@ -19,6 +19,8 @@ O(log M) times.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import math
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -32,7 +34,7 @@ from .fallback import AUTO_MAX_RANK
 if TYPE_CHECKING:  # pragma: no cover
     from .estimator import KernelEmbedding
 
-__all__ = ["DataParameters", "ParameterColumn", "capacity_bounds", "grown", "GROWTH", "HEADROOM"]
+__all__ = ["DataParameters", "ParameterColumn", "StepParameters", "capacity_bounds", "grown", "GROWTH", "HEADROOM"]
 
 #: A rebuilt axis has room for this many times its size (plus :data:`HEADROOM`).
 GROWTH = 1.25
@@ -159,16 +161,35 @@ class ParameterColumn:
 
     def __call__(self, head: np.ndarray) -> ca.DM:
         """The column with the per-step entries ``head`` (n_head,) ahead of the data's values."""
+        return self.step(head).dm
+
+    def step(self, head: np.ndarray) -> "StepParameters":
+        """The column with the per-step entries ``head`` (n_head,), built in the form asked of it."""
+        return StepParameters(self, np.array(head, dtype=np.float64).ravel())
+
+    def dm(self, head: np.ndarray) -> ca.DM:
         p = ca.DM(self._template)
         if self.n_head:
             p[: self.n_head] = head
-        self._last = (p, np.array(head, dtype=np.float64))
         return p
 
-    def array(self, p: ca.DM) -> np.ndarray:
-        """``p`` as a flat NumPy array: for the column of the last call from its head and the
-        values (converting a CasADi column of 6000 entries to NumPy takes 0.2 ms), else converted."""
-        last = getattr(self, "_last", None)
-        if last is not None and last[0] is p:
-            return np.concatenate([last[1], self.values])
-        return np.asarray(p, dtype=np.float64).ravel()
+
+class StepParameters:
+    """One step's parameter column (:class:`ParameterColumn`), as NumPy (``np.asarray``: the head and the
+    data's values, a few microseconds) or CasADi (:attr:`dm`, built on first use: 50 us for 6000 entries),
+    so that a compiled controller that reads NumPy never builds the CasADi form."""
+
+    def __init__(self, column: ParameterColumn, head: np.ndarray) -> None:
+        self._column, self.head = column, head
+
+    @cached_property
+    def dm(self) -> ca.DM:
+        """The column as a CasADi column."""
+        return self._column.dm(self.head)
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        out = np.concatenate([self.head, self._column.values])
+        return out if dtype is None else out.astype(dtype)
+
+    def __len__(self) -> int:
+        return self.head.size + self._column.values.size

@@ -341,7 +341,7 @@ class MPCController(ControllerBase):
             weights = None if self.embedded_cost is None else self.embedded_cost.weights_at(ref[0])
         except NonFiniteError as exc:  # the stage cost is not finite on the samples: no first-step cost
             weights, failure = np.zeros(tr.n_weights), f"weights: {exc}"
-        p = tr.parameters(x, ref, weights, self._u_prev)
+        p = tr.step_parameters(x, ref, weights, self._u_prev)
         sol, success, solver_status, iterations, solver_fallback = None, False, failure or "", 0, False
         if failure is None:
             sol = self._solve(x, ref, weights, p)

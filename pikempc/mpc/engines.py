@@ -110,7 +110,6 @@ class RTIEngine:
             step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, reuse_hessian=self.reuse_hessian, **qp)
             compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link)
             self.compiled = BufferedFunction(compiled)
-        self._p_array = transcription.parameter_array
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
         """``iterations`` QP steps from ``x0`` when multipliers are given, else ``cold_iterations`` from
@@ -144,7 +143,7 @@ class RTIEngine:
     def _compiled_step(self, **args: np.ndarray) -> SolverOutcome:
         """The compiled QPs (a failed QP raises there); not finite counts as failed."""
         try:
-            x, lam_x, lam_g = self.compiled.all_outputs(*(self._p_array(args[k]) if k == "p" else args[k] for k in RTI_INPUTS))
+            x, lam_x, lam_g = self.compiled.all_outputs(*(args[k] for k in RTI_INPUTS))
         except RuntimeError as exc:
             return SolverOutcome(False, f"compiled QP failed: {str(exc).splitlines()[0]}", 0)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lam_g))):

@@ -26,7 +26,7 @@ import numpy as np
 from ..base.casadi_bridge import BufferedFunction, to_dm, to_numpy
 from ..base.symbolic_arrays import SymbolicArray, relabelled, subset
 from ..control.solvers import NLP_SOLVERS, nlp_backend
-from ..embedding.data_parameters import DataParameters, ParameterColumn
+from ..embedding.data_parameters import DataParameters, ParameterColumn, StepParameters
 from .problem import MPCProblem
 
 __all__ = ["Transcription", "NLP_SOLVERS", "solver_options", "column"]
@@ -314,22 +314,20 @@ class Transcription:
             return np.zeros(0) if weights is None else weights
         return self.data.padded(weights, "features")[: self.n_weights]
 
-    def parameters(
-        self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, u_prev: np.ndarray | None = None
-    ) -> ca.DM:
+    def parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, u_prev: np.ndarray | None = None) -> ca.DM:
         """``p`` (a CasADi column) for a state (n_states,), reference rows (H, n_reference), weights
         (n_features,; zero padded to :attr:`n_weights`) and the previous input (n_inputs,; None on
         the first step), used by ``input_change_penalty``; the embedding's data follow (:attr:`data_values`)."""
+        return self.step_parameters(x0, reference, weights, u_prev).dm
+
+    def step_parameters(self, x0: np.ndarray, reference: np.ndarray, weights: np.ndarray | None, u_prev: np.ndarray | None = None) -> StepParameters:
+        """:meth:`parameters` as :class:`~pikempc.embedding.data_parameters.StepParameters` (CasADi built only if asked for)."""
         parts = [x0, reference.reshape(self.H, self.n_r).ravel()]  # column k of R is row k: vec(R) = rows stacked
         if self.n_weights:
             parts.append(self.padded_weights(weights))
         if self.n_change:
             parts += [np.zeros(self.n_u), [0.0]] if u_prev is None else [u_prev, [1.0]]
-        return self._p(np.concatenate(parts))
-
-    def parameter_array(self, p: ca.DM) -> np.ndarray:
-        """``p`` of :meth:`parameters` as a flat NumPy array (cheaply for the column of its last call)."""
-        return self._p.array(p)
+        return self._p.step(np.concatenate(parts))
 
     def pack(self, U: np.ndarray, X: np.ndarray, slacks: np.ndarray | None = None) -> np.ndarray:
         """``w`` from inputs (H, n_inputs), states x_1..x_H (H, n_states) and slacks."""
@@ -356,7 +354,7 @@ class Transcription:
 
     def cost(self, w: np.ndarray, p: np.ndarray) -> float:
         """The objective of a plan ``w`` at parameters ``p`` (numeric)."""
-        return float(self._objective(w, self.parameter_array(p))[0])
+        return float(self._objective(w, p)[0])
 
     def first_step_cost(self, w: np.ndarray, p: np.ndarray) -> float:
         """The first-step (embedded) cost of a plan ``w`` at parameters ``p`` (numeric)."""
@@ -393,9 +391,12 @@ class Transcription:
 
 
 def column(v: Any) -> ca.DM:
-    """A flat array as a CasADi column (n, 1), through :func:`~pikempc.base.casadi_bridge.to_dm` (a DM column as it is)."""
+    """A flat array as a CasADi column (n, 1), through :func:`~pikempc.base.casadi_bridge.to_dm` (a DM column as it
+    is, :class:`~pikempc.embedding.data_parameters.StepParameters` as their CasADi form)."""
     if isinstance(v, ca.DM) and v.is_column():
         return v
+    if isinstance(v, StepParameters):
+        return v.dm
     return to_dm(np.reshape(np.asarray(v, dtype=np.float64), (1, -1)))
 
 
