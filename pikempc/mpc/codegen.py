@@ -41,6 +41,7 @@ import numpy as np
 from ..base.errors import SolverError, ValidationError
 from ..control.solvers import NLPBackend, RTIScheme, generated_nlp_backend, mpc_backend, qp_backend
 from .convexify import clip_diagonal_blocks
+from .kernel_stages import compiled_qp_data
 from .rti import RealTimeIteration
 from .transcription import Transcription
 
@@ -75,7 +76,10 @@ COMPILED_CACHE_SIZE = 32
 _COMPILED: dict[str, ca.Function] = {}
 
 
-def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, ...] = COMPILE_FLAGS, link: tuple[str, ...] = ()) -> tuple[ca.Function, float]:
+def compile_function(
+    function: ca.Function, *, compiler: str, flags: tuple[str, ...] = COMPILE_FLAGS, link: tuple[str, ...] = (),
+    sources: tuple[tuple[str, tuple[str, ...]], ...] = (),
+) -> tuple[ca.Function, float]:
     """``function`` as a compiled shared library loaded with ``casadi.external``.
 
     Compiled once per process for the same C source and compiler call (:data:`COMPILED_CACHE_SIZE`
@@ -91,6 +95,9 @@ def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, 
         Compiler flags (``-shared -fPIC`` and ``-lm`` are added).
     link : tuple of str
         Arguments after the source (include paths and libraries its plugins need, :attr:`QPBackend.link`).
+    sources : tuple of (str, tuple of str)
+        Further C sources (text) with their own flags, compiled into the same library: the external
+        functions that ``function`` calls (:mod:`pikempc.mpc.kernel_stages`).
 
     Returns
     -------
@@ -99,28 +106,44 @@ def compile_function(function: ca.Function, *, compiler: str, flags: tuple[str, 
         compiling. A :class:`~pikempc.SolverError` with the compiler's output when it fails.
     """
     start = time.perf_counter()
+    name = function.name()
+    gen = ca.CodeGenerator(f"{name}.c")
+    gen.add(function)
+    loaded = compile_sources(name, ((gen.dump(), flags), *sources), compiler=compiler, link=link)
+    return loaded, time.perf_counter() - start
+
+
+def compile_sources(name: str, sources: tuple[tuple[str, tuple[str, ...]], ...], *, compiler: str, link: tuple[str, ...] = ()) -> ca.Function:
+    """The CasADi function ``name`` of C ``sources`` (text, flags), compiled into one shared library
+    and loaded with ``casadi.external``; cached per process by the sources and the compiler call."""
+    key = hashlib.sha256(b"\0".join([compiler.encode(), *(a.encode() for a in link),
+                                     *(part for text, f in sources for part in (text.encode(), " ".join(f).encode()))])).hexdigest()
+    if key in _COMPILED:  # the same code (the data are parameters: any controller of the same structure)
+        return _COMPILED[key]
+    includes = tuple(a for a in link if a.startswith(("-I", "-D")))
     folder = Path(tempfile.mkdtemp(prefix="pikempc_cc_"))
     try:
-        name = function.name()
-        gen = ca.CodeGenerator(f"{name}.c")
-        gen.add(function)
-        gen.generate(str(folder) + os.sep)
-        source = (folder / f"{name}.c").read_bytes()
-        key = hashlib.sha256(b"\0".join([source, compiler.encode(), *(a.encode() for a in (*flags, *link))])).hexdigest()
-        if key in _COMPILED:  # the same code (the data are parameters: any controller of the same structure)
-            return _COMPILED[key], time.perf_counter() - start
+        objects = []
+        for i, (text, flags) in enumerate(sources):
+            c_file, obj = folder / f"{name}_{i}.c", folder / f"{name}_{i}.o"
+            c_file.write_text(text)
+            _run([compiler, "-c", "-fPIC", *flags, *includes, str(c_file), "-o", str(obj)])
+            objects.append(str(obj))
         library = folder / f"lib{name}.so"
-        cmd = [compiler, "-shared", "-fPIC", *flags, str(folder / f"{name}.c"), *link, "-o", str(library), "-lm"]
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if done.returncode != 0:
-            raise SolverError(f"compile: {' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip()[:2000]}")
+        _run([compiler, "-shared", "-fPIC", *objects, *(a for a in link if a not in includes), "-o", str(library), "-lm"])
         loaded = ca.external(name, str(library))
     finally:  # the loaded library stays mapped after its file is removed
         shutil.rmtree(folder, ignore_errors=True)
     if len(_COMPILED) >= COMPILED_CACHE_SIZE:
         _COMPILED.pop(next(iter(_COMPILED)))
     _COMPILED[key] = loaded
-    return loaded, time.perf_counter() - start
+    return loaded
+
+
+def _run(cmd: list[str]) -> None:
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SolverError(f"compile: {' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip()[:2000]}")
 
 
 #: Inputs and outputs of :func:`rti_step_function`: the nlpsol names.
@@ -130,12 +153,16 @@ RTI_OUTPUTS = ("x", "lam_x", "lam_g")
 
 def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: str = "qrqp",
                       qpsol_options: dict[str, Any] | None = None, convexify_margin: float = 1e-7, hessian: str = "exact",
-                      reuse_hessian: bool = False, name: str = "rti_step") -> ca.Function:
-    """``iterations`` real-time-iteration QPs from ``(x0, lam_g0)`` as one MX Function.
+                      reuse_hessian: bool = False, name: str = "rti_step", compiler: str | None = None,
+                      ) -> tuple[ca.Function, tuple[tuple[str, tuple[str, ...]], ...]]:
+    """``iterations`` real-time-iteration QPs from ``(x0, lam_g0)`` as one MX Function, and the C
+    sources it needs besides its own generated code (compiled with :func:`compile_function`).
 
     Each iteration is the QP of :class:`~pikempc.mpc.rti.RealTimeIteration` (the same Hessian
     blocks, eigenvalues clipped at ``convexify_margin``; with ``reuse_hessian`` the first QP's
-    Hessian for all of them) and the full step. Inputs
+    Hessian for all of them) and the full step. With a ``compiler`` the Gaussian-kernel part of the
+    QP data is the C of :func:`~pikempc.mpc.kernel_stages.compiled_qp_data` where the mean has that form
+    (then its source is among the returned ones). Inputs
     :data:`RTI_INPUTS`, outputs :data:`RTI_OUTPUTS` (flat columns in the transcription's order).
     A failed QP makes the call raise (``RuntimeError``), compiled or not.
     """
@@ -144,19 +171,21 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
         raise ValidationError(f"qpsol: {qpsol!r} cannot be code-generated in this form; use 'qrqp' or 'daqp'")
     rti = RealTimeIteration(transcription, backend, qp_options={**(qpsol_options or {}), "error_on_fail": True},
                             convexify_margin=convexify_margin, hessian=hessian)
+    fast = None if compiler is None else compiled_qp_data(rti, compiler)
+    data, first_order, sources = (rti.data, rti.first_order, ()) if fast is None else fast
     tr = transcription
     args = {"x0": ca.MX.sym("x0", tr.n_w), "p": ca.MX.sym("p", tr.n_p), "lbx": ca.MX.sym("lbx", tr.n_w), "ubx": ca.MX.sym("ubx", tr.n_w),
             "lbg": ca.MX.sym("lbg", tr.n_g), "ubg": ca.MX.sym("ubg", tr.n_g), "lam_g0": ca.MX.sym("lam_g0", tr.n_g)}
     w, lam, lam_x = args["x0"], args["lam_g0"], ca.MX.zeros(tr.n_w)
     for i in range(iterations):
         if i == 0 or not reuse_hessian:
-            H, grad, A, g = rti.data(w, args["p"], lam)
+            H, grad, A, g = data(w, args["p"], lam)
             H = clip_diagonal_blocks(H, rti.blocks, rti.margin)
         else:
-            grad, A, g = rti.first_order(w, args["p"])
+            grad, A, g = first_order(w, args["p"])
         sol = rti.solver(h=H, g=grad, a=A, lba=args["lbg"] - g, uba=args["ubg"] - g, lbx=args["lbx"] - w, ubx=args["ubx"] - w)
         w, lam, lam_x = w + sol["x"], sol["lam_a"], sol["lam_x"]
-    return ca.Function(name, [args[k] for k in RTI_INPUTS], [w, lam_x, lam], list(RTI_INPUTS), list(RTI_OUTPUTS))
+    return ca.Function(name, [args[k] for k in RTI_INPUTS], [w, lam_x, lam], list(RTI_INPUTS), list(RTI_OUTPUTS)), sources
 
 
 def resolve_compiler(compile: Any) -> str | None:
@@ -234,17 +263,19 @@ def write_c(controller: "MPCController", directory: Any, name: str = "mpc_step")
     if tr.symbolic != "MX":
         tr = Transcription(controller.problem, symbolic="MX")
     backend, options = mpc_backend(controller.solver), dict(controller._solver_options)
-    functions = []
+    functions, extra = [], ()
     if isinstance(backend, RTIScheme):
         engine = controller._engine
         qp = {k: options[k] for k in ("qpsol", "qpsol_options", "convexify_margin", "hessian") if k in options}
         if qp_backend(str(qp.get("qpsol", backend.qpsol))).link:  # self-contained C: CasADi's own QP solver
             qp["qpsol"] = "qrqp"
             qp.pop("qpsol_options", None)
-        functions.append(_wrap(tr, rti_step_function(tr, iterations=engine.iterations, reuse_hessian=engine.reuse_hessian, **qp), name))
+        step, extra = rti_step_function(tr, iterations=engine.iterations, reuse_hessian=engine.reuse_hessian, compiler=find_compiler(), **qp)
+        functions.append(_wrap(tr, step, name))
         full = generated_nlp_backend()  # the cold start: a full SQP solve (IPOPT cannot be generated)
         functions.append(_wrap(tr, _solve_function(full, tr, {}, name + "_solve_inner"), name + "_solve"))
-        what = f"{engine.iterations} real-time-iteration QPs (qrqp) from w0 and lam_g0 (lam_x0 unused)"
+        what = f"{engine.iterations} real-time-iteration QPs (qrqp) from w0 and lam_g0 (lam_x0 unused)" + (
+            "; the Gaussian-kernel part of their data by the loops at the end of the source" if extra else "")
     elif isinstance(backend, NLPBackend) and backend.codegen:
         functions.append(_wrap(tr, _solve_function(backend, tr, options, name + "_inner"), name))
         what = f"a full {backend.name} solve (qrqp QPs) from w0, lam_x0, lam_g0"
@@ -259,9 +290,12 @@ def write_c(controller: "MPCController", directory: Any, name: str = "mpc_step")
     for f in functions:
         gen.add(f)
     gen.generate(str(folder) + os.sep)
+    source = folder / f"{name}.c"
+    if extra:  # the external functions the step calls, appended: still one self-contained source
+        source.write_text(source.read_text() + "".join("\n" + text for text, _ in extra))
     header = folder / f"{name}.h"
     header.write_text(_header_comment(tr, functions, what) + header.read_text())
-    return {"source": folder / f"{name}.c", "header": header}
+    return {"source": source, "header": header}
 
 
 def _header_comment(tr: Transcription, functions: list[ca.Function], what: str) -> str:

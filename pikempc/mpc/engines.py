@@ -107,8 +107,9 @@ class RTIEngine:
             self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"],
                                                hessian=qp["hessian"])
         else:
-            step = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, reuse_hessian=self.reuse_hessian, **qp)
-            compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link)
+            step, sources = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, reuse_hessian=self.reuse_hessian,
+                                              compiler=compiler, **qp)
+            compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link, sources=sources)
             self.compiled = BufferedFunction(compiled)
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
