@@ -102,7 +102,7 @@ class RTIEngine:
         self.n_g = transcription.n_g
         #: The compiled warm step (a :class:`~pikempc.base.casadi_bridge.BufferedFunction`; None uncompiled)
         #: and the seconds its compilation took.
-        self.compiled, self.compile_time = None, 0.0
+        self.compiled, self.compile_time, self.closed_form_kernel = None, 0.0, False
         if compiler is None:
             self.iteration = RealTimeIteration(transcription, qp_backend(qpsol), qp_options=qp["qpsol_options"], convexify_margin=qp["convexify_margin"],
                                                hessian=qp["hessian"])
@@ -110,6 +110,8 @@ class RTIEngine:
             step, sources = rti_step_function(transcription, iterations=self.iterations, qpsol=qpsol, reuse_hessian=self.reuse_hessian,
                                               compiler=compiler, **qp)
             compiled, self.compile_time = compile_function(step, compiler=compiler, link=qp_backend(qpsol).link, sources=sources)
+            #: The kernel part of the QP data is closed-form C (:mod:`pikempc.mpc.kernel_stages`), not CasADi's derivatives.
+            self.closed_form_kernel = bool(sources)
             self.compiled = BufferedFunction(compiled)
 
     def solve(self, *, lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None, **args: np.ndarray) -> SolverOutcome:
