@@ -11,7 +11,8 @@ import pytest
 import pikempc as pk
 from pikempc.mpc import MPCController, MPCProblem
 from pikempc.mpc.codegen import compile_sources, find_compiler
-from pikempc.mpc.kernel_stages import STAGE_FLAGS, GaussianStages, compiled_qp_data, stage_source
+from pikempc.mpc.codegen import compiled_qp_data
+from pikempc.mpc.kernel_stages import STAGE_FLAGS, GaussianStages, stage_source
 from pikempc.models import unicycle as uc
 
 needs_compiler = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")

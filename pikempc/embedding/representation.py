@@ -21,7 +21,7 @@ import scipy.linalg
 
 from ..base.errors import NonFiniteError, SingularGramError
 from ..base.symbolic_arrays import SymbolicArrays, relabelled, subset
-from ..blocks.kernels import Kernel, ProductKernel
+from ..blocks.kernels import Kernel, ProductKernel, _as_gaussian
 from .cholesky import CholeskyFactor
 from .selection import LeaveOneOutResult, select_by_loo
 
@@ -182,6 +182,14 @@ class CentredRepresentation(Representation):
     def symbolic_arrays(self) -> SymbolicArrays | None:
         arrays = self.kernel.symbolic_arrays(self.centres)
         return None if arrays is None else relabelled("features", arrays, {"centres": "features"})
+
+    def gaussian_length_scales(self) -> np.ndarray | None:
+        """The kernel's per-dimension length scales on the scaled inputs when it is one Gaussian (a product
+        of Gaussians fused), else None: then ``K(z)_i = exp(c_i^T v - |v|^2 / 2 + b_i)``, ``v = (z / feature_scale
+        - origin) / ell``, with :meth:`symbolic_arrays` ``scaled`` (c), ``bias`` (b) and ``origin``."""
+        d = self.centres.shape[1]
+        gauss = _as_gaussian(self.kernel, d)
+        return None if gauss is None else gauss.length_scales(d)
 
     def prior_variance(self, Z: np.ndarray) -> np.ndarray:
         return self.kernel.evaluate_diag(Z / self.feature_scale)

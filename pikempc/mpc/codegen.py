@@ -41,14 +41,15 @@ import numpy as np
 from ..base.errors import SolverError, ValidationError
 from ..control.solvers import NLPBackend, RTIScheme, generated_nlp_backend, mpc_backend, qp_backend
 from .convexify import clip_diagonal_blocks
-from .kernel_stages import compiled_qp_data
+from .kernel_stages import STAGE_FLAGS, GaussianStages
 from .rti import RealTimeIteration
 from .transcription import Transcription
 
 if TYPE_CHECKING:  # pragma: no cover
     from .controller import MPCController
 
-__all__ = ["COMPILER_ENV", "COMPILE_ENV", "COMPILE_FLAGS", "find_compiler", "compile_function", "rti_step_function", "write_c", "step_arguments"]
+__all__ = ["COMPILER_ENV", "COMPILE_ENV", "COMPILE_FLAGS", "find_compiler", "compile_function", "compile_sources", "compiled_qp_data",
+           "rti_step_function", "write_c", "step_arguments"]
 
 #: Environment variable naming the C compiler (a name on PATH or a path); unset: ``gcc``, then ``cc``.
 COMPILER_ENV = "PIKEMPC_CC"
@@ -186,6 +187,34 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
         sol = rti.solver(h=H, g=grad, a=A, lba=args["lbg"] - g, uba=args["ubg"] - g, lbx=args["lbx"] - w, ubx=args["ubx"] - w)
         w, lam, lam_x = w + sol["x"], sol["lam_a"], sol["lam_x"]
     return ca.Function(name, [args[k] for k in RTI_INPUTS], [w, lam_x, lam], list(RTI_INPUTS), list(RTI_OUTPUTS)), sources
+
+
+def compiled_qp_data(rti: Any, compiler: str) -> tuple[ca.Function, ca.Function, tuple[tuple[str, tuple[str, ...]], ...]] | None:
+    """The RTI's QP data functions with the kernel part in C: ``(data, first_order, sources)`` of
+    the signatures of ``rti.data`` and ``rti.first_order`` and the C source to compile with them,
+    or None when the transcription's mean is not of this form (then CasADi's derivatives are used).
+
+    Checked against ``rti.data`` (CasADi's derivatives of the whole NLP) at a point of the
+    transcription's data when built; a mismatch warns and returns None.
+    """
+    if rti.order is not None:
+        return None
+    stages = GaussianStages.of(rti.transcription)
+    if stages is None:
+        return None
+    sources = ((stages.source, STAGE_FLAGS),)
+    kernel = compile_sources(stages.name, sources, compiler=compiler)
+    nlp, tr = rti.transcription.nlp, rti.transcription
+    lam = ca.MX.sym("lam_g", tr.n_g)
+    data = ca.Function("rti_qp_data", [nlp["x"], nlp["p"], lam], ca.cse(stages.qp_data(kernel, nlp, lam, rti.hessian)),
+                       ["w", "p", "lam_g"], ["H", "grad_f", "A", "g"])
+    first = ca.Function("rti_qp_first_order", [nlp["x"], nlp["p"]], ca.cse(stages.qp_data(kernel, nlp, lam, None)), ["w", "p"], ["grad_f", "A", "g"])
+    if not stages.check(data, rti.data):
+        import warnings
+
+        warnings.warn("the closed-form kernel derivatives do not match CasADi's on this problem; using CasADi's", RuntimeWarning, stacklevel=3)
+        return None
+    return data, first, sources
 
 
 def resolve_compiler(compile: Any) -> str | None:

@@ -26,11 +26,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..blocks.kernels import _as_gaussian
 from ..embedding.representation import CentredRepresentation
 from .transcription import Transcription
 
-__all__ = ["GaussianStages", "stage_source", "compiled_qp_data", "STAGE_FLAGS"]
+__all__ = ["GaussianStages", "stage_source", "STAGE_FLAGS"]
 
 #: The data arrays of a plain Gaussian-kernel mean (anything else, e.g. a fallback's support, is not this form).
 _ARRAYS = ("features.origin", "features.scaled", "features.bias", "coef")
@@ -180,11 +179,10 @@ class GaussianStages:
             return None
         if type(rep).symbolic_features is not CentredRepresentation.symbolic_features:
             return None
-        d = tr.data.symbols["features.scaled"].shape[1]
-        gauss = _as_gaussian(rep.kernel, d)
-        if gauss is None or d != tr.n_x + tr.n_u or not ca.depends_on(tr.nlp["g"], tr.data.symbols["coef"]):
+        ell = rep.gaussian_length_scales()
+        if ell is None or ell.size != tr.n_x + tr.n_u or not ca.depends_on(tr.nlp["g"], tr.data.symbols["coef"]):
             return None  # (an unpickled transcription's NLP calls its Functions: its data are not symbols in it)
-        inverse_length = 1.0 / gauss.length_scales(d)
+        inverse_length = 1.0 / ell
         return cls(tr, inverse_length / np.asarray(rep.feature_scale, dtype=float), inverse_length)
 
     def qp_data(self, kernel: ca.Function, nlp: dict[str, Any], lam: ca.MX, hessian: str | None = "exact") -> list[ca.MX]:
@@ -245,32 +243,3 @@ class GaussianStages:
         x = [] if k == 0 else list(range(tr.x_index.start + (k - 1) * self.nx, tr.x_index.start + k * self.nx))
         return x + u
 
-
-def compiled_qp_data(rti: Any, compiler: str) -> tuple[ca.Function, ca.Function, tuple[tuple[str, tuple[str, ...]], ...]] | None:
-    """The RTI's QP data functions with the kernel part in C: ``(data, first_order, sources)`` of
-    the signatures of ``rti.data`` and ``rti.first_order`` and the C source to compile with them,
-    or None when the transcription's mean is not of this form (then CasADi's derivatives are used).
-
-    Checked against ``rti.data`` (CasADi's derivatives of the whole NLP) at a point of the
-    transcription's data when built; a mismatch warns and returns None.
-    """
-    if rti.order is not None:
-        return None
-    stages = GaussianStages.of(rti.transcription)
-    if stages is None:
-        return None
-    from .codegen import compile_sources
-
-    sources = ((stages.source, STAGE_FLAGS),)
-    kernel = compile_sources(stages.name, sources, compiler=compiler)
-    nlp, tr = rti.transcription.nlp, rti.transcription
-    lam = ca.MX.sym("lam_g", tr.n_g)
-    data = ca.Function("rti_qp_data", [nlp["x"], nlp["p"], lam], ca.cse(stages.qp_data(kernel, nlp, lam, rti.hessian)),
-                       ["w", "p", "lam_g"], ["H", "grad_f", "A", "g"])
-    first = ca.Function("rti_qp_first_order", [nlp["x"], nlp["p"]], ca.cse(stages.qp_data(kernel, nlp, lam, None)), ["w", "p"], ["grad_f", "A", "g"])
-    if not stages.check(data, rti.data):
-        import warnings
-
-        warnings.warn("the closed-form kernel derivatives do not match CasADi's on this problem; using CasADi's", RuntimeWarning, stacklevel=3)
-        return None
-    return data, first, sources
