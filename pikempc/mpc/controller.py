@@ -64,21 +64,20 @@ class MPCController(ControllerBase):
         **The default** is the fastest configuration whose closed-loop tracking error stays
         within 5 % of IPOPT's, whose SQP iterations converge and with which PIKE beats its prior,
         measured by ``examples/benchmark_mpc.py`` (unicycle, PIKE at M = 500 with lambda by
-        leave-one-out, H = 10, 10 runs of 60 steps, the same disturbance seeds for every solver,
-        all in one process, load average about 1 on 2 cores; error = the ratio of the mean
-        tracking errors to IPOPT's over the whole run, and after its first 5 steps). Median / p99
-        step, error ratios: IPOPT 6.5 / 37 ms, 1, 1 (E = 0.291); **RTI compiled (the default with
-        a C compiler) 2.4 / 8.4 ms, 1.00, 1.03 (E = 0.292): 2.7x faster than IPOPT**; uncompiled
-        4.1 / 10.5 ms, 1.00, 1.01. The same default controller on the prior alone gives
-        E = 0.297, on the oracle 0.276. Compiled variants: the Hessian reused
-        (``reuse_hessian=True``) 1.9 / 6.2 ms but E = 0.300, worse than the prior; IPOPT cold
-        starts (``cold_iterations=0``) 2.4 / 33 ms; qrqp 2.4 / 7.8 ms, 1.00 (9 IPOPT fallbacks in
-        360 steps with an ``input_rate``, daqp none); the Gauss-Newton Hessian with two QPs and
-        ``convexify_margin=1e-3`` 1.2 / 5.7 ms (5.5x) but E = 0.316 and its iterations do not
-        converge (:data:`pikempc.mpc.rti.HESSIANS`). Uncompiled: one QP per step 1.6 ms, 1.02,
-        1.13; two 2.8 ms, 1.02, 1.10; HPIPM 6.3 / 35 ms with 39 failed QPs. On the grid
-        (``--grid``, the Hessian then reused) RTI was 2.9-4.5x faster than IPOPT at M = 500 and
-        2000, H = 5 to 20, within 4 % of its whole-run error or better.
+        leave-one-out, H = 10, 10 runs of 60 steps, the same seeds for every solver, in one
+        process; error = the ratio of the mean tracking errors to IPOPT's, over the whole run and
+        after its first 5 steps). Median / p99 step, error ratios: IPOPT 5.5 / 32 ms, 1, 1
+        (E = 0.291); **RTI compiled (the default with a C compiler) 0.74 / 4.1 ms, 1.01, 1.06
+        (E = 0.294): 7.5x faster than IPOPT**; uncompiled 3.4 / 9.8 ms, 1.00, 1.01. The default
+        controller on the prior alone gives E = 0.297, on the oracle 0.276. Fewer or cheaper QPs
+        lose to the prior: two QPs (0.53 ms) 1.03, 1.20 at H = 10, and on the grid at H = 5 tracked
+        4 % worse than the prior (M = 500) and 12 % (M = 2000); one QP per step 1.32 (one run of ten
+        ran away: its QPs are ill-conditioned, so rounding differences of 1e-15 in their data change
+        the first input by 1e-8 and the closed loop grows them, :doc:`/user_guide/control`); the Hessian reused
+        (``reuse_hessian=True``) 0.61 ms, E = 0.302; Gauss-Newton (two QPs,
+        ``convexify_margin=1e-3``) 0.38 ms, E = 0.316, its iterations do not converge
+        (:data:`pikempc.mpc.rti.HESSIANS`). qrqp 0.72 / 4.9 ms, 1.01; IPOPT cold starts
+        (``cold_iterations=0``) p99 27 ms; HPIPM 9.4 / 33 ms with 39 failed QPs.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
         keys ``iterations``, ``cold_iterations``, ``hessian``, ``reuse_hessian``, ``qpsol``,
@@ -115,8 +114,9 @@ class MPCController(ControllerBase):
         structure (horizon, costs, options, data capacity: the compiled code is cached by its
         source), and an embedding update does not recompile unless the data outgrow the NLP's
         capacity (:mod:`pikempc.embedding.data_parameters`). Measured by ``benchmark_mpc.py``
-        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 4.1 / 2.4 ms,
-        IPOPT 6.5 / 5.1, fatrop 14.6 / 9.4, sqpmethod 4.1 / 3.1.
+        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 3.4 / 0.74 ms
+        (compiled, the Gaussian-kernel part of its QP data is closed-form C:
+        :mod:`pikempc.mpc.kernel_stages`), IPOPT 5.5 / 4.7, fatrop 15 / 20, sqpmethod 3.3 / 2.7.
 
     Notes
     -----
