@@ -102,8 +102,10 @@ class BufferedFunction:
     ``buffered(a, b, ...)`` copies the inputs (array_like of each input's size) into the
     Function's argument buffers, evaluates it and returns a copy of its first output, flat in
     CasADi's column-major order (:meth:`all_outputs`: of every output); a failed evaluation (a
-    nonzero return, e.g. a compiled QP that fails) raises ``RuntimeError``. This skips the DM conversions of an ordinary call (measured on a
-    3 x 210 output: 19 us against 66 us): the hot path of the per-step batched model calls.
+    nonzero return, e.g. a compiled QP that fails) raises ``RuntimeError``. This skips the DM
+    conversions of an ordinary call (measured on a 3 x 210 output: 19 us against 66 us; for the
+    compiled MPC step's seven inputs and three outputs 0.02 ms against 0.2 ms): the hot paths of
+    the per-step model calls.
     Pickles as its Function (the buffers are rebuilt). Not thread-safe: the buffers are shared
     (studies run one thread per worker process).
     """

@@ -11,8 +11,11 @@ generated and compiled with ``-O2`` in 3.8 to 5.4 s (two runs).
 
 * :func:`rti_step_function`: ``iterations`` real-time-iteration QPs as **one** CasADi Function
   (QP data, the eigenvalues of the same diagonal blocks as
-  :class:`~pikempc.mpc.rti.RealTimeIteration` clipped by :func:`~pikempc.mpc.convexify.clip_diagonal_blocks`, the QP, full step), so a compiled controller makes
-  one call per step instead of three QP calls and NumPy work between them.
+  :class:`~pikempc.mpc.rti.RealTimeIteration` clipped by
+  :func:`~pikempc.mpc.convexify.clip_diagonal_blocks`, the QP, full step), so a compiled
+  controller makes one call per step instead of three QP calls and NumPy work between them.
+* :func:`compiled_qp_data`: that QP data with the Gaussian-kernel part of the mean in closed-form
+  C (:mod:`pikempc.mpc.kernel_stages`), compiled into the same library.
 * :func:`compile_function`: generate a Function's C code, compile it with the system C compiler
   (:func:`find_compiler`, ``$PIKEMPC_CC``, default ``gcc`` then ``cc``; flags
   :data:`COMPILE_FLAGS`) into a shared library in a temporary directory and load it
@@ -32,6 +35,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -117,7 +121,7 @@ def compile_function(
 def compile_sources(name: str, sources: tuple[tuple[str, tuple[str, ...]], ...], *, compiler: str, link: tuple[str, ...] = ()) -> ca.Function:
     """The CasADi function ``name`` of C ``sources`` (text, flags), compiled into one shared library
     and loaded with ``casadi.external``; cached per process by the sources and the compiler call."""
-    key = hashlib.sha256(b"\0".join([compiler.encode(), *(a.encode() for a in link),
+    key = hashlib.sha256(b"\0".join([name.encode(), compiler.encode(), *(a.encode() for a in link),
                                      *(part for text, f in sources for part in (text.encode(), " ".join(f).encode()))])).hexdigest()
     if key in _COMPILED:  # the same code (the data are parameters: any controller of the same structure)
         return _COMPILED[key]
@@ -162,7 +166,7 @@ def rti_step_function(transcription: Transcription, *, iterations: int, qpsol: s
     Each iteration is the QP of :class:`~pikempc.mpc.rti.RealTimeIteration` (the same Hessian
     blocks, eigenvalues clipped at ``convexify_margin``; with ``reuse_hessian`` the first QP's
     Hessian for all of them) and the full step. With a ``compiler`` the Gaussian-kernel part of the
-    QP data is the C of :func:`~pikempc.mpc.kernel_stages.compiled_qp_data` where the mean has that form
+    QP data is the C of :func:`compiled_qp_data` where the mean has that form
     (then its source is among the returned ones). Inputs
     :data:`RTI_INPUTS`, outputs :data:`RTI_OUTPUTS` (flat columns in the transcription's order).
     A failed QP makes the call raise (``RuntimeError``), compiled or not.
@@ -210,8 +214,6 @@ def compiled_qp_data(rti: Any, compiler: str) -> tuple[ca.Function, ca.Function,
                        ["w", "p", "lam_g"], ["H", "grad_f", "A", "g"])
     first = ca.Function("rti_qp_first_order", [nlp["x"], nlp["p"]], ca.cse(stages.qp_data(kernel, nlp, lam, None)), ["w", "p"], ["grad_f", "A", "g"])
     if not stages.check(data, rti.data):
-        import warnings
-
         warnings.warn("the closed-form kernel derivatives do not match CasADi's on this problem; using CasADi's", RuntimeWarning, stacklevel=3)
         return None
     return data, first, sources
@@ -233,8 +235,6 @@ def resolve_compiler(compile: Any) -> str | None:
     where = f"${COMPILER_ENV}={os.environ[COMPILER_ENV]!r}" if os.environ.get(COMPILER_ENV) else "gcc or cc on PATH"
     if compile is True:
         raise SolverError(f"compile=True: no C compiler found ({where}); install one, set ${COMPILER_ENV} to its path, or use compile=False")
-    import warnings
-
     warnings.warn(f"compile='auto': no C compiler found ({where}); the controller runs uncompiled", RuntimeWarning, stacklevel=3)
     return None
 
