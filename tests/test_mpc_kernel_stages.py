@@ -18,6 +18,10 @@ from pikempc.models import unicycle as uc
 needs_compiler = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
 
+class _Subclassed(pk.GaussianKernel):
+    """A Gaussian subclass (it may override evaluate): its products are not fused."""
+
+
 def _stage(x, u, r):
     return ca.sumsqr(x[:2] - r) + 1e-3 * ca.sumsqr(u / ca.DM([1.0, 10.0]))
 
@@ -29,18 +33,26 @@ def _problem(H=4, **kw):
 
 
 @needs_compiler
-@pytest.mark.parametrize("n, d, nx, H", [(40, 5, 3, 4), (7, 2, 1, 3), (30, 4, 2, 1)])
+@pytest.mark.parametrize("n, d, nx, H, r", [(40, 5, 3, 4, 0), (7, 2, 1, 3, 0), (30, 4, 2, 1, 0), (40, 5, 3, 4, 6), (9, 2, 1, 2, 3)])
 @pytest.mark.parametrize("flags", [STAGE_FLAGS, ("-O0",)])
-def test_stage_loops_equal_automatic_derivatives(n, d, nx, H, flags):
-    rng = np.random.default_rng(n + d)
+def test_stage_loops_equal_automatic_derivatives(n, d, nx, H, r, flags):
+    """Gaussian features, shrunk by a support s = k_L^T Q k_L on landmarks with their own offset when r > 0."""
+    rng = np.random.default_rng(n + d + r)
     C, coef = rng.standard_normal((n, d)), rng.standard_normal((n, nx))
     b = -0.5 * np.sum(C**2, axis=1) + rng.uniform(-1, 0, n)
     V, Lam = 0.7 * rng.standard_normal((d, H)), rng.standard_normal((nx, H))
-    name = f"test_stages_{n}_{d}_{nx}_{H}"
-    kernel = compile_sources(name, ((stage_source(name, n, d, nx, H), flags),), compiler=find_compiler())
-    M, J, HL = (np.asarray(o) for o in kernel(V, Lam, C, b, coef))
+    CS, R = rng.standard_normal((r, d)), rng.standard_normal((r, r))
+    BS, Q, shift = -0.5 * np.sum(CS**2, axis=1), 0.3 * (R + R.T), 0.2 * rng.standard_normal((d, 1))
+    support = [V - shift, CS, BS, Q] if r else []
+    name = f"test_stages_{n}_{d}_{nx}_{H}_{r}"
+    kernel = compile_sources(name, ((stage_source(name, n, d, nx, H, r), flags),), compiler=find_compiler())
+    M, J, HL = (np.asarray(o) for o in kernel(V, Lam, C, b, coef, *support))
     v, lam = ca.MX.sym("v", d), ca.MX.sym("lam", nx)
     mean = ca.mtimes(coef.T, ca.exp(ca.mtimes(ca.DM(C), v) + ca.DM(b) - 0.5 * ca.sumsqr(v)))
+    if r:
+        vs = v - ca.DM(shift)
+        kl = ca.exp(ca.mtimes(ca.DM(CS), vs) + ca.DM(BS) - 0.5 * ca.sumsqr(vs))
+        mean = mean * ca.bilin(ca.DM(Q), kl, kl)
     truth = ca.Function("truth", [v, lam], [mean, ca.jacobian(mean, v), ca.hessian(ca.dot(lam, mean), v)[0]])
     for k in range(H):
         m, jac, hess = (np.asarray(o) for o in truth(V[:, k], Lam[:, k]))
@@ -50,9 +62,11 @@ def test_stage_loops_equal_automatic_derivatives(n, d, nx, H, flags):
 
 
 @needs_compiler
-@pytest.mark.parametrize("kw", [{}, {"rank": 20}, {"max_samples": 40, "fallback": False}, {"input_kernel": pk.GaussianKernel(5.0)}])
+@pytest.mark.parametrize("kw", [{}, {"rank": 20}, {"max_samples": 40, "fallback": False}, {"input_kernel": pk.GaussianKernel(5.0)},
+                                {"max_samples": 40}, {"fallback": True, "rank": 20}])
 def test_qp_data_equal_casadis_on_pike_embeddings(kw):
-    """Exact, low rank, a window, and a product kernel (fused): the QP data of the whole NLP, at plans the check did not use."""
+    """Exact, low rank, a window, a product kernel (fused), and with the fallback's support: the QP
+    data of the whole NLP, at plans the check did not use."""
     ctrl = MPCController(_problem(**kw), solver="rti", compile=False)
     rti, tr = ctrl._engine.iteration, ctrl.transcription
     assert GaussianStages.of(tr) is not None
@@ -72,7 +86,9 @@ def test_qp_data_equal_casadis_on_pike_embeddings(kw):
 
 def test_other_forms_keep_casadis_derivatives():
     support = MPCController(_problem(max_samples=40), solver="rti", compile=False).transcription  # a window: the fallback's support
-    assert "support_quadratic" in support.data.symbols and GaussianStages.of(support) is None
+    assert "support_quadratic" in support.data.symbols and GaussianStages.of(support).r > 0
+    unfused = MPCController(_problem(kernel=_Subclassed(0.75)), solver="rti", compile=False).transcription
+    assert unfused.data is not None and GaussianStages.of(unfused) is None  # a Gaussian subclass: not fused, its factors' arrays
     model = MPCProblem(uc.prior_model(), horizon=4, stage_cost=_stage, n_reference=2, input_box=uc.INPUT_BOX)
     assert GaussianStages.of(MPCController(model, solver="rti", compile=False).transcription) is None  # no embedding
     tr = MPCController(_problem(), solver="rti", compile=False).transcription

@@ -29,9 +29,9 @@ import scipy.linalg
 from ..base.errors import ValidationError
 from ..base.memo import LastState
 from ..base.symbolic_arrays import SymbolicArray, SymbolicArrays, relabelled, subset
-from ..blocks.kernels import Kernel, ProductKernel
+from ..blocks.kernels import Kernel, ProductKernel, _as_gaussian
 from .landmarks import pivoted_cholesky, sample_pool
-from .representation import ActionFeatures, ExactRepresentation, Representation
+from .representation import ActionFeatures, CentredRepresentation, ExactRepresentation, Representation
 
 if TYPE_CHECKING:  # pragma: no cover
     from .low_rank import LowRankRepresentation
@@ -211,6 +211,14 @@ class FallbackRepresentation(Representation):
     def symbolic_arrays(self) -> SymbolicArrays | None:
         base, support = self.base.symbolic_arrays(), self.landmark_support.symbolic_arrays()
         return None if base is None or support is None else {**base, **support}
+
+    def gaussian_length_scales(self) -> np.ndarray | None:
+        """The base's :meth:`~pikempc.embedding.representation.CentredRepresentation.gaussian_length_scales`
+        when the support's kernel is the same Gaussian on the same scaled inputs, else None."""
+        ell = self.base.gaussian_length_scales() if isinstance(self.base, CentredRepresentation) else None
+        same = ell is not None and np.array_equal(self.base.feature_scale, self.feature_scale)
+        support = _as_gaussian(self.landmark_support.kernel, ell.size) if same else None
+        return ell if support is not None and np.array_equal(support.length_scales(ell.size), ell) else None
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         return self.base.solve(values)

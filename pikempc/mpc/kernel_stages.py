@@ -26,13 +26,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..embedding.fallback import FallbackRepresentation
 from ..embedding.representation import CentredRepresentation
 from .transcription import Transcription
 
 __all__ = ["GaussianStages", "stage_source", "STAGE_FLAGS"]
 
-#: The data arrays of a plain Gaussian-kernel mean (anything else, e.g. a fallback's support, is not this form).
+#: The data arrays of a Gaussian-kernel mean, and of the fallback's support that may shrink it.
 _ARRAYS = ("features.origin", "features.scaled", "features.bias", "coef")
+_SUPPORT_ARRAYS = ("support.origin", "support.scaled", "support.bias", "support_quadratic")
 
 
 def _sparsity(nrow: int, ncol: int) -> str:
@@ -41,21 +43,60 @@ def _sparsity(nrow: int, ncol: int) -> str:
     return "{" + ", ".join(map(str, entries)) + "}"
 
 
-def stage_source(name: str, n: int, d: int, nx: int, H: int) -> str:
-    """C source of the CasADi external function ``name``: ``(V, Lam, C, b, coef) -> (kappa, J, HL)``.
+def stage_source(name: str, n: int, d: int, nx: int, H: int, r: int = 0) -> str:
+    """C source of the CasADi external function ``name``: ``(V, Lam, C, b, coef[, VS, CS, BS, Q]) -> (kappa, J, HL)``.
 
     Inputs (dense, column-major): ``V`` (d x H) the stages' scaled points, ``Lam`` (nx x H) their
-    multipliers, ``C`` (n x d) the scaled centres, ``b`` (n) the biases, ``coef`` (n x nx). Outputs:
-    ``kappa`` (nx x H), ``J`` (nx*d x H, each stage's nx x d Jacobian with respect to ``v``, column-major)
-    and ``HL`` (d*d x H, each stage's Hessian of ``Lam_k^T kappa`` with respect to ``v``).
+    multipliers, ``C`` (n x d) the scaled centres, ``b`` (n) the biases, ``coef`` (n x nx); with a
+    support of ``r`` landmarks (``r > 0``) the features are shrunk by ``s = k_L^T Q k_L`` on the
+    landmarks' own scaled points ``VS`` (d x H), centres ``CS`` (r x d), biases ``BS`` (r) and ``Q``
+    (r x r). Outputs: ``kappa`` (nx x H), ``J`` (nx*d x H, each stage's nx x d Jacobian with
+    respect to ``v``, column-major) and ``HL`` (d*d x H, each stage's Hessian of ``Lam_k^T kappa``).
     """
-    shapes_in = [(d, H), (nx, H), (n, d), (n, 1), (n, nx)]
+    shapes_in = [(d, H), (nx, H), (n, d), (n, 1), (n, nx)] + ([(d, H), (r, d), (r, 1), (r, r)] if r else [])
     shapes_out = [(nx, H), (nx * d, H), (d * d, H)]
+    n_in = len(shapes_in)
     patterns = "\n".join(f"static const casadi_int {name}_s{i}[] = {_sparsity(*s)};" for i, s in enumerate(shapes_in + shapes_out))
-    work = n * (2 + nx + d)
-    return f"""/* pikempc: the Gaussian-kernel part of the RTI's QP data ({n} centres, d = {d}, nx = {nx}, H = {H}). */
+    patterns += (f"\nstatic const casadi_int* {name}_in[] = {{{', '.join(f'{name}_s{i}' for i in range(n_in))}}};"
+                 f"\nstatic const casadi_int* {name}_out[] = {{{', '.join(f'{name}_s{n_in + i}' for i in range(3))}}};")
+    work = n * (2 + nx + d) + r * (2 + 2 * d)
+    support = "" if not r else f"""
+    {{ /* the support s = k_L^T Q k_L and the product rule: kappa s */
+      const casadi_real *VS = arg[5], *CS = arg[6], *BS = arg[7], *Q = arg[8];
+      casadi_real *KL = w + {n * (2 + nx + d)}, *QK = KL + {r}, *DL = QK + {r}, *QD = DL + {r * d};
+      casadi_real vs[{d}], gs[{d}], hs[{d * d}], gl[{d}], halfs = 0., sv = 0., lk = 0.;
+      for (j = 0; j < {d}; ++j) {{ vs[j] = VS ? VS[j + s * {d}] : 0.; halfs += 0.5 * vs[j] * vs[j]; gs[j] = 0.; }}
+      for (i = 0; i < {r}; ++i) KL[i] = (BS ? BS[i] : 0.) - halfs;
+      if (CS) for (j = 0; j < {d}; ++j) {{ const casadi_real *cj = CS + j * {r}, vj = vs[j]; for (i = 0; i < {r}; ++i) KL[i] += cj[i] * vj; }}
+      for (i = 0; i < {r}; ++i) {{ KL[i] = exp(KL[i]); QK[i] = 0.; }}
+      if (Q) for (j = 0; j < {r}; ++j) {{ const casadi_real *qj = Q + j * {r}, kj = KL[j]; for (i = 0; i < {r}; ++i) QK[i] += qj[i] * kj; }}
+      for (i = 0; i < {r}; ++i) sv += KL[i] * QK[i];
+      for (j = 0; j < {d}; ++j) {{
+        const casadi_real *cj = CS ? CS + j * {r} : 0;
+        for (i = 0; i < {r}; ++i) {{ DL[i + j * {r}] = KL[i] * ((cj ? cj[i] : 0.) - vs[j]); gs[j] += 2. * QK[i] * DL[i + j * {r}]; }}
+      }}
+      for (j = 0; j < {d}; ++j) {{
+        casadi_real *qdj = QD + j * {r};
+        for (i = 0; i < {r}; ++i) qdj[i] = 0.;
+        if (Q) for (l = 0; l < {r}; ++l) {{ const casadi_real *ql = Q + l * {r}, dl = DL[l + j * {r}]; for (i = 0; i < {r}; ++i) qdj[i] += ql[i] * dl; }}
+      }}
+      for (j = 0; j < {d}; ++j) for (l = j; l < {d}; ++l) {{
+        const casadi_real *cj = CS ? CS + j * {r} : 0, *cl = CS ? CS + l * {r} : 0;
+        casadi_real acc = 0.;
+        for (i = 0; i < {r}; ++i) acc += 2. * DL[i + j * {r}] * QD[i + l * {r}]
+            + 2. * QK[i] * KL[i] * ((cj ? cj[i] : 0.) - vs[j]) * ((cl ? cl[i] : 0.) - vs[l]);
+        if (j == l) acc -= 2. * sv;
+        hs[j + l * {d}] = hs[l + j * {d}] = acc;
+      }}
+      for (o = 0; o < {nx}; ++o) lk += lam[o] * m[o];
+      for (j = 0; j < {d}; ++j) {{ gl[j] = 0.; for (o = 0; o < {nx}; ++o) gl[j] += lam[o] * jk[o + j * {nx}]; }}
+      for (j = 0; j < {d}; ++j) for (l = 0; l < {d}; ++l)
+        hk[j + l * {d}] = sv * hk[j + l * {d}] + lk * hs[j + l * {d}] + gl[j] * gs[l] + gs[j] * gl[l];
+      for (j = 0; j < {d}; ++j) for (o = 0; o < {nx}; ++o) jk[o + j * {nx}] = sv * jk[o + j * {nx}] + m[o] * gs[j];
+      for (o = 0; o < {nx}; ++o) m[o] *= sv;
+    }}"""
+    return f"""/* pikempc: the Gaussian-kernel part of the RTI's QP data ({n} centres, d = {d}, nx = {nx}, H = {H}, {r} support landmarks). */
 #include <math.h>
-#include <string.h>
 #ifndef casadi_real
 #define casadi_real double
 #endif
@@ -74,7 +115,7 @@ def stage_source(name: str, n: int, d: int, nx: int, H: int) -> str:
 CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {{
   const casadi_real *V = arg[0], *LAM = arg[1], *C = arg[2], *B = arg[3], *COEF = arg[4];
   casadi_real *K = w, *WV = w + {n}, *CK = w + {2 * n}, *WC = w + {(2 + nx) * n};
-  casadi_real v[{d}], lam[{nx}], m[{nx}], t[{d}];
+  casadi_real v[{d}], lam[{nx}], m[{nx}], t[{d}], jk[{nx * d}], hk[{d * d}];
   int i, j, l, o, s;
   (void) iw; (void) mem;
   for (s = 0; s < {H}; ++s) {{
@@ -97,44 +138,39 @@ CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casa
       for (i = 0; i < {n}; ++i) {{ wcj[i] = cj ? WV[i] * cj[i] : 0.; acc += wcj[i]; }}
       t[j] = acc;
     }}
-    if (res[0]) for (o = 0; o < {nx}; ++o) res[0][o + s * {nx}] = m[o];
-    if (res[1]) {{
-      casadi_real *J = res[1] + s * {nx * d};
-      for (j = 0; j < {d}; ++j) {{
-        const casadi_real *cj = C ? C + j * {n} : 0;
-        for (o = 0; o < {nx}; ++o) {{
-          const casadi_real *cko = CK + o * {n};
-          casadi_real acc = 0.;
-          if (cj) for (i = 0; i < {n}; ++i) acc += cko[i] * cj[i];
-          J[o + j * {nx}] = acc - m[o] * v[j];
-        }}
-      }}
-    }}
-    if (res[2]) {{
-      casadi_real *HL = res[2] + s * {d * d};
-      for (j = 0; j < {d}; ++j) for (l = j; l < {d}; ++l) {{
-        const casadi_real *wcj = WC + j * {n}, *cl = C ? C + l * {n} : 0;
+    for (j = 0; j < {d}; ++j) {{
+      const casadi_real *cj = C ? C + j * {n} : 0;
+      for (o = 0; o < {nx}; ++o) {{
+        const casadi_real *cko = CK + o * {n};
         casadi_real acc = 0.;
-        if (cl) for (i = 0; i < {n}; ++i) acc += wcj[i] * cl[i];
-        acc += -t[j] * v[l] - v[j] * t[l] + sw * v[j] * v[l] - (j == l ? sw : 0.);
-        HL[j + l * {d}] = acc;
-        HL[l + j * {d}] = acc;
+        if (cj) for (i = 0; i < {n}; ++i) acc += cko[i] * cj[i];
+        jk[o + j * {nx}] = acc - m[o] * v[j];
       }}
     }}
+    for (j = 0; j < {d}; ++j) for (l = j; l < {d}; ++l) {{
+      const casadi_real *wcj = WC + j * {n}, *cl = C ? C + l * {n} : 0;
+      casadi_real acc = 0.;
+      if (cl) for (i = 0; i < {n}; ++i) acc += wcj[i] * cl[i];
+      acc += -t[j] * v[l] - v[j] * t[l] + sw * v[j] * v[l] - (j == l ? sw : 0.);
+      hk[j + l * {d}] = hk[l + j * {d}] = acc;
+    }}{support}
+    if (res[0]) for (o = 0; o < {nx}; ++o) res[0][o + s * {nx}] = m[o];
+    if (res[1]) for (i = 0; i < {nx * d}; ++i) res[1][i + s * {nx * d}] = jk[i];
+    if (res[2]) for (i = 0; i < {d * d}; ++i) res[2][i + s * {d * d}] = hk[i];
   }}
   return 0;
 }}
 
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 5; }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return {n_in}; }}
 CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 3; }}
 CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
-  switch (i) {{ case 0: return {name}_s0; case 1: return {name}_s1; case 2: return {name}_s2; case 3: return {name}_s3; case 4: return {name}_s4; default: return 0; }}
+  return i >= 0 && i < {n_in} ? {name}_in[i] : 0;
 }}
 CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
-  switch (i) {{ case 0: return {name}_s5; case 1: return {name}_s6; case 2: return {name}_s7; default: return 0; }}
+  return i >= 0 && i < 3 ? {name}_out[i] : 0;
 }}
 CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {{
-  if (sz_arg) *sz_arg = 5;
+  if (sz_arg) *sz_arg = {n_in};
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = {work};
@@ -161,23 +197,32 @@ class GaussianStages:
         tr = self.transcription = transcription
         sym = tr.data.symbols
         self.n, self.d = sym["features.scaled"].shape
+        #: Landmarks of the fallback's support (0 without one).
+        self.r = sym["support.scaled"].shape[0] if "support.scaled" in sym else 0
         self.nx, self.H = tr.n_x, tr.H
         self.scales, self.inverse_length = scales, inverse_length
-        self.name = f"pikempc_gauss_{self.n}_{self.d}_{self.nx}_{self.H}"
-        self.source = stage_source(self.name, self.n, self.d, self.nx, self.H)
+        self.name = f"pikempc_gauss_{self.n}_{self.d}_{self.nx}_{self.H}_{self.r}"
+        self.source = stage_source(self.name, self.n, self.d, self.nx, self.H, self.r)
 
     @classmethod
     def of(cls, transcription: Transcription) -> "GaussianStages | None":
-        """The stages of ``transcription``, or None when its mean is not of this form."""
+        """The stages of ``transcription``, or None when its mean is not of this form.
+
+        Parameters
+        ----------
+        transcription : Transcription
+
+        Returns
+        -------
+        GaussianStages or None
+        """
         tr = transcription
         pred = tr.problem.prediction
         if tr.symbolic != "MX" or tr.data is None or not pred.is_embedding:
             return None
-        keys = set(tr.data.symbols)
+        keys = {k for k in tr.data.symbols if not k.startswith(("first_step.", "chance"))}
         rep = pred.source.representation_
-        if not set(_ARRAYS) <= keys or any(k.startswith("support") for k in keys) or not isinstance(rep, CentredRepresentation):
-            return None
-        if type(rep).symbolic_features is not CentredRepresentation.symbolic_features:
+        if keys not in (set(_ARRAYS), set(_ARRAYS) | set(_SUPPORT_ARRAYS)) or not isinstance(rep, (CentredRepresentation, FallbackRepresentation)):
             return None
         ell = rep.gaussian_length_scales()
         if ell is None or ell.size != tr.n_x + tr.n_u or not ca.depends_on(tr.nlp["g"], tr.data.symbols["coef"]):
@@ -203,7 +248,11 @@ class GaussianStages:
         dyn = tr.dynamics_index
         # rows x_(k+1) - mean(z_k): the kernel part enters with -1 (its curvature only for the exact Hessian)
         Lam = -ca.reshape(lam[dyn], self.nx, H) if hessian == "exact" else ca.MX.zeros(self.nx, H)
-        M, J, HL = kernel(V, Lam, sym["features.scaled"], sym["features.bias"], coef)
+        support = []
+        if self.r:
+            VS = ca.repmat(ca.DM(self.scales), 1, H) * Z - ca.repmat(ca.DM(self.inverse_length) * sym["support.origin"].T, 1, H)
+            support = [VS, sym["support.scaled"], sym["support.bias"], sym["support_quadratic"]]
+        M, J, HL = kernel(V, Lam, sym["features.scaled"], sym["features.bias"], coef, *support)
         g_full = ca.vertcat(g0[: dyn.start], g0[dyn] - ca.vec(M), g0[dyn.stop :])
         n_w, n_g = W.numel(), g.numel()
         A_kernel, H_kernel = ca.MX(n_g, n_w), ca.MX(n_w, n_w)
