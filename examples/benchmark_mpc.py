@@ -80,10 +80,15 @@ def stage_cost(x, u, r):
 def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str]) -> dict:
     data = uc.sample_data(M, rng=seed)
     t0 = time.perf_counter()
-    # lambda by leave-one-out, as examples/unicycle_mpc.py: with the fixed 1e-3 of SOCKS's workload
-    # this embedding tracked worse than its prior (E 0.43 against 0.30 with the default controller)
-    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo").fit(data.X, data.U, data.Y)
+    # lambda and the length scale by leave-one-out, as a user fits it: with the fixed 1e-3 of SOCKS's
+    # workload this embedding tracked worse than its prior (E 0.43 against 0.30 with the default
+    # controller); with lambda alone by leave-one-out (length 0.75, the paper's) it chose lambda = 1 and
+    # barely beat the prior (0.294 against 0.297), on a closed loop that leaves the data's box (x1 to
+    # 4.8 against +-1.2): the selected length (about 60) carries the learned current beyond the data
+    emb = pk.KernelEmbedding(prior=uc.prior_model(), kernel=pk.GaussianKernel(0.75), regularization="loo",
+                             length_scales="shared").fit(data.X, data.U, data.Y)
     fit_time = time.perf_counter() - t0
+    print(f"  PIKE at M = {M}: {emb.kernel_}, lambda = {emb.regularization_:.3g}, fit in {fit_time:.2f} s", flush=True)
     problem = pk.MPCProblem(emb, horizon=H, stage_cost=stage_cost, n_reference=2, input_box=uc.INPUT_BOX)
     controllers, build = {}, {}
     if find_compiler() is None:
@@ -109,6 +114,8 @@ def run(M: int, H: int, n_steps: int, seed: int, repeats: int, names: list[str])
             print(f"  repeat {r + 1}/{repeats} {name}: median step {1e3 * np.median(res.step_times):.2f} ms, "
                   f"tracking error {entry['errors'][-1]:.4f}", flush=True)
     out = {"M": M, "horizon": H, "n_steps": n_steps, "repeats": repeats, "fit_time_s": fit_time,
+           "embedding": {"kernel": repr(emb.kernel_), "regularization": float(emb.regularization_),
+                         "fallback_rank": int(getattr(emb.representation_, "fallback_rank", 0))},
            "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0], "solvers": {}}
     for name in names:
         entry = log[name]
