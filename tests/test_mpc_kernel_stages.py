@@ -114,3 +114,13 @@ def test_compiled_controller_uses_the_loops_and_a_mismatch_falls_back(monkeypatc
         runs = [pk.simulate(uc.true_model(), c, uc.X0, 5, reference=uc.target(10), disturbance=uc.disturbance, rng=2) for c in (ctrl, other)]
     # (the closed loop amplifies rounding: 1e-10 after two steps, 1e-4 after eight, compiled or not)
     np.testing.assert_allclose(runs[0].inputs, runs[1].inputs, atol=1e-7)
+
+
+@needs_compiler
+def test_a_compiler_without_the_vector_flags_compiles_the_loops_plainly(monkeypatch):
+    import pikempc.mpc.codegen as codegen
+
+    monkeypatch.setattr(codegen, "STAGE_FLAGS", ("-fno-such-flag-for-pikempc",))
+    ctrl = MPCController(_problem(H=3), solver="rti", compile=False)
+    _, _, sources = compiled_qp_data(ctrl._engine.iteration, find_compiler())
+    assert sources[0][1] == codegen.COMPILE_FLAGS

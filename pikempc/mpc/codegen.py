@@ -206,8 +206,12 @@ def compiled_qp_data(rti: Any, compiler: str) -> tuple[ca.Function, ca.Function,
     stages = GaussianStages.of(rti.transcription)
     if stages is None:
         return None
-    sources = ((stages.source, STAGE_FLAGS),)
-    kernel = compile_sources(stages.name, sources, compiler=compiler)
+    try:  # the machine's vector instructions, else (a compiler without -march=native) the plain flags
+        sources = ((stages.source, STAGE_FLAGS),)
+        kernel = compile_sources(stages.name, sources, compiler=compiler)
+    except SolverError:
+        sources = ((stages.source, COMPILE_FLAGS),)
+        kernel = compile_sources(stages.name, sources, compiler=compiler)
     nlp, tr = rti.transcription.nlp, rti.transcription
     lam = ca.MX.sym("lam_g", tr.n_g)
     data = ca.Function("rti_qp_data", [nlp["x"], nlp["p"], lam], ca.cse(stages.qp_data(kernel, nlp, lam, rti.hessian)),

@@ -11,9 +11,15 @@ fused Gaussian's scaled centres :math:`c_i`, biases :math:`b_i`, scales :math:`a
           \partial_v^2 (\Lambda^\top \kappa) = \textstyle\sum_i w_i (c_i - v)(c_i - v)^\top - (\textstyle\sum_i w_i) I,
           \quad w = k \circ \mathrm{coef}\,\Lambda .
 
+With the fallback's support (:mod:`pikempc.embedding.fallback`) the features are shrunk by
+:math:`s(z) = k_L^\top Q k_L` on its landmarks, and the three follow by the product rule from
+:math:`s`, :math:`\nabla s = 2 (\partial k_L)^\top Q k_L` and
+:math:`\nabla^2 s = 2 (\partial k_L)^\top Q (\partial k_L) + 2 \sum_j (Q k_L)_j \nabla^2 k_{L,j}`.
+
 CasADi's automatic differentiation of the same expression runs at about one multiply-add per
 nanosecond in its generated code (0.28 ms of the 0.4 ms of a compiled QP at M = 500, H = 10 on the
-unicycle); these loops over contiguous columns do the horizon's stages in a few microseconds each.
+unicycle); these loops over contiguous columns do the horizon's stages in a few microseconds
+each (the QP data 0.11 ms against 0.28 ms; with a support of 50 landmarks 0.21 against 0.84 ms).
 Everything else in the QP data (the prior, the costs, the other constraints) stays CasADi's
 derivatives of the NLP with ``coef`` set to zero, and the sum is checked against CasADi's derivatives of
 the whole NLP when the compiled controller is built (:meth:`GaussianStages.check`).
@@ -190,7 +196,7 @@ class GaussianStages:
 
     Built by :meth:`of`, which returns None unless the transcription is on MX with the data as
     parameters and its mean is a prior plus ``coef^T K`` with a (fused) Gaussian kernel on the
-    samples or landmarks (not a fallback's support).
+    samples or landmarks, possibly shrunk by the fallback's support on the same kernel.
     """
 
     def __init__(self, transcription: Transcription, scales: np.ndarray, inverse_length: np.ndarray) -> None:
