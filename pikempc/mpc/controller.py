@@ -62,22 +62,21 @@ class MPCController(ControllerBase):
         not with ``input_rate``, whose rows couple stages).
 
         **The default** is the fastest configuration whose closed-loop tracking error stays
-        within 5 % of IPOPT's, whose SQP iterations converge and with which PIKE beats its prior,
-        measured by ``examples/benchmark_mpc.py`` (unicycle, PIKE at M = 500 with lambda by
-        leave-one-out, H = 10, 10 runs of 60 steps, the same seeds for every solver, in one
-        process; error = the ratio of the mean tracking errors to IPOPT's, over the whole run and
-        after its first 5 steps). Median / p99 step, error ratios: IPOPT 5.5 / 32 ms, 1, 1
-        (E = 0.291); **RTI compiled (the default with a C compiler) 0.74 / 4.1 ms, 1.01, 1.06
-        (E = 0.294): 7.5x faster than IPOPT**; uncompiled 3.4 / 9.8 ms, 1.00, 1.01. The default
-        controller on the prior alone gives E = 0.297, on the oracle 0.276. Fewer or cheaper QPs
-        lose to the prior: two QPs (0.53 ms) 1.03, 1.20 at H = 10, and on the grid at H = 5 tracked
-        4 % worse than the prior (M = 500) and 12 % (M = 2000); one QP per step 1.32 (one run of ten
-        ran away: its QPs are ill-conditioned, so rounding differences of 1e-15 in their data change
-        the first input by 1e-8 and the closed loop grows them, :doc:`/user_guide/control`); the Hessian reused
-        (``reuse_hessian=True``) 0.61 ms, E = 0.302; Gauss-Newton (two QPs,
-        ``convexify_margin=1e-3``) 0.38 ms, E = 0.316, its iterations do not converge
-        (:data:`pikempc.mpc.rti.HESSIANS`). qrqp 0.72 / 4.9 ms, 1.01; IPOPT cold starts
-        (``cold_iterations=0``) p99 27 ms; HPIPM 9.4 / 33 ms with 39 failed QPs.
+        within 5 % of IPOPT's, whose SQP iterations converge and with which PIKE beats its prior
+        on the grid, measured by ``examples/benchmark_mpc.py`` (unicycle, PIKE at M = 500 with its
+        length scale and lambda by leave-one-out, H = 10, 10 runs of 60 steps, the same seeds for
+        every solver, in one process; error = the ratio of the mean tracking errors to IPOPT's,
+        over the whole run and after its first 5 steps). Median / p99 step, error ratios: IPOPT
+        7.7 / 26 ms, 1, 1 (E = 0.2754); **RTI compiled (the default with a C compiler) 0.97 / 5.5
+        ms, 1.000, 1.000: 7.9x faster than IPOPT**; uncompiled 5.4 / 15 ms, 1.000, 1.000. The
+        default controller on the prior alone gives E = 0.297, on the oracle 0.2755. Compiled
+        variants: two QPs 0.69 ms, 1.001, 1.007; one QP 0.43 ms, 1.02, 1.21; the Hessian reused
+        (``reuse_hessian=True``) 0.84 ms, 1.000; Gauss-Newton (two QPs, ``convexify_margin=1e-3``)
+        0.57 ms, 1.05, 1.48, its iterations do not converge (:data:`pikempc.mpc.rti.HESSIANS`);
+        qrqp 0.98 / 6.2 ms, 1.000; IPOPT cold starts (``cold_iterations=0``) p99 25 ms; HPIPM 16 ms
+        with 30 failed QPs. sqpmethod failed on 390 of 600 steps. Fewer QPs than three lost to the
+        prior elsewhere: :doc:`/user_guide/control` has the grid and the embedding with lambda alone
+        by leave-one-out, on which two QPs and one tracked worse than the prior.
     solver_options : dict, optional
         Merged into the ``nlpsol`` options, e.g. ``{"ipopt.max_iter": 50}``. With ``"rti"``: the
         keys ``iterations``, ``cold_iterations``, ``hessian``, ``reuse_hessian``, ``qpsol``,
@@ -114,9 +113,9 @@ class MPCController(ControllerBase):
         structure (horizon, costs, options, data capacity: the compiled code is cached by its
         source), and an embedding update does not recompile unless the data outgrow the NLP's
         capacity (:mod:`pikempc.embedding.data_parameters`). Measured by ``benchmark_mpc.py``
-        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 3.4 / 0.74 ms
+        (M = 500, H = 10, see ``solver``): median step uncompiled / compiled, RTI 5.4 / 0.97 ms
         (compiled, the Gaussian-kernel part of its QP data is closed-form C:
-        :mod:`pikempc.mpc.kernel_stages`), IPOPT 5.5 / 4.7, fatrop 15 / 20, sqpmethod 3.3 / 2.7.
+        :mod:`pikempc.mpc.kernel_stages`), IPOPT 7.7 / 7.0, fatrop 90 / 29.
 
     Notes
     -----

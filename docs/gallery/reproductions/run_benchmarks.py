@@ -34,8 +34,8 @@ Speed benchmarks
 **Measured** (quiet 2-core machine, from the README): fit at M = 5000 in 0.6 s against 0.65 s
 for a bare ``cho_factor``; action-set step 0.12 ms (M = 500, P = 210); continuous-input step
 2.6 ms (IPOPT) or 1.0 ms (``sqpmethod``); MPC step (H = 10, M = 500) 19 ms with IPOPT on the SX
-NLP the controllers built before, on MX 5.5 ms with IPOPT and 0.74 ms with the default, compiled
-RTI (3.4 ms uncompiled); 1000
+NLP the controllers built before, on MX 7.7 ms with IPOPT and 0.97 ms with the default, compiled
+RTI (5.4 ms uncompiled); 1000
 F-16 closed-loop trajectories of 1500 steps in 6.5 s.
 """
 
