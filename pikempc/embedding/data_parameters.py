@@ -168,6 +168,7 @@ class ParameterColumn:
         return StepParameters(self, np.array(head, dtype=np.float64).ravel())
 
     def dm(self, head: np.ndarray) -> ca.DM:
+        """The CasADi column with the per-step entries ``head``: a copy of the template, its head set."""
         p = ca.DM(self._template)
         if self.n_head:
             p[: self.n_head] = head
