@@ -343,9 +343,9 @@ AUTO = "auto"
 
 def default_mpc_solver(nonlinear_inequalities: bool) -> str:
     """``"auto"`` resolved: IPOPT when the problem has nonlinear inequality rows (state or chance
-    constraints, hard or exact-penalty: a fixed number of SQP steps does not make them hold, and
-    on the cart-pole RTI with exact-penalty slacks tracked up to 30 % worse at no gain in speed;
-    see :class:`~pikempc.mpc.MPCController`), else the RTI."""
+    constraints, hard or exact-penalty: a fixed number of SQP steps does not make them hold; on
+    the cart-pole RTI let the cart pass the limit by 1.3 mm where IPOPT's passed it by 0.4 mm; see
+    :class:`~pikempc.mpc.MPCController`), else the RTI."""
     return _NLP["ipopt"].name if nonlinear_inequalities else _RTI.name
 
 

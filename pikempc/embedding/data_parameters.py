@@ -176,9 +176,9 @@ class ParameterColumn:
 
 
 class StepParameters:
-    """One step's parameter column (:class:`ParameterColumn`), as NumPy (``np.asarray``: the head and the
-    data's values, a few microseconds) or CasADi (:attr:`dm`, built on first use: 50 us for 6000 entries),
-    so that a compiled controller that reads NumPy never builds the CasADi form."""
+    """One step's parameter column (:class:`ParameterColumn`), as NumPy (:attr:`array`, ``np.asarray``: the
+    head and the data's values, a few microseconds) or CasADi (:attr:`dm`, 50 us for 6000 entries), each
+    built on first use, so that a compiled controller that reads NumPy never builds the CasADi form."""
 
     def __init__(self, column: ParameterColumn, head: np.ndarray) -> None:
         self._column, self.head = column, head
@@ -188,9 +188,13 @@ class StepParameters:
         """The column as a CasADi column."""
         return self._column.dm(self.head)
 
+    @cached_property
+    def array(self) -> np.ndarray:
+        """The column as a flat NumPy array (built once: a step reads it for its solve and its cost)."""
+        return np.concatenate([self.head, self._column.values])
+
     def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
-        out = np.concatenate([self.head, self._column.values])
-        return out if dtype is None else out.astype(dtype)
+        return self.array if dtype is None else self.array.astype(dtype)
 
     def __len__(self) -> int:
         return self.head.size + self._column.values.size

@@ -214,9 +214,10 @@ def compiled_qp_data(rti: Any, compiler: str) -> tuple[ca.Function, ca.Function,
         kernel = compile_sources(stages.name, sources, compiler=compiler)
     nlp, tr = rti.transcription.nlp, rti.transcription
     lam = ca.MX.sym("lam_g", tr.n_g)
-    data = ca.Function("rti_qp_data", [nlp["x"], nlp["p"], lam], ca.cse(stages.qp_data(kernel, nlp, lam, rti.hessian)),
+    data = ca.Function("rti_qp_data", [nlp["x"], nlp["p"], lam], ca.cse(stages.qp_data(kernel, nlp, lam, rti.a_sparsity, rti.hessian)),
                        ["w", "p", "lam_g"], ["H", "grad_f", "A", "g"])
-    first = ca.Function("rti_qp_first_order", [nlp["x"], nlp["p"]], ca.cse(stages.qp_data(kernel, nlp, lam, None)), ["w", "p"], ["grad_f", "A", "g"])
+    first = ca.Function("rti_qp_first_order", [nlp["x"], nlp["p"]], ca.cse(stages.qp_data(kernel, nlp, lam, rti.a_sparsity, None)),
+                        ["w", "p"], ["grad_f", "A", "g"])
     if not stages.check(data, rti.data):
         warnings.warn("the closed-form kernel derivatives do not match CasADi's on this problem; using CasADi's", RuntimeWarning, stacklevel=3)
         return None

@@ -38,15 +38,16 @@ class MPCController(ControllerBase):
     problem : MPCProblem
     solver : {"auto", "rti", "ipopt", "sqpmethod", "fatrop"}, default "auto"
         ``"auto"``: ``"rti"`` (also with an ``input_rate``: on the unicycle below with
-        ``|du| <= (1, 15)``, 6 runs, RTI tracked within 1 % of IPOPT, with no failed QP on daqp
-        and 9 IPOPT fallbacks in 360 steps on qrqp), or ``"ipopt"`` when the problem has state or chance constraints
+        ``|du| <= (1, 15)``, 6 runs, compiled RTI tracked at E = 0.2829 against IPOPT's 0.2830 in
+        0.95 against 7.5 ms, with no failed QP on daqp and 18 IPOPT fallbacks in 360 steps on
+        qrqp), or ``"ipopt"`` when the problem has state or chance constraints
         (nonlinear inequalities, which a fixed number of SQP steps does not make hold: measured,
-        RTI violates hard state constraints and chance constraints that IPOPT keeps). Also with
-        the default exact-penalty state constraints: on ``examples/cartpole_mpc.py`` (5 seeds,
-        H = 10, ``|p| <= 0.5``, load average about 5) RTI's stabilisation error was up to 30 %
-        above IPOPT's with the true model (5.42 against 4.18), the pole fell on one PIKE seed of
-        five, at no gain in speed (12.7 against 12.8 ms with PIKE at M = 300); fatrop gave
-        IPOPT's closed loops (to 1e-3) in 1.0 ms against 2.0 on the models, 17.6 against 12.8 with PIKE.
+        RTI violates hard state constraints and chance constraints that IPOPT keeps). With the
+        default exact-penalty ones on ``examples/cartpole_mpc.py`` (5 seeds, H = 10, ``|p| <= 0.5``,
+        the two runs side by side on 2 cores) compiled RTI stabilised as IPOPT did (PIKE E = 3.930
+        against 3.931, no failure, no pole fell) in median steps of 2.0-4.5 against 3.6-7.1 ms, but
+        let PIKE's cart pass the limit by up to 1.3 mm against 0.4 (an earlier, uncompiled RTI on
+        qrqp stabilised up to 30 % worse); fatrop (an earlier run) gave IPOPT's closed loops.
         ``"rti"``: the real-time iteration (:mod:`pikempc.mpc.rti`): from the shifted previous
         solution and multipliers, ``iterations`` SQP steps (default 3), each one QP (default
         ``daqp``; ``"qrqp"``, ``"hpipm"`` and ``"osqp"`` too) of the NLP's convexified Hessian
@@ -108,7 +109,8 @@ class MPCController(ControllerBase):
         becomes one compiled function of its QPs (on daqp or qrqp; its IPOPT fallback runs
         uncompiled), the nlpsol solvers JIT-compile their functions. ``"auto"``: compile the
         real-time iteration when a compiler is found (else warn and run uncompiled), leave the
-        nlpsol solvers uncompiled (their JIT is not cached and gained 1.2-1.5x); ``$PIKEMPC_COMPILE=0``
+        nlpsol solvers uncompiled (their JIT is not cached: measured, builds of 28 s for IPOPT and
+        97 s for fatrop against 0.1 and 5.8 s, for steps 1.1x and 3.2x faster); ``$PIKEMPC_COMPILE=0``
         makes ``"auto"`` uncompiled. Compiling takes 2-4 s, once per process for each problem
         structure (horizon, costs, options, data capacity: the compiled code is cached by its
         source), and an embedding update does not recompile unless the data outgrow the NLP's

@@ -25,9 +25,8 @@ import numpy as np
 
 __all__ = ["jacobi_sweeps", "jacobi_clip_function", "clip_diagonal_blocks"]
 
-#: Cyclic Jacobi sweeps of a block, by its size (each sweep rotates every off-diagonal pair once).
 def jacobi_sweeps(k: int) -> int:
-    """Sweeps for a k x k block: 6 up to 6 x 6, else 10 (measured on random, badly scaled and
+    """Cyclic Jacobi sweeps (each rotates every off-diagonal pair once) for a k x k block: 6 up to 6 x 6, else 10 (measured on random, badly scaled and
     repeated-eigenvalue blocks: 6 sweeps reach 1e-14 relative at 6 x 6 but 4e-11 at 8 x 8, 8 sweeps 2e-15 at 12 x 12)."""
     return 6 if k <= 6 else 10
 

@@ -236,11 +236,11 @@ class GaussianStages:
         inverse_length = 1.0 / ell
         return cls(tr, inverse_length / np.asarray(rep.feature_scale, dtype=float), inverse_length)
 
-    def qp_data(self, kernel: ca.Function, nlp: dict[str, Any], lam: ca.MX, hessian: str | None = "exact") -> list[ca.MX]:
+    def qp_data(self, kernel: ca.Function, nlp: dict[str, Any], lam: ca.MX, a_sparsity: ca.Sparsity, hessian: str | None = "exact") -> list[ca.MX]:
         """``[H, grad_f, A, g]`` of the RTI's QP at ``nlp["x"]`` (MX, the transcription's NLP) and
         multipliers ``lam``: CasADi's derivatives with ``coef = 0`` plus the ``kernel`` (the loaded
-        :func:`stage_source` function) at the stages. ``hessian``: ``"exact"``, ``"gauss-newton"``
-        (the objective's alone) or None (``[grad_f, A, g]``)."""
+        :func:`stage_source` function) at the stages, ``A`` on ``a_sparsity`` (the whole ``g``'s).
+        ``hessian``: ``"exact"``, ``"gauss-newton"`` (the objective's alone) or None (``[grad_f, A, g]``)."""
         tr, sym = self.transcription, self.transcription.data.symbols
         W, P, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         coef = sym["coef"]
@@ -270,7 +270,7 @@ class GaussianStages:
             A_kernel[rows, cols] = -(ca.reshape(J[:, k], self.nx, self.d) * ca.repmat(a.T, self.nx, 1))[:, inside]
             if hessian == "exact":
                 H_kernel[cols, cols] = (ca.reshape(HL[:, k], self.d, self.d) * ca.mtimes(a, a.T))[inside, inside]
-        A = ca.project(ca.jacobian(g0, W) + A_kernel, ca.jacobian(g, W).sparsity())
+        A = ca.project(ca.jacobian(g0, W) + A_kernel, a_sparsity)
         first = [ca.gradient(f, W), A, g_full]
         if hessian is None:
             return first

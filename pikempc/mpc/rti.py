@@ -98,7 +98,9 @@ class RealTimeIteration:
         #: The convexified Hessian (a DM of :attr:`h_sparsity`) of the last :meth:`step`.
         self.last_hessian: ca.DM | None = None
         self.qp = qp
-        self.solver = qp.build("rti_qp", self.h_sparsity, jac.sparsity(), qp.options({**self._structure(), **(qp_options or {})}))
+        #: The sparsity of the QP's constraint Jacobian (of ``g``).
+        self.a_sparsity = jac.sparsity()
+        self.solver = qp.build("rti_qp", self.h_sparsity, self.a_sparsity, qp.options({**self._structure(), **(qp_options or {})}))
 
     def _structure(self) -> dict[str, Any]:
         if self.order is None:

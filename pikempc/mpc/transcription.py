@@ -67,7 +67,7 @@ class Transcription:
         The CasADi expression type of the NLP. ``"SX"``: scalar operations; the embedding's
         samples become scalar operations per sample and step (its generated C code grows with
         M H: 15 MB at M = 500, H = 10), and building it is slow. ``"MX"``: the mean steps are
-        calls of one MX function of dense matrix products (:meth:`PredictionModel.mean_step`),
+        dense matrix products on the data parameters, inline (:meth:`PredictionModel.mean_step`),
         whose code stays small; :class:`~pikempc.MPCController` always builds on MX
         (``examples/benchmark_mpc.py``, unicycle, M = 500, H = 10: builds of 0.02-0.03 s, against
         1.6-2.3 s on SX in an earlier run, and uncompiled median steps of 3.98 ms for RTI (with
